@@ -1,0 +1,293 @@
+"""Seeded generation of parallel and perpendicular parking scenes (numpy only).
+
+One generator, one scene: everything is drawn from the ``numpy.random.Generator`` passed
+in, in a fixed order, so ``reset(seed=s)`` always builds the same lot.
+
+Layout (world frame, x along the aisle, y to the left): a kerb with its face at ``y = 0``
+and a sidewalk behind it (trees, poles); the parked row at ``0 < y < row_depth`` with one
+free slot; the aisle ``row_depth < y < row_depth + aisle_width``; beyond it a wall or a
+row of cars (parallel) or the opposite perpendicular row.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from autopark_env.config_utils import check_choice, check_interval, check_range
+from autopark_env.geometry import pose_from_body_center
+from autopark_env.scene import INTENSITY, Box, Cylinder, ParkedCar, Scene, Slot
+from autopark_env.vehicle_params import VehicleParams
+
+__all__ = ["SceneConfig", "generate_scene", "KINDS", "START_MODES"]
+
+KINDS = ("parallel", "perpendicular")
+START_MODES = ("search", "near")
+
+KERB_WIDTH = 0.3  # [m]
+KERB_HEIGHT = 0.15  # [m]
+WALL_THICKNESS = 0.3  # [m]
+MARKING_WIDTH = 0.12  # [m]
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Ranges the scene generator draws from (uniformly, unless said otherwise)."""
+
+    parallel_slot_length: tuple[float, float] = (1.5, 1.9)
+    """Free length of a parallel slot, in multiples of the ego car's length. The paper's
+    one-manoeuvre minimum (eq 3, l_s = 0.2 m) is about 1.45 for the default car."""
+    perpendicular_slot_width: tuple[float, float] = (1.4, 1.75)
+    """Free width of a perpendicular slot, in multiples of the ego car's width."""
+    parallel_aisle_width: tuple[float, float] = (5.0, 7.0)
+    """Clear width between the parallel row and the obstacles opposite [m]."""
+    perpendicular_aisle_width: tuple[float, float] = (6.0, 7.5)
+    """Clear width between the perpendicular row and the opposite row [m]."""
+    cars_before_slot: tuple[int, int] = (2, 4)
+    """Parked cars passed before the slot (inclusive range)."""
+    cars_after_slot: tuple[int, int] = (1, 3)
+    """Parked cars after the slot (inclusive range)."""
+    trees: tuple[int, int] = (1, 3)
+    """Trees on the sidewalk behind the kerb (inclusive range)."""
+    poles: tuple[int, int] = (1, 3)
+    """Lamp posts on the sidewalk (inclusive range)."""
+    near_longitudinal_offset: tuple[float, float] = (-0.5, 1.5)
+    """'near' start: offset of the rear axle along the aisle from the nominal start point [m]."""
+    near_lateral_offset: tuple[float, float] = (-0.3, 0.3)
+    """'near' start: lateral offset from the nominal start point [m]."""
+    near_yaw_offset_deg: float = 5.0
+    """'near' start: heading drawn within +- this many degrees of the aisle direction."""
+    search_start_distance: tuple[float, float] = (3.0, 6.0)
+    """'search' start: distance of the front bumper behind the first parked car [m]."""
+
+    def __post_init__(self) -> None:
+        check_interval("scene.parallel_slot_length", self.parallel_slot_length, 0.8, 4.0)
+        check_interval("scene.perpendicular_slot_width", self.perpendicular_slot_width, 0.8, 4.0)
+        check_interval("scene.parallel_aisle_width", self.parallel_aisle_width, 2.5, 20.0)
+        check_interval(
+            "scene.perpendicular_aisle_width", self.perpendicular_aisle_width, 2.5, 20.0
+        )
+        for name in ("cars_before_slot", "cars_after_slot", "trees", "poles"):
+            value = getattr(self, name)
+            lo, hi = check_interval(f"scene.{name}", value, 0, 20)
+            if lo != int(lo) or hi != int(hi):
+                raise ValueError(f"scene.{name} must hold integers, got {value}")
+        if self.cars_before_slot[0] < 1 or self.cars_after_slot[0] < 1:
+            raise ValueError("scene.cars_before_slot and scene.cars_after_slot must start at >= 1")
+        check_interval("scene.near_longitudinal_offset", self.near_longitudinal_offset, -5.0, 5.0)
+        check_interval("scene.near_lateral_offset", self.near_lateral_offset, -2.0, 2.0)
+        check_range("scene.near_yaw_offset_deg", self.near_yaw_offset_deg, 0.0, 45.0)
+        check_interval("scene.search_start_distance", self.search_start_distance, 0.5, 30.0)
+
+
+def _draw_parked_car(rng: np.random.Generator, x: float, y: float, yaw: float,
+                     length: float, width: float) -> ParkedCar:
+    height = rng.uniform(1.40, 1.70)
+    body_height = rng.uniform(0.80, 0.95)
+    cabin_length = length * rng.uniform(0.45, 0.60)
+    return ParkedCar(
+        x=x, y=y, yaw=yaw, length=length, width=width, height=height,
+        body_height=body_height, clearance=rng.uniform(0.14, 0.20),
+        cabin_length=cabin_length,
+        cabin_offset=length * rng.uniform(0.02, 0.10),
+        paint=rng.uniform(0.2, 0.7),
+    )
+
+
+def _draw_sizes(rng: np.random.Generator) -> tuple[float, float]:
+    return rng.uniform(3.8, 5.0), rng.uniform(1.65, 1.95)
+
+
+def _integers(rng: np.random.Generator, interval: tuple[int, int]) -> int:
+    return int(rng.integers(int(interval[0]), int(interval[1]) + 1))
+
+
+def generate_scene(kind: str, rng: np.random.Generator, vehicle: VehicleParams,
+                   config: SceneConfig | None = None, start: str = "near") -> Scene:
+    """Draw one scene of ``kind`` ('parallel' or 'perpendicular') from ``rng``."""
+    check_choice("kind", kind, KINDS)
+    check_choice("start", start, START_MODES)
+    config = config or SceneConfig()
+    if kind == "parallel":
+        return _parallel(rng, vehicle, config, start)
+    return _perpendicular(rng, vehicle, config, start)
+
+
+def _row(rng, n_before, n_after, slot_length, gap_range, place):
+    """Lay a row of cars along +x with one free gap of ``slot_length``.
+
+    ``place(rng, x_start, extent_along_row_fn)`` makes one car whose row extent starts at
+    ``x_start``; it returns the car and its extent along the row. Returns the cars and the
+    x interval of the free slot.
+    """
+    cars = []
+    x = 0.0
+    slot = None
+    for i in range(n_before + n_after):
+        if i == n_before:
+            slot = (x, x + slot_length)
+            x += slot_length
+        elif i > 0:
+            x += rng.uniform(*gap_range)
+        car, extent = place(rng, x)
+        cars.append(car)
+        x += extent
+    return cars, slot
+
+
+def _sidewalk(rng, config, x_min, x_max) -> list[Cylinder]:
+    items = []
+    for _ in range(_integers(rng, config.trees)):
+        x, y = rng.uniform(x_min, x_max), -rng.uniform(1.2, 2.5)
+        trunk_r = rng.uniform(0.12, 0.25)
+        crown_base = rng.uniform(2.4, 3.0)
+        items.append(Cylinder(x, y, trunk_r, 0.0, crown_base, "trunk", INTENSITY["bark"]))
+        items.append(Cylinder(x, y, rng.uniform(1.2, 2.2), crown_base,
+                              crown_base + rng.uniform(2.0, 4.0), "crown", INTENSITY["foliage"]))
+    for _ in range(_integers(rng, config.poles)):
+        x, y = rng.uniform(x_min, x_max), -rng.uniform(0.6, 1.0)
+        items.append(Cylinder(x, y, rng.uniform(0.06, 0.10), 0.0, rng.uniform(3.5, 6.0),
+                              "pole", INTENSITY["metal"]))
+    return items
+
+
+def _kerb(x_min, x_max) -> Box:
+    return Box((x_min + x_max) / 2, -KERB_WIDTH / 2, 0.0, x_max - x_min, KERB_WIDTH,
+               KERB_HEIGHT, "kerb", INTENSITY["kerb"])
+
+
+def _finish(kind, rng, vehicle, config, start, cars, boxes, cylinders, slot, goal_center,
+            row_depth, aisle_width, x_lo, x_hi, near_nominal):
+    goal = tuple(float(v) for v in pose_from_body_center(goal_center, vehicle))
+    if start == "near":
+        dx = rng.uniform(*config.near_longitudinal_offset)
+        dy = rng.uniform(*config.near_lateral_offset)
+        dyaw = math.radians(rng.uniform(-config.near_yaw_offset_deg, config.near_yaw_offset_deg))
+        start_pose = (near_nominal[0] + dx, near_nominal[1] + dy, dyaw)
+    else:
+        d = rng.uniform(*config.search_start_distance)
+        front_x = x_lo - d
+        y = row_depth + rng.uniform(0.9, 1.5) + vehicle.width / 2
+        rear_axle_x = front_x - vehicle.wheelbase - vehicle.front_overhang
+        start_pose = (rear_axle_x, y, math.radians(rng.uniform(-2.0, 2.0)))
+    x_min = min(x_lo, start_pose[0]) - 12.0
+    x_max = x_hi + 12.0
+    bounds = (x_min, x_max, -KERB_WIDTH, row_depth + aisle_width)
+    return Scene(kind=kind, cars=tuple(cars), boxes=tuple(boxes), cylinders=tuple(cylinders),
+                 slot=slot, goal=goal, start=tuple(float(v) for v in start_pose),
+                 bounds=bounds, row_depth=row_depth, aisle_width=aisle_width)
+
+
+def _parallel(rng, vehicle, config, start) -> Scene:
+    slot_length = rng.uniform(*config.parallel_slot_length) * vehicle.length
+    n_before = _integers(rng, config.cars_before_slot)
+    n_after = _integers(rng, config.cars_after_slot)
+
+    def place(rng, x0):
+        length, width = _draw_sizes(rng)
+        kerb_gap = rng.uniform(0.15, 0.35)
+        yaw = math.radians(rng.uniform(-1.5, 1.5))
+        car = _draw_parked_car(rng, x0 + length / 2, kerb_gap + width / 2, yaw, length, width)
+        return car, length
+
+    cars, (s0, s1) = _row(rng, n_before, n_after, slot_length, (0.8, 2.0), place)
+    # Tilted cars reach a little beyond their nominal extent: measure the true free gap.
+    before, after = cars[n_before - 1], cars[n_before]
+    s0 = float(before.polygon()[:, 0].max())
+    s1 = float(after.polygon()[:, 0].min())
+    outer = [float(c.polygon()[:, 1].max()) for c in cars]
+    row_depth = max(max(outer), vehicle.width + 0.4)
+    slot_depth = max(float(before.polygon()[:, 1].max()), float(after.polygon()[:, 1].max()),
+                     vehicle.width + 0.3)
+    slot = Slot((s0 + s1) / 2, slot_depth / 2, 0.0, s1 - s0, slot_depth, "parallel")
+    goal_center = (slot.x, slot.y, 0.0)
+
+    x_lo = float(cars[0].polygon()[:, 0].min())
+    x_hi = float(cars[-1].polygon()[:, 0].max())
+    aisle = rng.uniform(*config.parallel_aisle_width)
+    top = row_depth + aisle
+    boxes = [_kerb(x_lo - 25.0, x_hi + 15.0)]
+    # A painted edge line along the parking lane.
+    boxes.append(Box((x_lo + x_hi) / 2 - 5.0, row_depth + 0.1, 0.0, x_hi - x_lo + 20.0,
+                     MARKING_WIDTH, 0.0, "marking", INTENSITY["marking"]))
+    if rng.uniform() < 0.5:
+        boxes.append(Box((x_lo + x_hi) / 2 - 5.0, top + WALL_THICKNESS / 2, 0.0,
+                         x_hi - x_lo + 40.0, WALL_THICKNESS, rng.uniform(2.0, 3.0), "wall",
+                         INTENSITY["wall"]))
+    else:
+        x = x_lo - 20.0
+        while x < x_hi + 10.0:
+            length, width = _draw_sizes(rng)
+            yaw = math.pi * (rng.uniform() < 0.5) + math.radians(rng.uniform(-1.5, 1.5))
+            cars.append(_draw_parked_car(rng, x + length / 2, top + width / 2 + 0.05, yaw,
+                                         length, width))
+            x += length + rng.uniform(0.8, 3.0)
+    cylinders = _sidewalk(rng, config, x_lo - 20.0, x_hi + 10.0)
+
+    # Nominal 'near' start: alongside the car ahead of the slot, 1 m of lateral gap,
+    # rear axle about at that car's rear bumper (the classic parallel-parking start).
+    near = (s1 + 0.5, row_depth + 1.0 + vehicle.width / 2)
+    return _finish("parallel", rng, vehicle, config, start, cars, boxes, cylinders, slot,
+                   goal_center, row_depth, aisle, x_lo, x_hi, near)
+
+
+def _perpendicular(rng, vehicle, config, start) -> Scene:
+    slot_width = rng.uniform(*config.perpendicular_slot_width) * vehicle.width
+    n_before = _integers(rng, config.cars_before_slot)
+    n_after = _integers(rng, config.cars_after_slot)
+    bay_depth = rng.uniform(5.0, 5.5)
+
+    def place(rng, x0, y_base=0.0, facing_up=True):
+        length, width = _draw_sizes(rng)
+        back_gap = rng.uniform(0.15, 0.5)
+        yaw = (math.pi / 2 if rng.uniform() < 0.5 else -math.pi / 2) + math.radians(
+            rng.uniform(-2.0, 2.0))
+        y = back_gap + length / 2
+        car = _draw_parked_car(rng, x0 + width / 2, y, yaw, length, width)
+        return car, width
+
+    cars, (s0, s1) = _row(rng, n_before, n_after, slot_width, (0.5, 0.9), place)
+    before, after = cars[n_before - 1], cars[n_before]
+    s0 = float(before.polygon()[:, 0].max())
+    s1 = float(after.polygon()[:, 0].min())
+    row_depth = max(bay_depth, max(float(c.polygon()[:, 1].max()) for c in cars))
+    slot_depth = row_depth
+    slot = Slot((s0 + s1) / 2, slot_depth / 2, 0.0, s1 - s0, slot_depth, "perpendicular")
+    # Reversed in: the nose points out of the slot, toward the aisle.
+    goal_center = (slot.x, slot.y, math.pi / 2)
+
+    x_lo = float(cars[0].polygon()[:, 0].min())
+    x_hi = float(cars[-1].polygon()[:, 0].max())
+    aisle = rng.uniform(*config.perpendicular_aisle_width)
+    top = row_depth + aisle
+    boxes = [_kerb(x_lo - 25.0, x_hi + 15.0)]
+    # Bay lines on the ground at the middle of every gap, and at the slot's edges.
+    edges = [s0 - 0.05, s1 + 0.05]
+    for a, b in zip(cars[:-1], cars[1:]):
+        if a is before:
+            continue
+        edges.append((float(a.polygon()[:, 0].max()) + float(b.polygon()[:, 0].min())) / 2)
+    for ex in edges:
+        boxes.append(Box(ex, bay_depth / 2, 0.0, MARKING_WIDTH, bay_depth, 0.0, "marking",
+                         INTENSITY["marking"]))
+    # The opposite row, nose or tail toward the aisle, with a wall behind it.
+    x = x_lo - 20.0
+    while x < x_hi + 10.0:
+        length, width = _draw_sizes(rng)
+        yaw = (math.pi / 2 if rng.uniform() < 0.5 else -math.pi / 2) + math.radians(
+            rng.uniform(-2.0, 2.0))
+        cars.append(_draw_parked_car(rng, x + width / 2, top + rng.uniform(0.1, 0.4) + length / 2,
+                                     yaw, length, width))
+        x += width + rng.uniform(0.5, 1.2)
+    boxes.append(Box((x_lo + x_hi) / 2 - 5.0, top + bay_depth + WALL_THICKNESS / 2, 0.0,
+                     x_hi - x_lo + 40.0, WALL_THICKNESS, 2.5, "wall", INTENSITY["wall"]))
+    cylinders = _sidewalk(rng, config, x_lo - 20.0, x_hi + 10.0)
+
+    # Nominal 'near' start: in the aisle, heading along it, the rear axle one turning
+    # radius past the slot centre, so one reverse arc turns the car into the slot.
+    near = (slot.x + vehicle.min_turning_radius + 0.5,
+            row_depth + 1.2 + vehicle.width / 2)
+    return _finish("perpendicular", rng, vehicle, config, start, cars, boxes, cylinders, slot,
+                   goal_center, row_depth, aisle, x_lo, x_hi, near)

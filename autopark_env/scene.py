@@ -1,0 +1,183 @@
+"""The static world of one episode: parked cars, kerbs, walls, trees, poles, markings, slot.
+
+Pure data (numpy only). The generator lives in :mod:`autopark_env.scenarios`; the
+LiDAR reads the 3-D shapes, the collision checker and the planners the 2-D outlines.
+
+World frame: x along the aisle (the direction the car searches in), y to the left. The
+parked row lies at ``0 < y < row_depth`` with its kerb face at ``y = 0``; the aisle above it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from autopark_env.geometry import rectangle_polygon
+
+__all__ = [
+    "ParkedCar",
+    "Box",
+    "Cylinder",
+    "Slot",
+    "Scene",
+    "INTENSITY",
+]
+
+INTENSITY = {
+    "asphalt": 0.08,
+    "marking": 0.85,
+    "kerb": 0.30,
+    "wall": 0.35,
+    "bark": 0.15,
+    "foliage": 0.12,
+    "metal": 0.55,
+}
+"""Reflectivity in [0, 1] of each surface; car paint is drawn per car."""
+
+
+@dataclass(frozen=True)
+class ParkedCar:
+    """A parked car: a body box with a cabin box on top, raised above the ground.
+
+    All lengths in metres; (x, y, yaw) is the body centre on the ground.
+    """
+
+    x: float
+    y: float
+    yaw: float
+    length: float
+    width: float
+    height: float
+    """Roof height above the ground [m]."""
+    body_height: float
+    """Height of the bonnet / belt line: top of the lower body box [m]."""
+    clearance: float
+    """Ground clearance: bottom of the body box [m]; rays pass under it."""
+    cabin_length: float
+    """Length of the cabin (glasshouse) box [m]."""
+    cabin_offset: float
+    """Offset of the cabin centre behind the body centre, along the car [m]."""
+    paint: float
+    """Reflectivity of the paint in [0, 1]."""
+
+    def polygon(self) -> np.ndarray:
+        """Ground outline, shape (4, 2) [m]."""
+        return rectangle_polygon(self.x, self.y, self.yaw, self.length, self.width)
+
+
+@dataclass(frozen=True)
+class Box:
+    """An upright box: kerb, wall, or (``height == 0``) a painted marking on the ground."""
+
+    x: float
+    y: float
+    yaw: float
+    length: float
+    width: float
+    height: float
+    kind: str
+    """'kerb', 'wall' or 'marking'."""
+    intensity: float
+
+    def polygon(self) -> np.ndarray:
+        return rectangle_polygon(self.x, self.y, self.yaw, self.length, self.width)
+
+
+@dataclass(frozen=True)
+class Cylinder:
+    """An upright cylinder between ``z_min`` and ``z_max``: a pole, a tree trunk or crown."""
+
+    x: float
+    y: float
+    radius: float
+    z_min: float
+    z_max: float
+    kind: str
+    """'pole', 'trunk' or 'crown'."""
+    intensity: float
+
+    def polygon(self, n: int = 12) -> np.ndarray:
+        """Ground outline as a regular polygon that contains the circle, shape (n, 2)."""
+        r = self.radius / math.cos(math.pi / n)
+        a = np.arange(n) * 2.0 * math.pi / n
+        return np.stack([self.x + r * np.cos(a), self.y + r * np.sin(a)], axis=1)
+
+
+@dataclass(frozen=True)
+class Slot:
+    """A free parking space.
+
+    ``length`` runs along the row (the kerb); ``depth`` across it. For a parallel slot
+    that is the paper's W_p (eq 2) and L_p (eq 1); for a perpendicular slot the paper's
+    W_p1 (eq 6) is our ``length`` and L_p1 (eq 5) our ``depth``.
+    """
+
+    x: float
+    y: float
+    yaw: float
+    """Direction of the row (the aisle's driving direction) [rad]."""
+    length: float
+    depth: float
+    kind: str
+    """'parallel' or 'perpendicular'."""
+
+    def polygon(self) -> np.ndarray:
+        return rectangle_polygon(self.x, self.y, self.yaw, self.length, self.depth)
+
+    def as_dict(self) -> dict:
+        return {
+            "center": (self.x, self.y, self.yaw),
+            "length": self.length,
+            "depth": self.depth,
+            "kind": self.kind,
+        }
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything static in one episode, plus the start and goal poses of the ego car."""
+
+    kind: str
+    cars: tuple[ParkedCar, ...]
+    boxes: tuple[Box, ...]
+    cylinders: tuple[Cylinder, ...]
+    slot: Slot
+    goal: tuple[float, float, float]
+    """Rear-axle pose of the ego car parked in the middle of the slot."""
+    start: tuple[float, float, float]
+    """Rear-axle pose of the ego car at reset."""
+    bounds: tuple[float, float, float, float]
+    """Drivable area (x_min, x_max, y_min, y_max) [m]; outside it the episode ends."""
+    row_depth: float
+    """Depth of the parked row from the kerb face [m]; the aisle starts above it."""
+    aisle_width: float
+    """Clear width of the aisle between the row and the obstacles opposite [m]."""
+    _polygons: list = field(default=None, repr=False, compare=False)
+
+    def obstacle_polygons(self, max_height: float = 1.5) -> list[np.ndarray]:
+        """Ground outlines of everything a car body can hit, each (N, 2) [m].
+
+        Markings are flat and tree crowns start above ``max_height``, so neither counts.
+        """
+        if self._polygons is None:
+            polys = [c.polygon() for c in self.cars]
+            polys += [b.polygon() for b in self.boxes if b.kind != "marking"]
+            polys += [c.polygon() for c in self.cylinders if c.z_min < max_height]
+            object.__setattr__(self, "_polygons", polys)
+        return self._polygons
+
+    def obstacle_rectangles(self) -> np.ndarray:
+        """Oriented rectangles ``(cx, cy, yaw, length, width)``, shape (K, 5), of every obstacle.
+
+        Cylinders appear as squares of side 2r; markings and crowns are left out.
+        """
+        rows = [(c.x, c.y, c.yaw, c.length, c.width) for c in self.cars]
+        rows += [(b.x, b.y, b.yaw, b.length, b.width) for b in self.boxes if b.kind != "marking"]
+        rows += [
+            (c.x, c.y, 0.0, 2 * c.radius, 2 * c.radius)
+            for c in self.cylinders
+            if c.kind != "crown"
+        ]
+        return np.array(rows, dtype=float).reshape(-1, 5)
