@@ -1,0 +1,8 @@
+"""Parking planners: slot geometry, the paper's improved RRT, a plain RRT, Hybrid A*.
+
+A library that knows nothing of Gymnasium: a :class:`PlanningProblem` in, a :class:`Plan` out.
+"""
+
+from planners.problem import Plan, PlanningProblem
+
+__all__ = ["Plan", "PlanningProblem"]
