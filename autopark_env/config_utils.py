@@ -37,8 +37,12 @@ def dataclass_from_dict(cls: type[T], values: dict[str, Any] | None, where: str)
 
 
 def check_range(
-    where: str, value: Any, low: float | None = None, high: float | None = None,
-    low_inclusive: bool = True, high_inclusive: bool = True,
+    where: str,
+    value: Any,
+    low: float | None = None,
+    high: float | None = None,
+    low_inclusive: bool = True,
+    high_inclusive: bool = True,
 ) -> float:
     """Check a finite number within [low, high] (or open ends); return it as float."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):

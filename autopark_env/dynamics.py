@@ -55,8 +55,9 @@ DRAG_COEFFICIENT = 4.0e-4  # [1/m]: a = k v^2, about 0.004 m/s^2 at 3 m/s
 GEAR_CHANGE_SPEED = 0.05  # [m/s]
 
 
-def integrate_rear_axle(x: float, y: float, yaw: float, speed: float, steer: float,
-                        wheelbase: float, dt: float) -> tuple[float, float, float]:
+def integrate_rear_axle(
+    x: float, y: float, yaw: float, speed: float, steer: float, wheelbase: float, dt: float
+) -> tuple[float, float, float]:
     """Advance the kinematic bicycle model by ``dt`` at constant speed and steering.
 
     Integrated exactly along the arc (not by Euler), so constant steering traces the circle
@@ -122,8 +123,7 @@ class AccelerationPowertrain:
             self.acceleration += (command - self.acceleration) * min(1.0, dt / self.lag_s)
         else:
             self.acceleration = command
-        return _clamp_speed(speed + self.acceleration * dt, self.max_speed,
-                            self.max_reverse_speed)
+        return _clamp_speed(speed + self.acceleration * dt, self.max_speed, self.max_reverse_speed)
 
 
 @dataclass
@@ -140,7 +140,9 @@ class PedalPowertrain:
 
     def commanded_acceleration(self, speed: float, accelerator: float, brake: float) -> float:
         """Net acceleration [m/s^2] (signed, along +x of the car) before the lag."""
-        throttle = max(0.0, min(1.0, (accelerator - ACCEL_DEAD_ZONE) / (ACCEL_MAX - ACCEL_DEAD_ZONE)))
+        throttle = max(
+            0.0, min(1.0, (accelerator - ACCEL_DEAD_ZONE) / (ACCEL_MAX - ACCEL_DEAD_ZONE))
+        )
         braking = max(0.0, min(1.0, (brake - BRAKE_DEAD_ZONE) / (BRAKE_MAX - BRAKE_DEAD_ZONE)))
         along = speed * self.gear  # speed along the engaged gear
         drive = self.max_acceleration * throttle
@@ -149,8 +151,11 @@ class PedalPowertrain:
         a_gear = drive  # along the gear direction
         resist = ROLLING_RESISTANCE + DRAG_COEFFICIENT * speed * speed
         resist += self.max_deceleration * braking
-        return self.gear * a_gear - math.copysign(resist, speed) if speed != 0.0 else (
-            self.gear * max(0.0, a_gear - resist))
+        return (
+            self.gear * a_gear - math.copysign(resist, speed)
+            if speed != 0.0
+            else (self.gear * max(0.0, a_gear - resist))
+        )
 
     def step(self, speed: float, accelerator: float, brake: float, gear: int, dt: float) -> float:
         if gear != self.gear and abs(speed) < GEAR_CHANGE_SPEED:

@@ -75,7 +75,9 @@ def footprint_polygon(pose, vehicle: VehicleParams, margin: float = 0.0) -> np.n
     )
 
 
-def footprint_polygons(poses: np.ndarray, vehicle: VehicleParams, margin: float = 0.0) -> np.ndarray:
+def footprint_polygons(
+    poses: np.ndarray, vehicle: VehicleParams, margin: float = 0.0
+) -> np.ndarray:
     """Body outlines, shape (M, 4, 2), of the car at each rear-axle pose of ``poses`` (M, 3)."""
     poses = np.asarray(poses, dtype=float).reshape(-1, 3)
     c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])

@@ -66,9 +66,7 @@ class SceneConfig:
         check_interval("scene.parallel_slot_length", self.parallel_slot_length, 0.8, 4.0)
         check_interval("scene.perpendicular_slot_width", self.perpendicular_slot_width, 0.8, 4.0)
         check_interval("scene.parallel_aisle_width", self.parallel_aisle_width, 2.5, 20.0)
-        check_interval(
-            "scene.perpendicular_aisle_width", self.perpendicular_aisle_width, 2.5, 20.0
-        )
+        check_interval("scene.perpendicular_aisle_width", self.perpendicular_aisle_width, 2.5, 20.0)
         for name in ("cars_before_slot", "cars_after_slot", "trees", "poles"):
             value = getattr(self, name)
             lo, hi = check_interval(f"scene.{name}", value, 0, 20)
@@ -82,14 +80,21 @@ class SceneConfig:
         check_interval("scene.search_start_distance", self.search_start_distance, 0.5, 30.0)
 
 
-def _draw_parked_car(rng: np.random.Generator, x: float, y: float, yaw: float,
-                     length: float, width: float) -> ParkedCar:
+def _draw_parked_car(
+    rng: np.random.Generator, x: float, y: float, yaw: float, length: float, width: float
+) -> ParkedCar:
     height = rng.uniform(1.40, 1.70)
     body_height = rng.uniform(0.80, 0.95)
     cabin_length = length * rng.uniform(0.45, 0.60)
     return ParkedCar(
-        x=x, y=y, yaw=yaw, length=length, width=width, height=height,
-        body_height=body_height, clearance=rng.uniform(0.14, 0.20),
+        x=x,
+        y=y,
+        yaw=yaw,
+        length=length,
+        width=width,
+        height=height,
+        body_height=body_height,
+        clearance=rng.uniform(0.14, 0.20),
         cabin_length=cabin_length,
         cabin_offset=length * rng.uniform(0.02, 0.10),
         paint=rng.uniform(0.2, 0.7),
@@ -104,8 +109,13 @@ def _integers(rng: np.random.Generator, interval: tuple[int, int]) -> int:
     return int(rng.integers(int(interval[0]), int(interval[1]) + 1))
 
 
-def generate_scene(kind: str, rng: np.random.Generator, vehicle: VehicleParams,
-                   config: SceneConfig | None = None, start: str = "near") -> Scene:
+def generate_scene(
+    kind: str,
+    rng: np.random.Generator,
+    vehicle: VehicleParams,
+    config: SceneConfig | None = None,
+    start: str = "near",
+) -> Scene:
     """Draw one scene of ``kind`` ('parallel' or 'perpendicular') from ``rng``."""
     check_choice("kind", kind, KINDS)
     check_choice("start", start, START_MODES)
@@ -144,22 +154,63 @@ def _sidewalk(rng, config, x_min, x_max) -> list[Cylinder]:
         trunk_r = rng.uniform(0.12, 0.25)
         crown_base = rng.uniform(2.4, 3.0)
         items.append(Cylinder(x, y, trunk_r, 0.0, crown_base, "trunk", INTENSITY["bark"]))
-        items.append(Cylinder(x, y, rng.uniform(1.2, 2.2), crown_base,
-                              crown_base + rng.uniform(2.0, 4.0), "crown", INTENSITY["foliage"]))
+        items.append(
+            Cylinder(
+                x,
+                y,
+                rng.uniform(1.2, 2.2),
+                crown_base,
+                crown_base + rng.uniform(2.0, 4.0),
+                "crown",
+                INTENSITY["foliage"],
+            )
+        )
     for _ in range(_integers(rng, config.poles)):
         x, y = rng.uniform(x_min, x_max), -rng.uniform(0.6, 1.0)
-        items.append(Cylinder(x, y, rng.uniform(0.06, 0.10), 0.0, rng.uniform(3.5, 6.0),
-                              "pole", INTENSITY["metal"]))
+        items.append(
+            Cylinder(
+                x,
+                y,
+                rng.uniform(0.06, 0.10),
+                0.0,
+                rng.uniform(3.5, 6.0),
+                "pole",
+                INTENSITY["metal"],
+            )
+        )
     return items
 
 
 def _kerb(x_min, x_max) -> Box:
-    return Box((x_min + x_max) / 2, -KERB_WIDTH / 2, 0.0, x_max - x_min, KERB_WIDTH,
-               KERB_HEIGHT, "kerb", INTENSITY["kerb"])
+    return Box(
+        (x_min + x_max) / 2,
+        -KERB_WIDTH / 2,
+        0.0,
+        x_max - x_min,
+        KERB_WIDTH,
+        KERB_HEIGHT,
+        "kerb",
+        INTENSITY["kerb"],
+    )
 
 
-def _finish(kind, rng, vehicle, config, start, cars, boxes, cylinders, slot, goal_center,
-            row_depth, aisle_width, x_lo, x_hi, near_nominal):
+def _finish(
+    kind,
+    rng,
+    vehicle,
+    config,
+    start,
+    cars,
+    boxes,
+    cylinders,
+    slot,
+    goal_center,
+    row_depth,
+    aisle_width,
+    x_lo,
+    x_hi,
+    near_nominal,
+):
     goal = tuple(float(v) for v in pose_from_body_center(goal_center, vehicle))
     if start == "near":
         dx = rng.uniform(*config.near_longitudinal_offset)
@@ -175,9 +226,18 @@ def _finish(kind, rng, vehicle, config, start, cars, boxes, cylinders, slot, goa
     x_min = min(x_lo, start_pose[0]) - 12.0
     x_max = x_hi + 12.0
     bounds = (x_min, x_max, -KERB_WIDTH, row_depth + aisle_width)
-    return Scene(kind=kind, cars=tuple(cars), boxes=tuple(boxes), cylinders=tuple(cylinders),
-                 slot=slot, goal=goal, start=tuple(float(v) for v in start_pose),
-                 bounds=bounds, row_depth=row_depth, aisle_width=aisle_width)
+    return Scene(
+        kind=kind,
+        cars=tuple(cars),
+        boxes=tuple(boxes),
+        cylinders=tuple(cylinders),
+        slot=slot,
+        goal=goal,
+        start=tuple(float(v) for v in start_pose),
+        bounds=bounds,
+        row_depth=row_depth,
+        aisle_width=aisle_width,
+    )
 
 
 def _parallel(rng, vehicle, config, start) -> Scene:
@@ -199,8 +259,9 @@ def _parallel(rng, vehicle, config, start) -> Scene:
     s1 = float(after.polygon()[:, 0].min())
     outer = [float(c.polygon()[:, 1].max()) for c in cars]
     row_depth = max(max(outer), vehicle.width + 0.4)
-    slot_depth = max(float(before.polygon()[:, 1].max()), float(after.polygon()[:, 1].max()),
-                     vehicle.width + 0.3)
+    slot_depth = max(
+        float(before.polygon()[:, 1].max()), float(after.polygon()[:, 1].max()), vehicle.width + 0.3
+    )
     slot = Slot((s0 + s1) / 2, slot_depth / 2, 0.0, s1 - s0, slot_depth, "parallel")
     goal_center = (slot.x, slot.y, 0.0)
 
@@ -210,27 +271,62 @@ def _parallel(rng, vehicle, config, start) -> Scene:
     top = row_depth + aisle
     boxes = [_kerb(x_lo - 25.0, x_hi + 15.0)]
     # A painted edge line along the parking lane.
-    boxes.append(Box((x_lo + x_hi) / 2 - 5.0, row_depth + 0.1, 0.0, x_hi - x_lo + 20.0,
-                     MARKING_WIDTH, 0.0, "marking", INTENSITY["marking"]))
+    boxes.append(
+        Box(
+            (x_lo + x_hi) / 2 - 5.0,
+            row_depth + 0.1,
+            0.0,
+            x_hi - x_lo + 20.0,
+            MARKING_WIDTH,
+            0.0,
+            "marking",
+            INTENSITY["marking"],
+        )
+    )
     if rng.uniform() < 0.5:
-        boxes.append(Box((x_lo + x_hi) / 2 - 5.0, top + WALL_THICKNESS / 2, 0.0,
-                         x_hi - x_lo + 40.0, WALL_THICKNESS, rng.uniform(2.0, 3.0), "wall",
-                         INTENSITY["wall"]))
+        boxes.append(
+            Box(
+                (x_lo + x_hi) / 2 - 5.0,
+                top + WALL_THICKNESS / 2,
+                0.0,
+                x_hi - x_lo + 40.0,
+                WALL_THICKNESS,
+                rng.uniform(2.0, 3.0),
+                "wall",
+                INTENSITY["wall"],
+            )
+        )
     else:
         x = x_lo - 20.0
         while x < x_hi + 10.0:
             length, width = _draw_sizes(rng)
             yaw = math.pi * (rng.uniform() < 0.5) + math.radians(rng.uniform(-1.5, 1.5))
-            cars.append(_draw_parked_car(rng, x + length / 2, top + width / 2 + 0.05, yaw,
-                                         length, width))
+            cars.append(
+                _draw_parked_car(rng, x + length / 2, top + width / 2 + 0.05, yaw, length, width)
+            )
             x += length + rng.uniform(0.8, 3.0)
     cylinders = _sidewalk(rng, config, x_lo - 20.0, x_hi + 10.0)
 
     # Nominal 'near' start: alongside the car ahead of the slot, 1 m of lateral gap,
     # rear axle about at that car's rear bumper (the classic parallel-parking start).
     near = (s1 + 0.5, row_depth + 1.0 + vehicle.width / 2)
-    return _finish("parallel", rng, vehicle, config, start, cars, boxes, cylinders, slot,
-                   goal_center, row_depth, aisle, x_lo, x_hi, near)
+    return _finish(
+        "parallel",
+        rng,
+        vehicle,
+        config,
+        start,
+        cars,
+        boxes,
+        cylinders,
+        slot,
+        goal_center,
+        row_depth,
+        aisle,
+        x_lo,
+        x_hi,
+        near,
+    )
 
 
 def _perpendicular(rng, vehicle, config, start) -> Scene:
@@ -239,11 +335,12 @@ def _perpendicular(rng, vehicle, config, start) -> Scene:
     n_after = _integers(rng, config.cars_after_slot)
     bay_depth = rng.uniform(5.0, 5.5)
 
-    def place(rng, x0, y_base=0.0, facing_up=True):
+    def place(rng, x0):
         length, width = _draw_sizes(rng)
         back_gap = rng.uniform(0.15, 0.5)
         yaw = (math.pi / 2 if rng.uniform() < 0.5 else -math.pi / 2) + math.radians(
-            rng.uniform(-2.0, 2.0))
+            rng.uniform(-2.0, 2.0)
+        )
         y = back_gap + length / 2
         car = _draw_parked_car(rng, x0 + width / 2, y, yaw, length, width)
         return car, width
@@ -265,29 +362,67 @@ def _perpendicular(rng, vehicle, config, start) -> Scene:
     boxes = [_kerb(x_lo - 25.0, x_hi + 15.0)]
     # Bay lines on the ground at the middle of every gap, and at the slot's edges.
     edges = [s0 - 0.05, s1 + 0.05]
-    for a, b in zip(cars[:-1], cars[1:]):
+    for a, b in zip(cars[:-1], cars[1:], strict=True):
         if a is before:
             continue
         edges.append((float(a.polygon()[:, 0].max()) + float(b.polygon()[:, 0].min())) / 2)
     for ex in edges:
-        boxes.append(Box(ex, bay_depth / 2, 0.0, MARKING_WIDTH, bay_depth, 0.0, "marking",
-                         INTENSITY["marking"]))
+        boxes.append(
+            Box(
+                ex,
+                bay_depth / 2,
+                0.0,
+                MARKING_WIDTH,
+                bay_depth,
+                0.0,
+                "marking",
+                INTENSITY["marking"],
+            )
+        )
     # The opposite row, nose or tail toward the aisle, with a wall behind it.
     x = x_lo - 20.0
     while x < x_hi + 10.0:
         length, width = _draw_sizes(rng)
         yaw = (math.pi / 2 if rng.uniform() < 0.5 else -math.pi / 2) + math.radians(
-            rng.uniform(-2.0, 2.0))
-        cars.append(_draw_parked_car(rng, x + width / 2, top + rng.uniform(0.1, 0.4) + length / 2,
-                                     yaw, length, width))
+            rng.uniform(-2.0, 2.0)
+        )
+        cars.append(
+            _draw_parked_car(
+                rng, x + width / 2, top + rng.uniform(0.1, 0.4) + length / 2, yaw, length, width
+            )
+        )
         x += width + rng.uniform(0.5, 1.2)
-    boxes.append(Box((x_lo + x_hi) / 2 - 5.0, top + bay_depth + WALL_THICKNESS / 2, 0.0,
-                     x_hi - x_lo + 40.0, WALL_THICKNESS, 2.5, "wall", INTENSITY["wall"]))
+    boxes.append(
+        Box(
+            (x_lo + x_hi) / 2 - 5.0,
+            top + bay_depth + WALL_THICKNESS / 2,
+            0.0,
+            x_hi - x_lo + 40.0,
+            WALL_THICKNESS,
+            2.5,
+            "wall",
+            INTENSITY["wall"],
+        )
+    )
     cylinders = _sidewalk(rng, config, x_lo - 20.0, x_hi + 10.0)
 
     # Nominal 'near' start: in the aisle, heading along it, the rear axle one turning
     # radius past the slot centre, so one reverse arc turns the car into the slot.
-    near = (slot.x + vehicle.min_turning_radius + 0.5,
-            row_depth + 1.2 + vehicle.width / 2)
-    return _finish("perpendicular", rng, vehicle, config, start, cars, boxes, cylinders, slot,
-                   goal_center, row_depth, aisle, x_lo, x_hi, near)
+    near = (slot.x + vehicle.min_turning_radius + 0.5, row_depth + 1.2 + vehicle.width / 2)
+    return _finish(
+        "perpendicular",
+        rng,
+        vehicle,
+        config,
+        start,
+        cars,
+        boxes,
+        cylinders,
+        slot,
+        goal_center,
+        row_depth,
+        aisle,
+        x_lo,
+        x_hi,
+        near,
+    )

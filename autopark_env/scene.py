@@ -176,8 +176,6 @@ class Scene:
         rows = [(c.x, c.y, c.yaw, c.length, c.width) for c in self.cars]
         rows += [(b.x, b.y, b.yaw, b.length, b.width) for b in self.boxes if b.kind != "marking"]
         rows += [
-            (c.x, c.y, 0.0, 2 * c.radius, 2 * c.radius)
-            for c in self.cylinders
-            if c.kind != "crown"
+            (c.x, c.y, 0.0, 2 * c.radius, 2 * c.radius) for c in self.cylinders if c.kind != "crown"
         ]
         return np.array(rows, dtype=float).reshape(-1, 5)

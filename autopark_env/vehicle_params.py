@@ -105,9 +105,7 @@ class VehicleParams:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(values) - known)
         if unknown:
-            raise ValueError(
-                f"unknown VehicleParams key(s) {unknown}; known keys: {sorted(known)}"
-            )
+            raise ValueError(f"unknown VehicleParams key(s) {unknown}; known keys: {sorted(known)}")
         return cls(**values)
 
 

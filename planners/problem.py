@@ -38,9 +38,7 @@ class PlanningProblem:
         object.__setattr__(self, "start", as_pose(self.start, "start"))
         object.__setattr__(self, "goal", as_pose(self.goal, "goal"))
         if not isinstance(self.vehicle, VehicleParams):
-            raise ValueError(
-                f"vehicle must be a VehicleParams, got {type(self.vehicle).__name__}"
-            )
+            raise ValueError(f"vehicle must be a VehicleParams, got {type(self.vehicle).__name__}")
         polys = []
         for i, poly in enumerate(self.obstacles):
             arr = np.asarray(poly, dtype=float)
