@@ -3,6 +3,7 @@
 A library that knows nothing of Gymnasium: a :class:`PlanningProblem` in, a :class:`Plan` out.
 """
 
+from planners.collision import CollisionChecker
 from planners.problem import Plan, PlanningProblem
 
-__all__ = ["Plan", "PlanningProblem"]
+__all__ = ["CollisionChecker", "Plan", "PlanningProblem"]
