@@ -1,0 +1,173 @@
+"""Hyperparameters of the learned baselines, per algorithm and env: the one place to read them.
+
+Starting point: rl-baselines3-zoo's highway-env ``parking-v0`` settings for TQC + HER
+(``hyperparams/tqc.yml``): ``'future'`` goal relabelling with ``n_sampled_goal=4``,
+``gamma=0.95``, ``learning_rate=1e-3``, ``tau=0.05``, ``batch_size=1024``,
+``net_arch=[512, 512, 512]``, 1e6 steps. That network needs about 8 gradient steps/s on one
+core of these machines, so a 2-hour budget would buy only ~60 k steps; ``[256, 256]`` with
+batch 256 runs ~60 steps/s, which is what we use (~400 k steps in 2 h on one core).
+
+Changes for this env, and why:
+
+- ``gamma=0.97``: the policy runs at 10 Hz (highway-env's parking at 5 Hz), so the same
+  effective horizon in seconds needs a larger discount: 0.95 at 5 Hz is ~4 s of lookahead,
+  0.97 at 10 Hz ~3.3 s, and a near-start manoeuvre takes 10-30 s but is rewarded densely
+  (the reward is the distance to the goal at every step), so a short horizon suffices.
+- ``learning_starts=1000``: one full episode of random driving before the first update, so
+  HER has complete episodes to relabel.
+- ``max_episode_length`` of HER is the env's time limit (1000 steps; read from the spec).
+
+Every entry is a plain dict of constructor keyword arguments of the SB3 / sb3-contrib class;
+``replay_buffer_kwargs`` go to :class:`stable_baselines3.HerReplayBuffer`, ``policy_kwargs`` to
+the policy. ``--config KEY=VALUE`` on ``train.py`` overrides any top-level key (values are
+parsed as Python literals: ``--config learning_rate=3e-4 --config "policy_kwargs=dict(net_arch=[64, 64])"``
+is not accepted, write ``--config "policy_kwargs={'net_arch': [64, 64]}"``).
+"""
+
+from __future__ import annotations
+
+import ast
+import copy
+from typing import Any
+
+__all__ = [
+    "ALGOS",
+    "HYPERPARAMS",
+    "DEFAULT_TIMESTEPS",
+    "get_hyperparams",
+    "parse_overrides",
+    "default_timesteps",
+]
+
+ALGOS: tuple[str, ...] = ("sac-her", "tqc-her", "ppo", "bc")
+"""Algorithm names accepted by ``train.py --algo`` (and by ``agents.registry`` for loading)."""
+
+_HER = {"goal_selection_strategy": "future", "n_sampled_goal": 4}
+
+_OFF_POLICY_BASE: dict[str, Any] = {
+    "policy": "MultiInputPolicy",
+    "buffer_size": 300_000,
+    "batch_size": 256,
+    "gamma": 0.97,
+    "learning_rate": 1e-3,
+    "tau": 0.05,
+    "learning_starts": 1_000,
+    "train_freq": 1,
+    "gradient_steps": 1,
+    "replay_buffer_kwargs": dict(_HER),
+    "policy_kwargs": {"net_arch": [256, 256]},
+}
+
+HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
+    "sac-her": {
+        "default": copy.deepcopy(_OFF_POLICY_BASE),
+    },
+    "tqc-her": {
+        "default": {
+            **copy.deepcopy(_OFF_POLICY_BASE),
+            # zoo's parking: 2 critics of 25 quantiles, drop 2 per net (the TQC defaults).
+            "top_quantiles_to_drop_per_net": 2,
+            "policy_kwargs": {"net_arch": [256, 256], "n_critics": 2},
+        },
+    },
+    "ppo": {
+        # No HER for on-policy PPO: it learns from the dense distance reward alone.
+        "default": {
+            "policy": "MultiInputPolicy",
+            "n_envs": 4,
+            "n_steps": 512,
+            "batch_size": 256,
+            "n_epochs": 10,
+            "gamma": 0.98,
+            "gae_lambda": 0.95,
+            "learning_rate": 3e-4,
+            "clip_range": 0.2,
+            "ent_coef": 0.0,
+            "policy_kwargs": {"net_arch": {"pi": [256, 256], "vf": [256, 256]}},
+        },
+    },
+    "bc": {
+        # Behaviour cloning: supervised regression of the expert's acceleration-mode actions
+        # with the actor of ``target``'s policy, so the weights can seed that algorithm.
+        "default": {
+            "target": "sac-her",
+            "epochs": 50,
+            "batch_size": 256,
+            "learning_rate": 1e-3,
+            "weight_decay": 0.0,
+            "validation_fraction": 0.1,
+            "demo_episodes": 50,
+            "policy_kwargs": {"net_arch": [256, 256]},
+        },
+    },
+}
+"""``HYPERPARAMS[algo][env_id or "default"]``: an env-specific entry replaces keys of the default."""
+
+DEFAULT_TIMESTEPS: dict[str, int] = {
+    # ~2 h on one core at ~55 steps/s (SAC/TQC, [256, 256], batch 256).
+    "sac-her": 400_000,
+    "tqc-her": 300_000,
+    # PPO's updates are cheap; the env dominates (4 subprocesses).
+    "ppo": 2_000_000,
+    # For BC the budget is the number of expert transitions is not used; see ``epochs``.
+    "bc": 0,
+}
+
+
+def get_hyperparams(
+    algo: str, env_id: str, overrides: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The keyword arguments for ``algo`` on ``env_id``: default, env entry, then ``overrides``.
+
+    Raises ``ValueError`` for an unknown algorithm or an override key the algorithm does not
+    have (a misspelled key must not be silently ignored).
+    """
+    if algo not in HYPERPARAMS:
+        raise ValueError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
+    table = HYPERPARAMS[algo]
+    params = copy.deepcopy(table["default"])
+    params.update(copy.deepcopy(table.get(env_id, {})))
+    for key, value in (overrides or {}).items():
+        if key not in params and key not in _EXTRA_KEYS.get(algo, ()):
+            raise ValueError(
+                f"unknown hyperparameter {key!r} for {algo}; known: {sorted(params)} "
+                f"(and {sorted(_EXTRA_KEYS.get(algo, ()))})"
+            )
+        params[key] = value
+    return params
+
+
+# Constructor arguments that are valid overrides though absent from the defaults.
+_EXTRA_KEYS: dict[str, tuple[str, ...]] = {
+    "sac-her": ("ent_coef", "target_entropy", "use_sde", "target_update_interval"),
+    "tqc-her": ("ent_coef", "target_entropy", "use_sde", "target_update_interval"),
+    "ppo": ("vf_coef", "max_grad_norm", "use_sde", "normalize_advantage", "target_kl"),
+    "bc": (),
+}
+
+
+def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """Parse ``["key=value", ...]``; values are Python literals, else kept as strings.
+
+    >>> parse_overrides(["learning_rate=3e-4", "policy_kwargs={'net_arch': [64, 64]}"])
+    {'learning_rate': 0.0003, 'policy_kwargs': {'net_arch': [64, 64]}}
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--config expects KEY=VALUE, got {item!r}")
+        try:
+            value = ast.literal_eval(raw.strip())
+        except (ValueError, SyntaxError):
+            value = raw.strip()
+        out[key] = value
+    return out
+
+
+def default_timesteps(algo: str) -> int:
+    """The documented training budget of ``algo`` (steps), used when none is given."""
+    if algo not in DEFAULT_TIMESTEPS:
+        raise ValueError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
+    return DEFAULT_TIMESTEPS[algo]

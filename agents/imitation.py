@@ -1,0 +1,605 @@
+"""Expert demonstrations and behaviour cloning (BC), and the cloned weights as an RL start.
+
+Demonstrations
+--------------
+:func:`collect_demonstrations` runs any agent with ``predict`` (the expert, or a test's
+scripted controller) on seeded episodes and records, at every step, the observation the
+learned policies see (``observation``, ``achieved_goal``, ``desired_goal``; a ``lidar`` key is
+not kept), the action in the RL agents' ``"acceleration"`` mode, the reward, the episode
+end flags and the next observation.
+
+Action conversion. The expert acts in ``action_mode="pedals"`` (accelerator 0-220, brake
+0-70, gear, steering target fraction); RL agents act in ``"acceleration"`` mode
+(``[a / d_max if a brakes (opposes the motion) else a / a_max, steering target fraction]``,
+where ``a`` is the net commanded acceleration along the car's +x axis [m/s^2],
+``a_max = max_acceleration``, ``d_max = max_deceleration``, as :class:`ParkingEnv` scales it). :func:`pedals_to_acceleration` converts one pedal action with
+the pedal map documented in :mod:`autopark_env.dynamics`: it evaluates
+:meth:`PedalPowertrain.commanded_acceleration` at the car's speed and gear (speed and gear
+decoded from the observation the expert acted on; a requested gear change is applied first
+when the car stands still, as the gearbox interlock does), which includes creep, rolling
+resistance, drag and brakes, i.e. the same net acceleration the pedals make the car do;
+then scales it to a fraction. Both modes pass the command through the same first-order lag
+(``pedal_lag_s``), and steering is the same quantity in both modes. What differs: at a
+standstill with the brake on, the pedal car stays put (brakes never push it back), which
+the acceleration car reproduces only approximately (a small negative command nudges it into
+reverse); ``tests/test_imitation.py`` replays converted actions in acceleration mode and
+checks the two trajectories agree.
+
+File format (``.npz``, the layout of D4RL's offline datasets, one row per step)
+-------------------------------------------------------------------------------
+=================================  ============  =============================================
+key                                shape         meaning
+=================================  ============  =============================================
+``observations/<key>``             (N, ...)      observation before the step, ``key`` in
+                                                 observation, achieved_goal, desired_goal
+``next_observations/<key>``        (N, ...)      observation after the step
+``actions``                        (N, 2)        acceleration-mode action (see above)
+``expert_actions``                 (N, A)        the action the agent emitted (pedals: A = 4)
+``rewards``                        (N,)          env reward of the step
+``terminals``, ``timeouts``        (N,)          terminated / truncated after the step
+``successes``, ``collisions``      (N,)          ``info["is_success"]`` / ``info["collision"]``
+``episode_ids``                    (N,)          index of the step's episode (0..E-1)
+``episode_seeds``                  (E,)          ``reset(seed=...)`` of each episode
+``episode_success``                (E,)          whether the episode ended parked
+``metadata``                       ()            JSON string: format, env_id, env_config,
+                                                 agent, action_conversion, obs keys
+=================================  ============  =============================================
+
+Behaviour cloning
+-----------------
+:func:`train_bc` regresses the demonstrated actions with the policy network of the target
+algorithm (SAC/TQC: the actor's squashed mean ``tanh(mu(s))``; PPO: the Gaussian mean), by
+mean squared error with Adam. The result is saved as an ordinary SB3 zip of that algorithm,
+so ``evaluate.py --agent bc --model PATH`` loads it and ``train.py --init-from PATH`` copies
+its policy into a fresh SAC/TQC/PPO (:func:`agents.training.init_policy_from`).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.training import RL_OBS_KEYS
+
+__all__ = [
+    "Demonstrations",
+    "DEMO_SEED_BASE",
+    "FORMAT",
+    "pedals_to_acceleration",
+    "collect_demonstrations",
+    "build_bc_model",
+    "train_bc",
+    "train_bc_run",
+]
+
+FORMAT = "autopark-demos-v1"
+"""Value of ``metadata["format"]`` in files written by this module."""
+
+DEMO_SEED_BASE = 2_000_000
+"""Demonstration episodes of ``train.py --algo bc --seed S`` use seeds
+``DEMO_SEED_BASE + 10_000 * S + k``: disjoint from evaluation seeds (0.., and 1_000_000..)."""
+
+
+@dataclass
+class Demonstrations:
+    """A set of demonstration steps (see the module docstring for every array)."""
+
+    observations: dict[str, np.ndarray]
+    next_observations: dict[str, np.ndarray]
+    actions: np.ndarray
+    expert_actions: np.ndarray
+    rewards: np.ndarray
+    terminals: np.ndarray
+    timeouts: np.ndarray
+    successes: np.ndarray
+    collisions: np.ndarray
+    episode_ids: np.ndarray
+    episode_seeds: np.ndarray
+    episode_success: np.ndarray
+    metadata: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        n = len(self.actions)
+        if self.actions.ndim != 2:
+            raise ValueError(f"actions must have shape (N, A), got {self.actions.shape}")
+        for name in (
+            "expert_actions",
+            "rewards",
+            "terminals",
+            "timeouts",
+            "successes",
+            "collisions",
+            "episode_ids",
+        ):
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"{name} has {len(getattr(self, name))} rows, actions {n}")
+        for which in ("observations", "next_observations"):
+            obs = getattr(self, which)
+            if set(obs) != set(RL_OBS_KEYS):
+                raise ValueError(f"{which} must have keys {list(RL_OBS_KEYS)}, got {sorted(obs)}")
+            for key, value in obs.items():
+                if len(value) != n:
+                    raise ValueError(f"{which}/{key} has {len(value)} rows, actions {n}")
+        if len(self.episode_seeds) != len(self.episode_success):
+            raise ValueError("episode_seeds and episode_success differ in length")
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    @property
+    def n_episodes(self) -> int:
+        return len(self.episode_seeds)
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write a compressed ``.npz`` (the suffix is added if missing)."""
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_name(path.name + ".npz")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays: dict[str, np.ndarray] = {}
+        for key in RL_OBS_KEYS:
+            arrays[f"observations/{key}"] = self.observations[key]
+            arrays[f"next_observations/{key}"] = self.next_observations[key]
+        for name in (
+            "actions",
+            "expert_actions",
+            "rewards",
+            "terminals",
+            "timeouts",
+            "successes",
+            "collisions",
+            "episode_ids",
+            "episode_seeds",
+            "episode_success",
+        ):
+            arrays[name] = getattr(self, name)
+        arrays["metadata"] = np.array(json.dumps(self.metadata, default=str))
+        np.savez_compressed(path, **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Demonstrations:
+        """Read a file written by :meth:`save`; ``ValueError`` if it is not one."""
+        path = Path(path)
+        if not path.is_file():
+            raise FileNotFoundError(f"no such demonstration file: {path}")
+        with np.load(path, allow_pickle=False) as data:
+            try:
+                metadata = json.loads(str(data["metadata"]))
+                if metadata.get("format") != FORMAT:
+                    raise ValueError(
+                        f"{path}: format {metadata.get('format')!r}, expected {FORMAT!r}"
+                    )
+                return cls(
+                    observations={k: data[f"observations/{k}"] for k in RL_OBS_KEYS},
+                    next_observations={k: data[f"next_observations/{k}"] for k in RL_OBS_KEYS},
+                    **{
+                        name: data[name]
+                        for name in (
+                            "actions",
+                            "expert_actions",
+                            "rewards",
+                            "terminals",
+                            "timeouts",
+                            "successes",
+                            "collisions",
+                            "episode_ids",
+                            "episode_seeds",
+                            "episode_success",
+                        )
+                    },
+                    metadata=metadata,
+                )
+            except KeyError as exc:
+                raise ValueError(f"{path}: not an autopark demonstration file ({exc})") from None
+
+    def successful_only(self) -> Demonstrations:
+        """The steps of the episodes that ended parked (episode ids renumbered)."""
+        keep_eps = np.flatnonzero(self.episode_success)
+        mask = np.isin(self.episode_ids, keep_eps)
+        remap = np.full(self.n_episodes, -1, dtype=np.int64)
+        remap[keep_eps] = np.arange(len(keep_eps))
+        return Demonstrations(
+            observations={k: v[mask] for k, v in self.observations.items()},
+            next_observations={k: v[mask] for k, v in self.next_observations.items()},
+            actions=self.actions[mask],
+            expert_actions=self.expert_actions[mask],
+            rewards=self.rewards[mask],
+            terminals=self.terminals[mask],
+            timeouts=self.timeouts[mask],
+            successes=self.successes[mask],
+            collisions=self.collisions[mask],
+            episode_ids=remap[self.episode_ids[mask]],
+            episode_seeds=self.episode_seeds[keep_eps],
+            episode_success=self.episode_success[keep_eps],
+            metadata=dict(self.metadata),
+        )
+
+
+# --------------------------------------------------------------------------------------
+# Action conversion
+
+
+def pedals_to_acceleration(
+    pedal_action: Sequence[float], speed: float, gear: int, vehicle, pedal_lag_s: float = 0.0
+) -> np.ndarray:
+    """Convert one ``"pedals"`` action to the ``"acceleration"`` action with the same effect.
+
+    Parameters
+    ----------
+    pedal_action : (4,) [accelerator 0-220, brake 0-70, gear (>= 0 drive, < 0 reverse),
+        steering target fraction in [-1, 1]]
+    speed : signed rear-axle speed [m/s] before the step
+    gear : engaged gear before the step (+1 drive, -1 reverse)
+    vehicle : :class:`autopark_env.vehicle_params.VehicleParams`
+    pedal_lag_s : unused by the conversion (both modes lag the command the same way); kept
+        so callers can pass the env config through unchanged.
+
+    Returns
+    -------
+    (2,) float32: [net acceleration / max_deceleration when it opposes the motion (braking),
+    else / max_acceleration; steering target fraction], clipped to [-1, 1].
+    """
+    from autopark_env.dynamics import GEAR_CHANGE_SPEED, PedalPowertrain
+
+    accelerator, brake, gear_cmd, steer = (float(v) for v in pedal_action)
+    requested = 1 if gear_cmd >= 0 else -1
+    engaged = 1 if gear >= 0 else -1
+    if requested != engaged and abs(speed) < GEAR_CHANGE_SPEED:
+        engaged = requested
+    train = PedalPowertrain(
+        max_acceleration=vehicle.max_acceleration,
+        max_deceleration=vehicle.max_deceleration,
+        max_speed=vehicle.max_speed,
+        max_reverse_speed=vehicle.max_reverse_speed,
+        gear=engaged,
+    )
+    accel = train.commanded_acceleration(speed, accelerator, brake)
+    # The env scales a braking command (against the motion) by max_deceleration, any
+    # other by max_acceleration (ParkingEnv, "Action Space").
+    scale = vehicle.max_deceleration if accel * speed < 0.0 else vehicle.max_acceleration
+    return np.clip(np.array([accel / scale, steer], dtype=np.float32), -1.0, 1.0)
+
+
+# --------------------------------------------------------------------------------------
+# Collection
+
+
+def _rl_obs(obs: dict[str, Any]) -> dict[str, np.ndarray]:
+    return {k: np.asarray(obs[k], dtype=np.float32).copy() for k in RL_OBS_KEYS}
+
+
+def collect_demonstrations(
+    agent,
+    env_id: str,
+    env_config: dict[str, Any],
+    seeds: Sequence[int],
+    agent_name: str = "agent",
+    max_steps: int | None = None,
+    progress: bool = False,
+) -> Demonstrations:
+    """Run ``agent`` on ``reset(seed=s)`` for every seed and record its steps.
+
+    ``env_config`` is the RL training config; the agent's ``env_overrides`` (e.g. the
+    expert's ``{"action_mode": "pedals", ...}``) are merged over it for the env it drives,
+    without changing the scenes (the scene draw depends on the seed and scene config only).
+    Actions of a ``"pedals"`` env are converted with :func:`pedals_to_acceleration`.
+    """
+    import gymnasium as gym
+
+    import autopark_env  # noqa: F401
+    from autopark_env.config import EnvConfig
+
+    overrides = dict(getattr(agent, "env_overrides", None) or {})
+    config = {**env_config, **overrides}
+    typed = EnvConfig.from_dict(config)
+    pedals = typed.action_mode == "pedals"
+    kwargs: dict[str, Any] = {"config": config}
+    if max_steps is not None:
+        kwargs["max_episode_steps"] = int(max_steps)
+    env = gym.make(env_id, **kwargs)
+    layout = env.unwrapped.layout  # decodes speed and gear for the pedal conversion
+    buffers: dict[str, list] = {
+        name: []
+        for name in (
+            "obs",
+            "next_obs",
+            "actions",
+            "expert_actions",
+            "rewards",
+            "terminals",
+            "timeouts",
+            "successes",
+            "collisions",
+            "episode_ids",
+        )
+    }
+    episode_success = []
+    iterator = seeds
+    if progress:
+        from tqdm.auto import tqdm
+
+        iterator = tqdm(seeds, desc="demonstrations", unit="episode")
+    try:
+        for episode, seed in enumerate(iterator):
+            if hasattr(agent, "reset"):
+                agent.reset(int(seed))
+            obs, info = env.reset(seed=int(seed))
+            done = False
+            while not done:
+                raw, _ = agent.predict(obs, deterministic=True)
+                raw = np.asarray(raw, dtype=np.float32)
+                if pedals:
+                    decoded = layout.decode(obs)
+                    action = pedals_to_acceleration(raw, decoded.speed, decoded.gear, typed.vehicle)
+                else:
+                    action = np.clip(raw, -1.0, 1.0).astype(np.float32)
+                next_obs, reward, terminated, truncated, info = env.step(raw)
+                buffers["obs"].append(_rl_obs(obs))
+                buffers["next_obs"].append(_rl_obs(next_obs))
+                buffers["actions"].append(action)
+                buffers["expert_actions"].append(raw)
+                buffers["rewards"].append(float(reward))
+                buffers["terminals"].append(bool(terminated))
+                buffers["timeouts"].append(bool(truncated))
+                buffers["successes"].append(bool(info.get("is_success", False)))
+                buffers["collisions"].append(bool(info.get("collision", False)))
+                buffers["episode_ids"].append(episode)
+                obs = next_obs
+                done = terminated or truncated
+            episode_success.append(bool(info.get("is_success", False)))
+    finally:
+        env.close()
+    if not buffers["actions"]:
+        raise ValueError("no steps recorded: give at least one seed")
+
+    def stack(items: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
+        return {k: np.stack([it[k] for it in items]) for k in RL_OBS_KEYS}
+
+    metadata = {
+        "format": FORMAT,
+        "env_id": env_id,
+        "env_config": env_config,
+        "agent_env_config": config,
+        "agent": agent_name,
+        "action_conversion": (
+            "pedals_to_acceleration (agents/imitation.py)"
+            if pedals
+            else "none (agent acts in acceleration mode)"
+        ),
+        "observation_keys": list(RL_OBS_KEYS),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    return Demonstrations(
+        observations=stack(buffers["obs"]),
+        next_observations=stack(buffers["next_obs"]),
+        actions=np.stack(buffers["actions"]).astype(np.float32),
+        expert_actions=np.stack(buffers["expert_actions"]).astype(np.float32),
+        rewards=np.array(buffers["rewards"], dtype=np.float32),
+        terminals=np.array(buffers["terminals"], dtype=bool),
+        timeouts=np.array(buffers["timeouts"], dtype=bool),
+        successes=np.array(buffers["successes"], dtype=bool),
+        collisions=np.array(buffers["collisions"], dtype=bool),
+        episode_ids=np.array(buffers["episode_ids"], dtype=np.int64),
+        episode_seeds=np.array([int(s) for s in seeds], dtype=np.int64),
+        episode_success=np.array(episode_success, dtype=bool),
+        metadata=metadata,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Behaviour cloning
+
+_SQUASH_LIMIT = 0.99
+"""SAC/TQC actions are tanh-squashed: targets at exactly +-1 (full lock, full brake) would
+push the pre-squash mean to infinity, so they are regressed to +-0.99 (atanh = 2.65)."""
+
+
+def build_bc_model(
+    target: str,
+    env,
+    policy_kwargs: dict[str, Any] | None = None,
+    seed: int = 0,
+    device: str = "cpu",
+):
+    """An untrained SB3 model of ``target`` ('sac-her', 'tqc-her', 'ppo') whose policy BC fits.
+
+    Off-policy models get a one-transition plain replay buffer: BC never fills it, and the
+    saved zip then loads without the training env (HER needs one).
+    """
+    from agents.training import algo_class
+
+    cls = algo_class(target)
+    kwargs: dict[str, Any] = {
+        "policy_kwargs": dict(policy_kwargs or {}),
+        "seed": seed,
+        "device": device,
+        "verbose": 0,
+    }
+    if target in ("sac-her", "tqc-her"):
+        kwargs.update(buffer_size=1, learning_starts=0)
+    return cls("MultiInputPolicy", env, **kwargs)
+
+
+def _policy_action(model, obs_t):
+    """The deterministic action tensor of ``model``'s policy for a batch of observations."""
+    if getattr(model, "actor", None) is not None:
+        return model.actor(obs_t, deterministic=True)
+    return model.policy.get_distribution(obs_t).distribution.mean
+
+
+def train_bc(
+    model,
+    demos: Demonstrations,
+    epochs: int = 50,
+    batch_size: int = 256,
+    learning_rate: float = 1e-3,
+    weight_decay: float = 0.0,
+    validation_fraction: float = 0.1,
+    seed: int = 0,
+    progress: bool = False,
+) -> dict[str, list[float]]:
+    """Fit ``model``'s policy to ``demos.actions`` by MSE; return per-epoch losses.
+
+    Validation holds out whole episodes (the last ``validation_fraction`` of them, at least
+    one when there are two or more), so it measures generalisation to unseen scenes.
+    Returns ``{"train_loss": [...], "val_loss": [...]}``; the first entry of each is the
+    loss before any update.
+    """
+    import torch
+
+    if len(demos) == 0:
+        raise ValueError("no demonstration steps to clone")
+    if epochs < 1 or batch_size < 1:
+        raise ValueError(f"epochs and batch_size must be >= 1, got {epochs}, {batch_size}")
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    n_val_eps = int(math.floor(validation_fraction * demos.n_episodes))
+    if validation_fraction > 0 and demos.n_episodes >= 2:
+        n_val_eps = max(1, n_val_eps)
+    val_mask = demos.episode_ids >= demos.n_episodes - n_val_eps
+    train_idx = np.flatnonzero(~val_mask)
+    val_idx = np.flatnonzero(val_mask)
+    policy = model.policy
+    obs_t, _ = policy.obs_to_tensor({k: v for k, v in demos.observations.items()})
+    target = torch.as_tensor(demos.actions, dtype=torch.float32, device=policy.device)
+    if getattr(model, "actor", None) is not None:
+        target = target.clamp(-_SQUASH_LIMIT, _SQUASH_LIMIT)
+        params = list(model.actor.parameters())
+    else:
+        params = [
+            p
+            for n, p in policy.named_parameters()
+            if not n.startswith(("mlp_extractor.value_net", "value_net", "vf_features"))
+        ]
+    optimizer = torch.optim.Adam(params, lr=learning_rate, weight_decay=weight_decay)
+
+    def loss_on(idx: np.ndarray) -> float:
+        if len(idx) == 0:
+            return math.nan
+        with torch.no_grad():
+            total = 0.0
+            for start in range(0, len(idx), 4096):
+                chunk = torch.as_tensor(idx[start : start + 4096], device=policy.device)
+                pred = _policy_action(model, {k: v[chunk] for k, v in obs_t.items()})
+                total += float(((pred - target[chunk]) ** 2).sum())
+            return total / (len(idx) * target.shape[1])
+
+    policy.set_training_mode(False)
+    history = {"train_loss": [loss_on(train_idx)], "val_loss": [loss_on(val_idx)]}
+    epochs_iter = range(epochs)
+    if progress:
+        from tqdm.auto import tqdm
+
+        epochs_iter = tqdm(epochs_iter, desc="behaviour cloning", unit="epoch")
+    for _ in epochs_iter:
+        policy.set_training_mode(True)
+        order = rng.permutation(train_idx)
+        for start in range(0, len(order), batch_size):
+            batch = torch.as_tensor(order[start : start + batch_size], device=policy.device)
+            pred = _policy_action(model, {k: v[batch] for k, v in obs_t.items()})
+            loss = torch.mean((pred - target[batch]) ** 2)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        policy.set_training_mode(False)
+        history["train_loss"].append(loss_on(train_idx))
+        history["val_loss"].append(loss_on(val_idx))
+    return history
+
+
+def _plot_bc(history: dict[str, list[float]], out_png: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for key, colour in (("train_loss", "tab:blue"), ("val_loss", "tab:red")):
+        values = np.array(history[key], dtype=float)
+        if np.isfinite(values).any():
+            ax.plot(np.arange(len(values)), values, color=colour, label=key.replace("_", " "))
+    ax.set_xlabel("epoch (0: before training)")
+    ax.set_ylabel("action MSE")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=100)
+    plt.close(fig)
+
+
+def train_bc_run(args, hyperparams: dict[str, Any], env_config: dict[str, Any], run_dir: Path):
+    """``train.py --algo bc``: demonstrations (loaded or collected), BC, saved model.
+
+    Returns ``(model, model_path, n_transitions)``.
+    """
+    from agents.training import make_vec_env
+
+    if args.demos is not None:
+        demos = Demonstrations.load(args.demos)
+        if demos.metadata.get("env_id") != args.env:
+            raise ValueError(
+                f"demonstrations {args.demos} were recorded on "
+                f"{demos.metadata.get('env_id')!r}, not {args.env!r}"
+            )
+    else:
+        from agents.registry import make_agent
+
+        agent = make_agent(args.expert, env_config=env_config, seed=args.seed)
+        n = int(hyperparams["demo_episodes"])
+        seeds = [DEMO_SEED_BASE + 10_000 * args.seed + k for k in range(n)]
+        demos = collect_demonstrations(
+            agent, args.env, env_config, seeds, agent_name=args.expert, progress=args.progress
+        )
+        demos.save(run_dir / "demos.npz")
+    clean = demos.successful_only()
+    if len(clean) == 0:
+        raise ValueError(
+            f"none of the {demos.n_episodes} demonstration episodes ended parked: nothing to clone"
+        )
+    env = make_vec_env(args.env, env_config, 1, args.seed, None)
+    try:
+        model = build_bc_model(
+            hyperparams["target"],
+            env,
+            hyperparams.get("policy_kwargs"),
+            seed=args.seed,
+            device=args.device,
+        )
+        history = train_bc(
+            model,
+            clean,
+            epochs=int(hyperparams["epochs"]),
+            batch_size=int(hyperparams["batch_size"]),
+            learning_rate=float(hyperparams["learning_rate"]),
+            weight_decay=float(hyperparams["weight_decay"]),
+            validation_fraction=float(hyperparams["validation_fraction"]),
+            seed=args.seed,
+            progress=args.progress,
+        )
+    finally:
+        env.close()
+    with (run_dir / "bc_loss.csv").open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(["epoch", "train_loss", "val_loss"])
+        for i, (a, b) in enumerate(zip(history["train_loss"], history["val_loss"], strict=True)):
+            writer.writerow([i, a, b])
+    _plot_bc(
+        history,
+        run_dir / "curve.png",
+        f"BC on {clean.n_episodes} expert episodes ({len(clean)} steps), {args.env}",
+    )
+    model_path = run_dir / "model.zip"
+    model.save(model_path)
+    return model, model_path, len(clean)
