@@ -1,0 +1,40 @@
+"""The paper's LiDAR perception as a library (numpy and numba; no gymnasium).
+
+Each step is a function that can be tested alone, in the order the paper applies them:
+:func:`region_of_interest`, :func:`height_filter`, :func:`euclidean_clustering`,
+:func:`project_to_ground`, :func:`fit_rectangle` (``"min_area"`` or ``"l_shape"``), and
+:func:`detect_slots`; :func:`perceive` runs them all on one scan.
+"""
+
+from autopark_env.perception.boxes import (
+    BOX_METHODS,
+    convex_hull,
+    fit_rectangle,
+    l_shape_rectangle,
+    min_area_rectangle,
+    project_to_ground,
+)
+from autopark_env.perception.clustering import ClusteringResult, euclidean_clustering
+from autopark_env.perception.filters import height_filter
+from autopark_env.perception.pipeline import PerceptionConfig, PerceptionResult, perceive
+from autopark_env.perception.roi import region_of_interest
+from autopark_env.perception.slots import SLOT_KINDS, detect_slots, row_posture
+
+__all__ = [
+    "BOX_METHODS",
+    "SLOT_KINDS",
+    "ClusteringResult",
+    "PerceptionConfig",
+    "PerceptionResult",
+    "convex_hull",
+    "detect_slots",
+    "euclidean_clustering",
+    "fit_rectangle",
+    "height_filter",
+    "l_shape_rectangle",
+    "min_area_rectangle",
+    "perceive",
+    "project_to_ground",
+    "region_of_interest",
+    "row_posture",
+]

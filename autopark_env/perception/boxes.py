@@ -1,0 +1,224 @@
+"""Projection to the ground and one oriented rectangle per cluster.
+
+Two methods:
+
+- ``"min_area"``: the paper's minimum bounding rectangle, by rotating calipers on the
+  convex hull (the minimum-area rectangle has a side on a hull edge, Freeman and Shapira
+  1975). On a partial (L-shaped) view of a car it can be tens of degrees off, because the
+  hidden far sides leave the hull a triangle-like shape whose tightest box is diagonal.
+- ``"l_shape"``: Zhang et al. 2017, "Efficient L-shape fitting for vehicle detection
+  using laser scanners": search the heading over [0, 90) deg, score each by the
+  closeness criterion (every point's distance to its nearer edge, sum of
+  ``1 / max(distance, d0)``), then refine around the best with a finer step. The
+  rectangle is the bounding box of the points at that heading.
+
+A rectangle is ``(cx, cy, yaw, length, width)`` [m, rad] with ``length >= width`` and
+``yaw`` the direction of the long side, wrapped to (-pi/2, pi/2].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = [
+    "BOX_METHODS",
+    "project_to_ground",
+    "convex_hull",
+    "min_area_rectangle",
+    "l_shape_rectangle",
+    "fit_rectangle",
+]
+
+BOX_METHODS = ("l_shape", "min_area")
+
+
+def project_to_ground(points) -> np.ndarray:
+    """Drop the height: shape (N, >=2) -> (N, 2) float64 [m] (a copy)."""
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] < 2:
+        if pts.size == 0:
+            return np.zeros((0, 2))
+        raise ValueError(f"project_to_ground points must have shape (N, >=2), got {pts.shape}")
+    return np.array(pts[:, :2])
+
+
+def _check_xy(xy, where: str) -> np.ndarray:
+    pts = np.asarray(xy, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise ValueError(f"{where} points must have shape (N, 2), got {pts.shape}")
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if pts.shape[0] == 0:
+        raise ValueError(f"{where} needs at least one finite point, got none")
+    return pts
+
+
+def _canonical(cx, cy, yaw, a, b) -> np.ndarray:
+    """Rectangle with sides ``a`` along ``yaw`` and ``b`` across, as length >= width."""
+    if b > a:
+        a, b = b, a
+        yaw += math.pi / 2
+    yaw = math.pi / 2 - (math.pi / 2 - yaw) % math.pi  # wrap to (-pi/2, pi/2]
+    return np.array([cx, cy, yaw, a, b])
+
+
+def _box_at(xy: np.ndarray, theta: float) -> np.ndarray:
+    """Bounding rectangle of ``xy`` with sides along ``theta`` and ``theta + 90 deg``."""
+    c, s = math.cos(theta), math.sin(theta)
+    u = xy[:, 0] * c + xy[:, 1] * s
+    v = -xy[:, 0] * s + xy[:, 1] * c
+    u0, u1, v0, v1 = u.min(), u.max(), v.min(), v.max()
+    um, vm = (u0 + u1) / 2, (v0 + v1) / 2
+    return _canonical(um * c - vm * s, um * s + vm * c, theta, u1 - u0, v1 - v0)
+
+
+@numba.njit(cache=True)
+def _monotone_chain(pts):
+    """Hull of points sorted by (x, y) without duplicates; counter-clockwise, (H, 2)."""
+    n = pts.shape[0]
+    hull = np.empty((2 * n, 2))
+    k = 0
+    for i in range(n):  # lower hull
+        while (
+            k >= 2
+            and (hull[k - 1, 0] - hull[k - 2, 0]) * (pts[i, 1] - hull[k - 2, 1])
+            - (hull[k - 1, 1] - hull[k - 2, 1]) * (pts[i, 0] - hull[k - 2, 0])
+            <= 0.0
+        ):
+            k -= 1
+        hull[k] = pts[i]
+        k += 1
+    lower = k + 1
+    for i in range(n - 2, -1, -1):  # upper hull
+        while (
+            k >= lower
+            and (hull[k - 1, 0] - hull[k - 2, 0]) * (pts[i, 1] - hull[k - 2, 1])
+            - (hull[k - 1, 1] - hull[k - 2, 1]) * (pts[i, 0] - hull[k - 2, 0])
+            <= 0.0
+        ):
+            k -= 1
+        hull[k] = pts[i]
+        k += 1
+    return hull[: k - 1].copy()
+
+
+def convex_hull(xy) -> np.ndarray:
+    """Convex hull (Andrew's monotone chain), counter-clockwise, shape (H, 2) [m].
+
+    Collinear points are left out; one or two distinct points return themselves.
+    """
+    pts = _check_xy(xy, "convex_hull")
+    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]  # by x, then y
+    dup = np.r_[False, (pts[1:] == pts[:-1]).all(axis=1)]
+    pts = pts[~dup]
+    if pts.shape[0] <= 2:
+        return pts
+    return _monotone_chain(np.ascontiguousarray(pts))
+
+
+def min_area_rectangle(xy) -> np.ndarray:
+    """Minimum-area bounding rectangle of ``xy`` (N, 2) [m] by rotating calipers.
+
+    Returns ``(cx, cy, yaw, length, width)``. One or two distinct points give a degenerate
+    rectangle (zero width, or zero size).
+    """
+    hull = convex_hull(xy)
+    if hull.shape[0] == 1:
+        return np.array([hull[0, 0], hull[0, 1], 0.0, 0.0, 0.0])
+    edges = np.roll(hull, -1, axis=0) - hull
+    angles = np.arctan2(edges[:, 1], edges[:, 0])
+    c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
+    u = hull[None, :, 0] * c + hull[None, :, 1] * s
+    v = -hull[None, :, 0] * s + hull[None, :, 1] * c
+    area = (u.max(axis=1) - u.min(axis=1)) * (v.max(axis=1) - v.min(axis=1))
+    return _box_at(hull, float(angles[int(np.argmin(area))]))
+
+
+@numba.njit(cache=True)
+def _closeness_scores(xy, thetas, d0):
+    """Zhang et al. 2017 closeness criterion of each heading in ``thetas``."""
+    n = xy.shape[0]
+    scores = np.empty(thetas.shape[0])
+    u = np.empty(n)
+    v = np.empty(n)
+    for k in range(thetas.shape[0]):
+        c = math.cos(thetas[k])
+        s = math.sin(thetas[k])
+        u0 = np.inf
+        u1 = -np.inf
+        v0 = np.inf
+        v1 = -np.inf
+        for i in range(n):
+            ui = xy[i, 0] * c + xy[i, 1] * s
+            vi = -xy[i, 0] * s + xy[i, 1] * c
+            u[i] = ui
+            v[i] = vi
+            u0 = min(u0, ui)
+            u1 = max(u1, ui)
+            v0 = min(v0, vi)
+            v1 = max(v1, vi)
+        total = 0.0
+        for i in range(n):
+            du = min(u1 - u[i], u[i] - u0)
+            dv = min(v1 - v[i], v[i] - v0)
+            total += 1.0 / max(min(du, dv), d0)
+        scores[k] = total
+    return scores
+
+
+def l_shape_rectangle(
+    xy,
+    angle_step_deg: float = 1.0,
+    refine_step_deg: float = 0.1,
+    d0: float = 0.01,
+    max_points: int = 600,
+) -> np.ndarray:
+    """L-shape fit (closeness criterion) of ``xy`` (N, 2) [m].
+
+    ``angle_step_deg``: coarse search step over [0, 90) deg; ``refine_step_deg``: the
+    second search, +- one coarse step around the best (0 disables it); ``d0`` [m]: the
+    criterion's floor on a point's distance to an edge; ``max_points``: larger clusters are
+    thinned to this many points (an even stride through them) for the score only; the
+    rectangle bounds all points. Returns ``(cx, cy, yaw, length, width)``.
+    """
+    if not 0.0 < angle_step_deg <= 45.0:
+        raise ValueError(
+            f"l_shape_rectangle angle_step_deg must lie in (0, 45], got {angle_step_deg}"
+        )
+    if refine_step_deg < 0.0 or refine_step_deg > angle_step_deg:
+        raise ValueError(
+            f"l_shape_rectangle refine_step_deg must lie in [0, angle_step_deg], got {refine_step_deg}"
+        )
+    if not d0 > 0.0:
+        raise ValueError(f"l_shape_rectangle d0 must be > 0, got {d0}")
+    pts = _check_xy(xy, "l_shape_rectangle")
+    if pts.shape[0] < 3:
+        return min_area_rectangle(pts)
+    sample = pts
+    if pts.shape[0] > max_points:
+        sample = pts[np.linspace(0, pts.shape[0] - 1, max_points).astype(np.int64)]
+    # Centre first: the projections then stay small and well conditioned.
+    centre = sample.mean(axis=0)
+    sample = np.ascontiguousarray(sample - centre)
+    step = math.radians(angle_step_deg)
+    thetas = np.arange(0.0, math.pi / 2, step)
+    scores = _closeness_scores(sample, thetas, d0)
+    best = float(thetas[int(np.argmax(scores))])
+    if refine_step_deg > 0.0:
+        fine = best + np.arange(-step, step + 1e-12, math.radians(refine_step_deg))
+        scores = _closeness_scores(sample, fine, d0)
+        best = float(fine[int(np.argmax(scores))])
+    return _box_at(pts, best)
+
+
+def fit_rectangle(xy, method: str = "l_shape", **kwargs) -> np.ndarray:
+    """One rectangle ``(cx, cy, yaw, length, width)`` around ``xy`` (N, 2) by ``method``."""
+    if method == "l_shape":
+        return l_shape_rectangle(xy, **kwargs)
+    if method == "min_area":
+        if kwargs:
+            raise ValueError(f"min_area takes no options, got {sorted(kwargs)}")
+        return min_area_rectangle(xy)
+    raise ValueError(f"box method must be one of {list(BOX_METHODS)}, got {method!r}")

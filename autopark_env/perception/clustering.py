@@ -1,0 +1,198 @@
+"""Euclidean clustering, as PCL's ``EuclideanClusterExtraction``: two points belong to one
+cluster when a chain of points links them with every link at most ``tolerance`` long.
+
+Exact, and fast on dense clouds: space is cut into cubic cells of side
+``tolerance / sqrt(D)``, so all the points of one cell are within the tolerance of one
+another and join at once; two cells then need only one linking pair, searched with an
+early exit and skipped when the cells are already joined or their points' bounding boxes
+are farther apart than the tolerance.
+
+Clusters smaller than ``min_size`` are dropped (counted); clusters larger than
+``max_size`` do not vanish as in PCL: they are cut in halves across their longest extent
+until every piece fits, and counted.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+__all__ = ["ClusteringResult", "euclidean_clustering"]
+
+
+@dataclass(frozen=True)
+class ClusteringResult:
+    """Clusters as index arrays into the input points, largest first."""
+
+    clusters: list[np.ndarray]
+    """Indices (n_i,) of the points of each cluster."""
+    labels: np.ndarray
+    """Cluster of each input point, shape (N,); -1 for points of a dropped (small) cluster."""
+    n_too_small: int
+    """Clusters dropped for having fewer than ``min_size`` points."""
+    n_split: int
+    """Clusters of more than ``max_size`` points that were cut into pieces."""
+
+
+@numba.njit(cache=True)
+def _find(parent, i):
+    root = i
+    while parent[root] != root:
+        root = parent[root]
+    while parent[i] != root:  # path compression
+        nxt = parent[i]
+        parent[i] = root
+        i = nxt
+    return root
+
+
+@numba.njit(cache=True)
+def _cluster_cells(pts, order, cell_keys, starts, tol, offsets, strides):
+    """Union-find over occupied cells; returns the root cell of every cell."""
+    n_cells = starts.shape[0] - 1
+    dim = pts.shape[1]
+    parent = np.arange(n_cells)
+    tol2 = tol * tol
+    # Bounding box of each cell's points.
+    lo = np.empty((n_cells, dim))
+    hi = np.empty((n_cells, dim))
+    for c in range(n_cells):
+        for d in range(dim):
+            lo[c, d] = np.inf
+            hi[c, d] = -np.inf
+        for k in range(starts[c], starts[c + 1]):
+            p = order[k]
+            for d in range(dim):
+                v = pts[p, d]
+                lo[c, d] = min(lo[c, d], v)
+                hi[c, d] = max(hi[c, d], v)
+    for a in range(n_cells):
+        key_a = cell_keys[a]
+        for o in range(offsets.shape[0]):
+            key_b = key_a + offsets[o]
+            # Binary search for the neighbour cell (keys are sorted).
+            b = np.searchsorted(cell_keys, key_b)
+            if b >= n_cells or cell_keys[b] != key_b:
+                continue
+            ra = _find(parent, a)
+            rb = _find(parent, b)
+            if ra == rb:
+                continue
+            gap2 = 0.0
+            for d in range(dim):
+                g = max(lo[b, d] - hi[a, d], lo[a, d] - hi[b, d], 0.0)
+                gap2 += g * g
+            if gap2 > tol2:
+                continue
+            linked = False
+            for ka in range(starts[a], starts[a + 1]):
+                pa = order[ka]
+                for kb in range(starts[b], starts[b + 1]):
+                    pb = order[kb]
+                    d2 = 0.0
+                    for d in range(dim):
+                        diff = pts[pa, d] - pts[pb, d]
+                        d2 += diff * diff
+                    if d2 <= tol2:
+                        linked = True
+                        break
+                if linked:
+                    break
+            if linked:
+                parent[max(ra, rb)] = min(ra, rb)
+    roots = np.empty(n_cells, dtype=np.int64)
+    for c in range(n_cells):
+        roots[c] = _find(parent, c)
+    return roots
+
+
+def _split(points: np.ndarray, idx: np.ndarray, max_size: int) -> list[np.ndarray]:
+    """Cut ``idx`` in halves across its longest extent until every piece has <= max_size."""
+    if idx.shape[0] <= max_size:
+        return [idx]
+    sub = points[idx]
+    axis = int(np.argmax(sub.max(axis=0) - sub.min(axis=0)))
+    order = np.argsort(sub[:, axis], kind="stable")
+    half = idx.shape[0] // 2
+    return _split(points, idx[order[:half]], max_size) + _split(points, idx[order[half:]], max_size)
+
+
+def euclidean_clustering(
+    points, tolerance: float = 0.25, min_size: int = 10, max_size: int = 20000
+) -> ClusteringResult:
+    """Cluster ``points`` (N, D), D in {1, 2, 3} [m], with link length ``tolerance`` [m].
+
+    Rows with a non-finite coordinate are never clustered (label -1). Returns a
+    :class:`ClusteringResult`; clusters are sorted largest first, ties by first point.
+    """
+    if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and tolerance > 0):
+        raise ValueError(f"euclidean_clustering tolerance must be a number > 0, got {tolerance!r}")
+    for where, value in (("min_size", min_size), ("max_size", max_size)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ValueError(f"euclidean_clustering {where} must be an integer >= 1, got {value!r}")
+    if min_size > max_size:
+        raise ValueError(
+            f"euclidean_clustering min_size ({min_size}) must be <= max_size ({max_size})"
+        )
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or not 1 <= pts.shape[1] <= 3:
+        if pts.size == 0:
+            pts = pts.reshape(0, 3)
+        else:
+            raise ValueError(
+                f"euclidean_clustering points must have shape (N, D), D in 1..3, got {pts.shape}"
+            )
+    n, dim = pts.shape
+    labels = np.full(n, -1, dtype=np.int64)
+    valid = np.flatnonzero(np.isfinite(pts).all(axis=1))
+    if valid.shape[0] == 0:
+        return ClusteringResult([], labels, 0, 0)
+    vpts = np.ascontiguousarray(pts[valid])
+    # Cells a little under tolerance / sqrt(D): any two points of a cell are linked.
+    cell = tolerance / math.sqrt(dim) * (1.0 - 1e-9)
+    ijk = np.floor((vpts - vpts.min(axis=0)) / cell).astype(np.int64)
+    reach = math.ceil(math.sqrt(dim))  # cells two linked points can be apart, per axis
+    extent = ijk.max(axis=0) + 2 * reach + 1
+    ijk += reach  # keep neighbour offsets from wrapping around an axis
+    strides = np.ones(dim, dtype=np.int64)
+    for d in range(dim - 2, -1, -1):
+        strides[d] = strides[d + 1] * extent[d + 1]
+    keys = ijk @ strides
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    first = np.flatnonzero(np.r_[True, sorted_keys[1:] != sorted_keys[:-1]])
+    cell_keys = sorted_keys[first]
+    starts = np.r_[first, valid.shape[0]].astype(np.int64)
+    # Half of the neighbourhood is enough: the link test is symmetric.
+    grid = np.stack(np.meshgrid(*[np.arange(-reach, reach + 1)] * dim, indexing="ij"), -1)
+    offs = grid.reshape(-1, dim) @ strides
+    offs = np.sort(offs[offs > 0])
+    roots = _cluster_cells(vpts, order, cell_keys, starts, float(tolerance), offs, strides)
+    cell_of_point = np.empty(valid.shape[0], dtype=np.int64)
+    cell_of_point[order] = np.repeat(np.arange(cell_keys.shape[0]), np.diff(starts))
+    comp = roots[cell_of_point]
+    uniq, inverse, counts = np.unique(comp, return_inverse=True, return_counts=True)
+    # Largest first; ties keep the order of the first point (np.unique sorts roots, which
+    # follow the cell order, so the result is deterministic).
+    rank = np.argsort(-counts, kind="stable")
+    point_order = np.argsort(inverse, kind="stable")
+    bounds = np.r_[0, np.cumsum(counts)]
+    clusters: list[np.ndarray] = []
+    n_small = 0
+    n_split = 0
+    for r in rank:
+        if counts[r] < min_size:
+            n_small += 1
+            continue
+        members = valid[point_order[bounds[r] : bounds[r + 1]]]
+        if counts[r] > max_size:
+            n_split += 1
+            clusters.extend(_split(pts, members, max_size))
+        else:
+            clusters.append(members)
+    for i, members in enumerate(clusters):
+        labels[members] = i
+    return ClusteringResult(clusters, labels, n_small, n_split)

@@ -1,0 +1,218 @@
+"""The paper's perception pipeline in one call: ROI -> height filter -> Euclidean
+clustering -> projection to the ground -> one rectangle per cluster -> slots.
+
+Deviation from the paper, checked on the benchmark scenes: the clustering links points
+by their distance on the ground (x, y), not in 3-D. The HDL-32E's lasers are 1.33 deg
+apart, so the rings on a car's side are ``r * 0.023`` m apart vertically (0.3 m at 13 m,
+0.44 m at the ROI's far corner): 3-D clustering with a tolerance small enough to keep
+neighbouring perpendicular cars apart (gaps down to about 0.35 m) breaks distant cars
+into one cluster per ring. Every obstacle here is upright, and the height filter has
+already cut the slab between the ground and the sensor, so the ground projection loses
+nothing that separates objects.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from autopark_env.config_utils import check_choice, check_range
+from autopark_env.perception.boxes import BOX_METHODS, fit_rectangle, project_to_ground
+from autopark_env.perception.clustering import euclidean_clustering
+from autopark_env.perception.filters import height_filter
+from autopark_env.perception.roi import as_points, region_of_interest
+from autopark_env.perception.slots import detect_slots
+from autopark_env.scene import Slot
+from autopark_env.vehicle_params import DEFAULT_CAR
+
+__all__ = ["PerceptionConfig", "PerceptionResult", "perceive"]
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """Parameters of every step (SI units)."""
+
+    roi_left: float = 8.0
+    """Region of interest: extent to the left of the sensor [m] (the paper: 8 m)."""
+    roi_right: float = 10.0
+    """... to the right [m] (10 m)."""
+    roi_front: float = 16.0
+    """... ahead [m] (16 m)."""
+    roi_back: float = 8.0
+    """... behind [m] (8 m)."""
+    z_min: float | None = None
+    """Lower bound of the pass-through filter in the sensor frame [m]; None: the ground
+    under the sensor, ``-sensor_pose z`` (the paper: -2 m for its 2 m mount)."""
+    z_max: float = 0.0
+    """Upper bound of the pass-through filter in the sensor frame [m] (the paper: 0)."""
+    ground_margin: float = 0.2
+    """Kept points lie this far above ``z_min`` [m]; 0 is the paper's filter, which lets
+    about half the noisy ground through (see :mod:`autopark_env.perception.filters`)."""
+    cluster_tolerance: float = 0.25
+    """Largest link between two points of one cluster, on the ground [m]."""
+    cluster_min_size: int = 10
+    """Smaller clusters are dropped [points]."""
+    cluster_max_size: int = 20000
+    """Larger clusters are cut into pieces of at most this size [points]."""
+    box_method: str = "l_shape"
+    """'l_shape' (Zhang et al. 2017) or 'min_area' (the paper's rotating calipers)."""
+    l_shape_angle_step_deg: float = 1.0
+    """Coarse heading step of the L-shape search [deg]; refined to a tenth of it."""
+    slot_min_length: dict = field(
+        default_factory=lambda: {
+            "parallel": DEFAULT_CAR.length,
+            "perpendicular": DEFAULT_CAR.width,
+        }
+    )
+    """Minimum slot length along the row by kind [m] for ``PerceptionResult.slot``. The
+    default just means "the default car fits": its length (parallel) or width
+    (perpendicular), no manoeuvring margin; callers pass their planners' minimum to
+    :func:`~autopark_env.perception.slots.detect_slots` directly."""
+
+    def __post_init__(self) -> None:
+        for name in ("roi_left", "roi_right", "roi_front", "roi_back"):
+            check_range(f"perception.{name}", getattr(self, name), 0.0, 200.0)
+        if self.z_min is not None:
+            check_range("perception.z_min", self.z_min, -50.0, 50.0)
+        check_range("perception.z_max", self.z_max, -50.0, 50.0)
+        check_range("perception.ground_margin", self.ground_margin, 0.0, 5.0)
+        if self.z_min is not None and self.z_min + self.ground_margin >= self.z_max:
+            raise ValueError(
+                f"perception.z_min + ground_margin ({self.z_min} + {self.ground_margin}) must be"
+                f" < z_max ({self.z_max})"
+            )
+        check_range(
+            "perception.cluster_tolerance", self.cluster_tolerance, 0.0, 10.0, low_inclusive=False
+        )
+        for name in ("cluster_min_size", "cluster_max_size"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"perception.{name} must be an integer >= 1, got {value!r}")
+        if self.cluster_min_size > self.cluster_max_size:
+            raise ValueError(
+                f"perception.cluster_min_size ({self.cluster_min_size}) must be <= "
+                f"cluster_max_size ({self.cluster_max_size})"
+            )
+        check_choice("perception.box_method", self.box_method, BOX_METHODS)
+        check_range(
+            "perception.l_shape_angle_step_deg",
+            self.l_shape_angle_step_deg,
+            0.0,
+            45.0,
+            low_inclusive=False,
+        )
+        if not isinstance(self.slot_min_length, dict) or set(self.slot_min_length) != {
+            "parallel",
+            "perpendicular",
+        }:
+            raise ValueError(
+                "perception.slot_min_length must be a dict with keys 'parallel' and "
+                f"'perpendicular', got {self.slot_min_length!r}"
+            )
+        for kind, value in self.slot_min_length.items():
+            check_range(f"perception.slot_min_length[{kind!r}]", value, 0.0, 50.0)
+
+
+@dataclass(frozen=True)
+class PerceptionResult:
+    """What one scan yields, in the world frame."""
+
+    rectangles: np.ndarray
+    """One per cluster, shape (k, 5): ``(cx, cy, yaw, length, width)`` [m, rad], with
+    ``length >= width`` and ``yaw`` the long side's direction in (-pi/2, pi/2]."""
+    clusters: list[np.ndarray]
+    """The points of each cluster, each (n_i, 3) [m] world ``(x, y, z)``, same order."""
+    slots: list[Slot]
+    """Every slot found with ``config.slot_min_length``, ordered along the row."""
+    slot: Slot | None
+    """The slot nearest the sensor, or None."""
+    n_roi: int
+    """Points left after the region of interest."""
+    n_filtered: int
+    """Points left after the height filter."""
+    n_small_clusters: int
+    """Clusters dropped for being smaller than ``cluster_min_size``."""
+    n_split_clusters: int
+    """Clusters larger than ``cluster_max_size`` that were cut into pieces."""
+
+
+def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> PerceptionResult:
+    """Run the pipeline on one scan.
+
+    ``points``: (N, >=3) [m] sensor frame (x ahead, y left, z up), as
+    :meth:`autopark_env.lidar.HDL32E.scan` returns; rows with NaN or inf are dropped.
+    ``sensor_pose``: the sensor's world pose ``(x, y, z, yaw)`` [m, rad]. An empty cloud
+    gives an empty result.
+    """
+    config = config or PerceptionConfig()
+    if not isinstance(config, PerceptionConfig):
+        raise ValueError(f"config must be a PerceptionConfig, got {type(config).__name__}")
+    pose = np.asarray(sensor_pose, dtype=float)
+    if pose.shape != (4,) or not np.all(np.isfinite(pose)):
+        raise ValueError(
+            f"sensor_pose must be a finite (x, y, z, yaw) [m, rad], got {np.asarray(sensor_pose)}"
+        )
+    sx, sy, sz, syaw = (float(v) for v in pose)
+    pts = as_points(points)
+    roi = region_of_interest(
+        pts[:, :3], config.roi_left, config.roi_right, config.roi_front, config.roi_back
+    )
+    z_min = -sz if config.z_min is None else config.z_min
+    if z_min + config.ground_margin >= config.z_max:
+        raise ValueError(
+            f"the height filter is empty: z_min ({z_min}) + ground_margin "
+            f"({config.ground_margin}) >= z_max ({config.z_max})"
+        )
+    kept = height_filter(roi, z_min, config.z_max, config.ground_margin)
+    xy = project_to_ground(kept)
+    result = euclidean_clustering(
+        xy, config.cluster_tolerance, config.cluster_min_size, config.cluster_max_size
+    )
+    c, s = math.cos(syaw), math.sin(syaw)
+    rectangles = np.zeros((len(result.clusters), 5))
+    clusters = []
+    options = (
+        {
+            "angle_step_deg": config.l_shape_angle_step_deg,
+            "refine_step_deg": config.l_shape_angle_step_deg / 10.0,
+        }
+        if config.box_method == "l_shape"
+        else {}
+    )
+    for i, members in enumerate(result.clusters):
+        cx, cy, yaw, length, width = fit_rectangle(xy[members], config.box_method, **options)
+        yaw = yaw + syaw
+        rectangles[i] = (
+            sx + c * cx - s * cy,
+            sy + s * cx + c * cy,
+            math.pi / 2 - (math.pi / 2 - yaw) % math.pi,
+            length,
+            width,
+        )
+        local = kept[members]
+        clusters.append(
+            np.stack(
+                [
+                    sx + c * local[:, 0] - s * local[:, 1],
+                    sy + s * local[:, 0] + c * local[:, 1],
+                    sz + local[:, 2],
+                ],
+                axis=1,
+            )
+        )
+    slots = detect_slots(rectangles, (sx, sy, syaw), config.slot_min_length)
+    slot = None
+    if slots:
+        slot = min(slots, key=lambda q: math.hypot(q.x - sx, q.y - sy))
+    return PerceptionResult(
+        rectangles,
+        clusters,
+        slots,
+        slot,
+        int(roi.shape[0]),
+        int(kept.shape[0]),
+        result.n_too_small,
+        result.n_split,
+    )

@@ -1,0 +1,210 @@
+"""Free parking slots: gaps between the rectangles of the parked row on the car's right.
+
+The paper drives with traffic on the right, so the row it parks in lies on the right of
+the car. Steps:
+
+1. Car-sized rectangles (``car_length`` x ``car_width`` ranges) on the right, within
+   ``max_lateral``, give the posture of the row: when their long sides run along the car's
+   heading (within 45 deg) the row is parallel, otherwise perpendicular. The row
+   direction is their mean long-side direction (parallel) or that plus 90 deg
+   (perpendicular), the mean taken on doubled angles (a rectangle's yaw is defined mod pi),
+   oriented along the car's heading.
+2. The row is the car-sized rectangles whose centre lies within ``row_tolerance`` across
+   the row of the one nearest the car; its band (from the aisle-side edge to the far
+   edge) is the span of those rectangles across the row.
+3. Every rectangle (any size up to ``max_obstacle_length``: a truncated car at the edge of
+   the view, a pole in a gap) reaching at least ``min_band_overlap`` into the band is an
+   obstacle of the row. Their extents along the row are merged, and each gap between two
+   neighbouring extents is a candidate. A gap with no obstacle on one side (the end of
+   the row as far as the scan sees) is never a slot.
+4. A candidate is a slot when its length along the row is at least ``min_length`` of its
+   kind and (when given) its depth at least ``min_depth``. Its depth is the band of its
+   two neighbours: their extent across the row.
+
+Slot centre and depth are those of the space between the neighbours' outer and inner
+edges; the kerb is not seen (the height filter removes it), so a parallel slot's depth
+is the neighbours' width, without the gap between them and the kerb.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from autopark_env.scene import Slot
+
+__all__ = ["SLOT_KINDS", "row_posture", "detect_slots"]
+
+SLOT_KINDS = ("parallel", "perpendicular")
+
+
+def _check_rectangles(rectangles) -> np.ndarray:
+    rects = np.asarray(rectangles, dtype=float)
+    if rects.size == 0:
+        return np.zeros((0, 5))
+    if rects.ndim != 2 or rects.shape[1] != 5:
+        raise ValueError(
+            f"rectangles must have shape (K, 5) as (cx, cy, yaw, length, width), got {rects.shape}"
+        )
+    keep = np.isfinite(rects).all(axis=1) & (rects[:, 3] >= 0) & (rects[:, 4] >= 0)
+    return rects[keep]
+
+
+def _min_for(kind: str, value, where: str) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, dict):
+        unknown = sorted(set(value) - set(SLOT_KINDS))
+        if unknown:
+            raise ValueError(f"{where} has unknown kind(s) {unknown}; kinds: {list(SLOT_KINDS)}")
+        if kind not in value:
+            raise ValueError(f"{where} has no entry for kind {kind!r}")
+        value = value[kind]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{where} must be a finite number (or a dict by kind), got {value!r}")
+    if value < 0:
+        raise ValueError(f"{where} must be >= 0, got {value}")
+    return float(value)
+
+
+def _corners_uv(rects: np.ndarray, origin, u, v) -> tuple[np.ndarray, np.ndarray]:
+    """Extents (K, 2) of each rectangle along unit vectors u (along row) and v (across)."""
+    c, s = np.cos(rects[:, 2]), np.sin(rects[:, 2])
+    hl, hw = rects[:, 3] / 2, rects[:, 4] / 2
+
+    # Half extent of an oriented rectangle along a direction d: |hl (e . d)| + |hw (n . d)|.
+    def half(d):
+        return np.abs(hl * (c * d[0] + s * d[1])) + np.abs(hw * (-s * d[0] + c * d[1]))
+
+    cu = (rects[:, 0] - origin[0]) * u[0] + (rects[:, 1] - origin[1]) * u[1]
+    cv = (rects[:, 0] - origin[0]) * v[0] + (rects[:, 1] - origin[1]) * v[1]
+    hu, hv = half(u), half(v)
+    return np.stack([cu - hu, cu + hu], 1), np.stack([cv - hv, cv + hv], 1)
+
+
+def row_posture(yaws, heading: float) -> tuple[str, float]:
+    """Kind of row and row direction [rad] from the long-side yaws of its cars.
+
+    Mean on doubled angles (a rectangle's yaw is defined mod pi); 'parallel' when the mean
+    long side is within 45 deg of ``heading``; the returned direction points along
+    ``heading`` (within 90 deg of it).
+    """
+    yaws = np.asarray(yaws, dtype=float)
+    if yaws.size == 0:
+        raise ValueError("row_posture needs at least one yaw")
+    mean = 0.5 * math.atan2(np.sin(2 * yaws).mean(), np.cos(2 * yaws).mean())
+    diff = (mean - heading + math.pi / 2) % math.pi - math.pi / 2  # in [-pi/2, pi/2)
+    if abs(diff) <= math.pi / 4:
+        kind, direction = "parallel", heading + diff
+    else:
+        kind = "perpendicular"
+        d = diff - math.copysign(math.pi / 2, diff)  # the row runs across the cars
+        direction = heading + d
+    direction = math.pi - (math.pi - direction) % (2 * math.pi)
+    return kind, direction
+
+
+def detect_slots(
+    rectangles,
+    ego_pose,
+    min_length,
+    min_depth=None,
+    *,
+    max_lateral: float = 12.0,
+    car_length: tuple[float, float] = (3.0, 6.5),
+    car_width: tuple[float, float] = (1.3, 2.6),
+    row_tolerance: float = 1.5,
+    min_band_overlap: float = 0.3,
+    max_obstacle_length: float = 8.0,
+) -> list[Slot]:
+    """Free slots between the rectangles of the row on the right of ``ego_pose``.
+
+    ``rectangles`` (K, 5) [m, rad]: ``(cx, cy, yaw, length, width)`` in the world frame
+    (any rows with a non-finite value are ignored); ``ego_pose`` ``(x, y, yaw)``: the car
+    (or its sensor) in the same frame; ``min_length`` [m]: minimum length along the row, a
+    number or a dict by kind (``{'parallel': ..., 'perpendicular': ...}``); ``min_depth``:
+    likewise, or None to ignore depth. Returns the slots (``Slot.yaw`` = row direction,
+    ``length`` along the row, ``depth`` across it), ordered along the row. No car-sized
+    rectangle on the right: no slot.
+    """
+    pose = np.asarray(ego_pose, dtype=float)
+    if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+        raise ValueError(f"ego_pose must be a finite (x, y, yaw), got {np.asarray(ego_pose)}")
+    for where, value in (
+        ("max_lateral", max_lateral),
+        ("row_tolerance", row_tolerance),
+        ("min_band_overlap", min_band_overlap),
+        ("max_obstacle_length", max_obstacle_length),
+    ):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise ValueError(f"detect_slots {where} must be a finite number >= 0, got {value!r}")
+    for where, (lo, hi) in (("car_length", car_length), ("car_width", car_width)):
+        if not 0 <= lo <= hi:
+            raise ValueError(f"detect_slots {where} must be (min, max) with 0 <= min <= max")
+    # Validate the minimum sizes even when nothing is detected.
+    for kind in SLOT_KINDS:
+        _min_for(kind, min_length, "min_length")
+        _min_for(kind, min_depth, "min_depth")
+    rects = _check_rectangles(rectangles)
+    x0, y0, heading = pose
+    hu = np.array([math.cos(heading), math.sin(heading)])
+    hv = np.array([-hu[1], hu[0]])
+    lateral = (rects[:, 0] - x0) * hv[0] + (rects[:, 1] - y0) * hv[1]
+    carlike = (
+        (rects[:, 3] >= car_length[0])
+        & (rects[:, 3] <= car_length[1])
+        & (rects[:, 4] >= car_width[0])
+        & (rects[:, 4] <= car_width[1])
+        & (lateral < 0)
+        & (lateral >= -max_lateral)
+    )
+    if not carlike.any():
+        return []
+    # The nearest car-sized rectangle on the right seeds the row.
+    seed = np.flatnonzero(carlike)[int(np.argmax(lateral[carlike]))]
+    near = carlike & (np.abs(lateral - lateral[seed]) <= row_tolerance)
+    kind, direction = row_posture(rects[near, 2], heading)
+    u = np.array([math.cos(direction), math.sin(direction)])
+    v = np.array([-u[1], u[0]])
+    along, across = _corners_uv(rects, (x0, y0), u, v)
+    centre_v = across.mean(axis=1)
+    members = carlike & (np.abs(centre_v - centre_v[seed]) <= row_tolerance)
+    band = (across[members, 0].min(), across[members, 1].max())
+    overlap = np.minimum(across[:, 1], band[1]) - np.maximum(across[:, 0], band[0])
+    obstacle = (overlap >= min_band_overlap) & (rects[:, 3] <= max_obstacle_length)
+    idx = np.flatnonzero(obstacle)
+    idx = idx[np.argsort(along[idx, 0], kind="stable")]
+    min_len = _min_for(kind, min_length, "min_length")
+    min_dep = _min_for(kind, min_depth, "min_depth")
+    slots: list[Slot] = []
+    # Merge overlapping extents; remember which rectangles bound each merged run.
+    runs: list[list[int]] = []
+    run_end = -math.inf
+    for i in idx:
+        if runs and along[i, 0] <= run_end:
+            runs[-1].append(int(i))
+            run_end = max(run_end, along[i, 1])
+        else:
+            runs.append([int(i)])
+            run_end = along[i, 1]
+    for prev, nxt in zip(runs[:-1], runs[1:], strict=True):
+        a0 = max(along[j, 1] for j in prev)
+        a1 = min(along[j, 0] for j in nxt)
+        length = a1 - a0
+        # The neighbours facing the gap: the rectangle of each run that reaches the gap.
+        left = max(prev, key=lambda j: along[j, 1])
+        right = min(nxt, key=lambda j: along[j, 0])
+        v0 = min(across[left, 0], across[right, 0])
+        v1 = max(across[left, 1], across[right, 1])
+        v0, v1 = max(v0, band[0]), min(v1, band[1])
+        depth = v1 - v0
+        if length < min_len or (min_dep is not None and depth < min_dep):
+            continue
+        am, vm = (a0 + a1) / 2, (v0 + v1) / 2
+        cx = x0 + am * u[0] + vm * v[0]
+        cy = y0 + am * u[1] + vm * v[1]
+        slots.append(
+            Slot(float(cx), float(cy), float(direction), float(length), float(depth), kind)
+        )
+    return slots
