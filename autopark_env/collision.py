@@ -1,0 +1,166 @@
+"""The env's collision check: the ego footprint against every obstacle of the scene.
+
+Exact for convex polygons (every polygon of a scene is convex: car and box outlines,
+the regular polygons that contain poles and trunks), by the separating-axis theorem:
+two convex polygons are disjoint iff their projections are disjoint on one of the edge
+normals of either. Touching counts as a collision.
+
+Made for the hot path (checked every simulation step):
+- per episode, every obstacle is padded to the same vertex count, and its edge normals
+  and its own projection intervals on them are precomputed, so a check projects only the
+  ego's four corners on them;
+- long boxes (kerb, walls) are cut into convex pieces of at most ``max_piece_length``
+  (their union is the box: still exact) so that the bounding-circle prefilter stays tight;
+- a bounding-circle prefilter keeps only the nearby obstacles, and one vectorised SAT
+  runs on them.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from autopark_env.scene import Scene
+from autopark_env.vehicle_params import VehicleParams
+
+__all__ = ["CollisionChecker", "split_long_rectangle"]
+
+
+def split_long_rectangle(polygon: np.ndarray, max_piece_length: float) -> list[np.ndarray]:
+    """Cut a rectangle (4, 2) along its long side into pieces no longer than the limit.
+
+    Returns the rectangle itself when it is short enough, or if it is not a rectangle.
+    """
+    poly = np.asarray(polygon, dtype=float)
+    if poly.shape != (4, 2):
+        return [poly]
+    e0, e1 = poly[1] - poly[0], poly[2] - poly[1]
+    if abs(float(e0 @ e1)) > 1e-6 * (float(e0 @ e0) + float(e1 @ e1)):
+        return [poly]  # not a rectangle
+    # Reorder so that edge p0 -> p1 is a long side.
+    if float(e0 @ e0) < float(e1 @ e1):
+        poly = np.roll(poly, -1, axis=0)
+    p0, p1, p2, p3 = poly
+    length = float(np.linalg.norm(p1 - p0))
+    n = max(1, math.ceil(length / max_piece_length))
+    if n == 1:
+        return [poly]
+    t = np.linspace(0.0, 1.0, n + 1)
+    bottom = p0[None, :] + t[:, None] * (p1 - p0)[None, :]
+    top = p3[None, :] + t[:, None] * (p2 - p3)[None, :]
+    return [np.array([bottom[i], bottom[i + 1], top[i + 1], top[i]]) for i in range(n)]
+
+
+class CollisionChecker:
+    """Footprint-vs-scene collision and bounds test for one episode's scene.
+
+    Parameters
+    ----------
+    scene : Scene
+        Obstacles are ``scene.obstacle_polygons()`` (cars, kerbs, walls, trunks, poles).
+    vehicle : VehicleParams
+        The ego car (its footprint spans ``[-rear_overhang, wheelbase + front_overhang]``
+        along the heading, ``+-width / 2`` across it, from the rear axle).
+    max_piece_length : float
+        Long boxes are cut into pieces of at most this length [m] for the prefilter.
+    """
+
+    def __init__(self, scene: Scene, vehicle: VehicleParams, max_piece_length: float = 4.0):
+        pieces: list[np.ndarray] = []
+        for poly in scene.obstacle_polygons():
+            pieces.extend(split_long_rectangle(poly, max_piece_length))
+        self.polygons = pieces
+        """Obstacle pieces checked, each (n_i, 2) [m]."""
+        self.vehicle = vehicle
+        self._front = vehicle.wheelbase + vehicle.front_overhang
+        self._rear = -vehicle.rear_overhang
+        self._half_width = vehicle.width / 2.0
+        self._center_offset = vehicle.center_offset
+        self._half_length = vehicle.length / 2.0
+        self._ego_radius = math.hypot(vehicle.length / 2.0, vehicle.width / 2.0)
+        self.bounds = tuple(float(b) for b in scene.bounds)
+
+        m = len(pieces)
+        n_max = max((len(p) for p in pieces), default=3)
+        verts = np.zeros((m, n_max, 2))
+        normals = np.zeros((m, n_max, 2))
+        for i, poly in enumerate(pieces):
+            n = len(poly)
+            # Pad by repeating the last vertex: the padded edges have zero normals, whose
+            # projections (all 0) never separate anything, so the test stays exact.
+            verts[i, :n] = poly
+            verts[i, n:] = poly[-1]
+            edges = np.roll(poly, -1, axis=0) - poly
+            normals[i, :n, 0] = -edges[:, 1]
+            normals[i, :n, 1] = edges[:, 0]
+        self._verts = verts
+        self._normals = normals
+        proj = np.einsum("mnk,mjk->mnj", normals, verts)  # (m, axes, vertices)
+        self._own_min = proj.min(axis=2)
+        self._own_max = proj.max(axis=2)
+        centers = (verts.max(axis=1) + verts.min(axis=1)) / 2.0 if m else np.zeros((0, 2))
+        self._cx = centers[:, 0].copy()
+        self._cy = centers[:, 1].copy()
+        radii = (
+            np.linalg.norm(verts - centers[:, None, :], axis=2).max(axis=1) if m else centers[:, 0]
+        )
+        self._reach2 = (radii + self._ego_radius) ** 2
+
+    def corners(self, x: float, y: float, yaw: float) -> np.ndarray:
+        """Footprint corners, shape (4, 2) [m], of the car at rear-axle pose (x, y, yaw)."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        f, r, w = self._front, self._rear, self._half_width
+        return np.array(
+            [
+                (x + c * f + s * w, y + s * f - c * w),
+                (x + c * f - s * w, y + s * f + c * w),
+                (x + c * r - s * w, y + s * r + c * w),
+                (x + c * r + s * w, y + s * r - c * w),
+            ]
+        )
+
+    def nearby(self, x: float, y: float, yaw: float) -> np.ndarray:
+        """Indices of the pieces whose bounding circle meets the ego's."""
+        d = self._center_offset
+        ex, ey = x + d * math.cos(yaw), y + d * math.sin(yaw)
+        dx = self._cx - ex
+        dy = self._cy - ey
+        return np.flatnonzero(dx * dx + dy * dy <= self._reach2)
+
+    def collides(self, x: float, y: float, yaw: float) -> bool:
+        """Whether the footprint at rear-axle pose (x, y, yaw) touches an obstacle."""
+        idx = self.nearby(x, y, yaw)
+        if idx.size == 0:
+            return False
+        c, s = math.cos(yaw), math.sin(yaw)
+        corners = self.corners(x, y, yaw)
+        verts = self._verts[idx]
+        # Ego axes: its heading and its left normal; the ego's own intervals are analytic.
+        along = verts[..., 0] * c + verts[..., 1] * s
+        across = verts[..., 1] * c - verts[..., 0] * s
+        a0 = x * c + y * s
+        b0 = y * c - x * s
+        sep = (along.max(axis=1) < a0 + self._rear) | (along.min(axis=1) > a0 + self._front)
+        sep |= (across.max(axis=1) < b0 - self._half_width) | (
+            across.min(axis=1) > b0 + self._half_width
+        )
+        if sep.all():
+            return False
+        keep = ~sep
+        idx = idx[keep]
+        # Obstacle axes: project the ego's corners on each obstacle's edge normals.
+        proj = self._normals[idx] @ corners.T  # (k, axes, 4)
+        sep2 = (proj.max(axis=2) < self._own_min[idx]) | (proj.min(axis=2) > self._own_max[idx])
+        return bool((~sep2.any(axis=1)).any())
+
+    def out_of_bounds(self, x: float, y: float, yaw: float) -> bool:
+        """Whether any footprint corner leaves the drivable ``scene.bounds``."""
+        c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
+        d = self._center_offset
+        ex, ey = x + d * math.cos(yaw), y + d * math.sin(yaw)
+        # Half extents of the footprint's axis-aligned bounding box (exact for a rectangle).
+        hx = c * self._half_length + s * self._half_width
+        hy = s * self._half_length + c * self._half_width
+        x_min, x_max, y_min, y_max = self.bounds
+        return ex - hx < x_min or ex + hx > x_max or ey - hy < y_min or ey + hy > y_max

@@ -1,0 +1,261 @@
+"""The environment's configuration: one typed, validated dataclass (no gymnasium inside).
+
+``gym.make(id, config={...})`` hands a highway-env style dict to :meth:`EnvConfig.from_dict`,
+which converts it once: nested dicts become :class:`VehicleParams` and :class:`SceneConfig`,
+an unknown key or an out-of-range value raises a ``ValueError`` that names it. Every field is
+documented here; the env's docstring lists them too.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+from autopark_env.config_utils import check_choice, check_range
+from autopark_env.scenarios import SceneConfig
+from autopark_env.vehicle_params import DEFAULT_CAR, TPCAP_CAR, VehicleParams
+
+__all__ = [
+    "EnvConfig",
+    "KINDS",
+    "START_MODES",
+    "PERCEPTIONS",
+    "ACTION_MODES",
+    "EXPOSE_SCAN",
+    "VEHICLE_PRESETS",
+]
+
+KINDS = ("parallel", "perpendicular", "random")
+START_MODES = ("search", "near")
+PERCEPTIONS = ("ground_truth", "lidar")
+ACTION_MODES = ("acceleration", "pedals")
+EXPOSE_SCAN = ("none", "info", "observation")
+VEHICLE_PRESETS = {"default": DEFAULT_CAR, "tpcap": TPCAP_CAR}
+"""Names accepted for ``vehicle`` besides a dict or a :class:`VehicleParams`."""
+
+
+def _check_int(where: str, value: Any, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        if not (isinstance(value, float) and value.is_integer()):
+            raise ValueError(f"{where} must be an integer, got {value!r}")
+    value = int(value)
+    if not low <= value <= high:
+        raise ValueError(f"{where} must lie in [{low}, {high}], got {value}")
+    return value
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that shapes a :class:`~autopark_env.env.ParkingEnv` (SI units)."""
+
+    kind: str = "parallel"
+    """Scene kind: 'parallel', 'perpendicular' or 'random' (drawn per episode)."""
+    start: str = "near"
+    """'near': start close to a reachable start point, with random offsets (the usual RL
+    task); 'search': start behind the row, driving along the aisle (the paper's task)."""
+    perception: str = "ground_truth"
+    """'ground_truth': obstacle rectangles from the true scene (plus ``rectangle_noise_m``);
+    'lidar': rectangles from the simulated HDL-32E and the perception pipeline."""
+    action_mode: str = "acceleration"
+    """'acceleration' (Box(-1, 1, (2,))) or 'pedals' (accelerator, brake, gear, steering)."""
+    vehicle: VehicleParams = DEFAULT_CAR
+    """The ego car: a dict of :class:`VehicleParams` fields, a VehicleParams, or a preset
+    name ('default', 'tpcap')."""
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    """Ranges of the scene generator: a dict of :class:`SceneConfig` fields."""
+    lidar: dict = field(default_factory=dict)
+    """Keyword arguments of ``autopark_env.lidar.LidarConfig``, checked there when a LiDAR
+    is built (``perception='lidar'`` or ``expose_scan != 'none'``)."""
+    policy_frequency: float = 10.0
+    """Agent decisions per simulated second [Hz]."""
+    simulation_frequency: float = 20.0
+    """Integration and collision-check steps per simulated second [Hz]; an integer
+    multiple of ``policy_frequency``."""
+    steering_lag_s: float = 0.1
+    """Time constant of the steering actuator's first-order lag [s] (0: none)."""
+    pedal_lag_s: float = 0.2
+    """Time constant of the longitudinal response [s] (both action modes; 0: none)."""
+    localization_noise_m: float = 0.0
+    """Standard deviation of the Gaussian error of the observed rear-axle x and y [m]."""
+    localization_noise_deg: float = 0.0
+    """Standard deviation of the Gaussian error of the observed yaw [deg]."""
+    rectangle_noise_m: float = 0.0
+    """Ground-truth perception: standard deviation of the Gaussian error added to each
+    rectangle's centre, length and width, drawn anew every step [m]."""
+    observation_rectangles: int = 12
+    """K: number of nearest obstacle rectangles in the observation (zero-padded)."""
+    expose_scan: str = "none"
+    """'none'; 'info': ``info['lidar_points']`` and ``info['lidar_pose']``; 'observation':
+    an observation key ``'lidar'`` with the latest scan, zero-padded."""
+    lidar_rate_hz: float = 10.0
+    """Scans per simulated second [Hz]; at most ``policy_frequency`` (scans happen at
+    decision times)."""
+    position_scale_m: float = 10.0
+    """s: every length in the observation and the goals is divided by it [m]."""
+    success_position_m: float = 0.20
+    """Largest rear-axle distance to the goal pose that counts as parked [m]."""
+    success_heading_deg: float = 3.0
+    """Largest heading error to the goal pose that counts as parked [deg]."""
+    success_speed_mps: float = 0.05
+    """Largest speed that counts as stopped [m/s]."""
+    slot_tolerance_m: float = 0.02
+    """How far the footprint may poke out of the slot polygon and still count as inside [m]."""
+    reward_weights: tuple[float, float, float, float] = (1.0, 1.0, 0.3, 0.3)
+    """Weights of |achieved - desired| goal components [x/s, y/s, cos yaw, sin yaw]."""
+    reward_p: float = 0.5
+    """Exponent p of the weighted p-norm reward (highway-env parking's 0.5)."""
+    collision_penalty: float = 5.0
+    """Subtracted from the reward on the step that collides or leaves the bounds."""
+    success_reward: float = 5.0
+    """Added to the reward on the step that parks successfully."""
+    screen_width: int = 900
+    """Rendered image width [px]."""
+    screen_height: int = 500
+    """Rendered image height [px]."""
+    trail_length: int = 400
+    """Number of past rear-axle positions drawn as the ego car's trail."""
+
+    def __post_init__(self) -> None:
+        check_choice("config.kind", self.kind, KINDS)
+        check_choice("config.start", self.start, START_MODES)
+        check_choice("config.perception", self.perception, PERCEPTIONS)
+        check_choice("config.action_mode", self.action_mode, ACTION_MODES)
+        check_choice("config.expose_scan", self.expose_scan, EXPOSE_SCAN)
+        if not isinstance(self.vehicle, VehicleParams):
+            raise ValueError(
+                f"config.vehicle must be a VehicleParams, got {type(self.vehicle).__name__}"
+            )
+        if not isinstance(self.scene, SceneConfig):
+            raise ValueError(f"config.scene must be a SceneConfig, got {type(self.scene).__name__}")
+        if not isinstance(self.lidar, dict):
+            raise ValueError(f"config.lidar must be a dict, got {type(self.lidar).__name__}")
+        pf = check_range(
+            "config.policy_frequency", self.policy_frequency, 0.0, 100.0, low_inclusive=False
+        )
+        sf = check_range(
+            "config.simulation_frequency",
+            self.simulation_frequency,
+            0.0,
+            1000.0,
+            low_inclusive=False,
+        )
+        ratio = sf / pf
+        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-9:
+            raise ValueError(
+                "config.simulation_frequency must be an integer multiple of "
+                f"config.policy_frequency, got {sf} Hz and {pf} Hz"
+            )
+        check_range("config.steering_lag_s", self.steering_lag_s, 0.0, 2.0)
+        check_range("config.pedal_lag_s", self.pedal_lag_s, 0.0, 2.0)
+        check_range("config.localization_noise_m", self.localization_noise_m, 0.0, 5.0)
+        check_range("config.localization_noise_deg", self.localization_noise_deg, 0.0, 45.0)
+        check_range("config.rectangle_noise_m", self.rectangle_noise_m, 0.0, 5.0)
+        _check_int("config.observation_rectangles", self.observation_rectangles, 0, 64)
+        check_range("config.lidar_rate_hz", self.lidar_rate_hz, 0.0, pf, low_inclusive=False)
+        check_range(
+            "config.position_scale_m", self.position_scale_m, 0.0, 1000.0, low_inclusive=False
+        )
+        check_range(
+            "config.success_position_m", self.success_position_m, 0.0, 5.0, low_inclusive=False
+        )
+        check_range(
+            "config.success_heading_deg", self.success_heading_deg, 0.0, 90.0, low_inclusive=False
+        )
+        check_range(
+            "config.success_speed_mps", self.success_speed_mps, 0.0, 1.0, low_inclusive=False
+        )
+        check_range("config.slot_tolerance_m", self.slot_tolerance_m, 0.0, 1.0)
+        try:
+            weights = tuple(self.reward_weights)
+        except TypeError:
+            raise ValueError(
+                f"config.reward_weights must be 4 numbers, got {self.reward_weights!r}"
+            ) from None
+        if len(weights) != 4:
+            raise ValueError(f"config.reward_weights must be 4 numbers, got {len(weights)}")
+        for i, w in enumerate(weights):
+            check_range(f"config.reward_weights[{i}]", w, 0.0)
+        object.__setattr__(self, "reward_weights", tuple(float(w) for w in weights))
+        check_range("config.reward_p", self.reward_p, 0.0, 2.0, low_inclusive=False)
+        check_range("config.collision_penalty", self.collision_penalty, 0.0, 1e6)
+        check_range("config.success_reward", self.success_reward, 0.0, 1e6)
+        _check_int("config.screen_width", self.screen_width, 64, 4096)
+        _check_int("config.screen_height", self.screen_height, 64, 4096)
+        _check_int("config.trail_length", self.trail_length, 0, 100000)
+        for name in ("observation_rectangles", "screen_width", "screen_height", "trail_length"):
+            object.__setattr__(self, name, int(getattr(self, name)))
+        for name in ("policy_frequency", "simulation_frequency"):
+            object.__setattr__(self, name, float(getattr(self, name)))
+
+    # Derived ------------------------------------------------------------------------
+    @property
+    def substeps(self) -> int:
+        """Simulation steps per policy step."""
+        return int(round(self.simulation_frequency / self.policy_frequency))
+
+    @property
+    def policy_dt(self) -> float:
+        """Simulated time of one agent step [s]."""
+        return 1.0 / self.policy_frequency
+
+    @property
+    def simulation_dt(self) -> float:
+        """Simulated time of one integration step [s]."""
+        return 1.0 / self.simulation_frequency
+
+    @property
+    def uses_lidar(self) -> bool:
+        """Whether the env builds the LiDAR (for perception or to expose scans)."""
+        return self.perception == "lidar" or self.expose_scan != "none"
+
+    @property
+    def success_heading_rad(self) -> float:
+        return math.radians(self.success_heading_deg)
+
+    def with_(self, **changes: Any) -> EnvConfig:
+        """A copy with some fields changed (validated again)."""
+        return replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, values: dict | EnvConfig | None) -> EnvConfig:
+        """Build from a highway-env style dict; an unknown key raises a ``ValueError``.
+
+        ``vehicle`` may be a dict, a :class:`VehicleParams` or a preset name; ``scene`` a
+        dict or a :class:`SceneConfig`; ``lidar`` stays a dict.
+        """
+        if values is None:
+            return cls()
+        if isinstance(values, EnvConfig):
+            return values
+        if not isinstance(values, dict):
+            raise ValueError(f"config must be a dict, got {type(values).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(str(k) for k in values if k not in known)
+        if unknown:
+            raise ValueError(f"unknown config key(s) {unknown}; known keys: {sorted(known)}")
+        kwargs = dict(values)
+        if "vehicle" in kwargs:
+            vehicle = kwargs["vehicle"]
+            if isinstance(vehicle, str):
+                if vehicle not in VEHICLE_PRESETS:
+                    raise ValueError(
+                        f"config.vehicle preset must be one of {sorted(VEHICLE_PRESETS)}, "
+                        f"got {vehicle!r}"
+                    )
+                vehicle = VEHICLE_PRESETS[vehicle]
+            elif isinstance(vehicle, dict):
+                vehicle = VehicleParams.from_dict(vehicle)
+            kwargs["vehicle"] = vehicle
+        if "scene" in kwargs and isinstance(kwargs["scene"], dict):
+            scene = kwargs["scene"]
+            known_scene = {f.name for f in fields(SceneConfig)}
+            bad = sorted(str(k) for k in scene if k not in known_scene)
+            if bad:
+                raise ValueError(
+                    f"unknown config.scene key(s) {bad}; known keys: {sorted(known_scene)}"
+                )
+            kwargs["scene"] = SceneConfig(**scene)
+        if "lidar" in kwargs and isinstance(kwargs["lidar"], dict):
+            kwargs["lidar"] = dict(kwargs["lidar"])
+        return cls(**kwargs)

@@ -1,0 +1,518 @@
+"""The parking Gymnasium environment (entry point ``autopark_env.env:ParkingEnv``)."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from autopark_env.collision import CollisionChecker
+from autopark_env.config import EnvConfig
+from autopark_env.dynamics import ACCEL_MAX, BRAKE_MAX
+from autopark_env.ego_vehicle import EgoVehicle
+from autopark_env.observation import ObservationLayout
+from autopark_env.scenarios import KINDS as SCENE_KINDS
+from autopark_env.scenarios import generate_scene
+from autopark_env.scene import Scene
+
+__all__ = ["ParkingEnv"]
+
+_TWO_PI = 2.0 * math.pi
+_RESET_OPTIONS = ("kind", "start")
+
+
+class ParkingEnv(gym.Env):
+    """Park a car in a parallel or perpendicular slot of a seeded parking lot.
+
+    The world is a street-side (parallel) or a car park (perpendicular) lot drawn by
+    :func:`autopark_env.scenarios.generate_scene`: a kerb, a row of parked cars of varied
+    sizes with one free slot, an aisle, a wall or cars opposite, trees and poles. The ego car
+    is highway-env's kinematic bicycle with the real wheelbase and the rear axle as reference
+    (:class:`~autopark_env.ego_vehicle.EgoVehicle`), a rate-limited, lagged steering
+    actuator and a longitudinal plant. Poses are rear-axle poses ``(x, y, yaw)`` in the world
+    frame (x along the aisle, y to the left, the kerb face at ``y = 0``).
+
+    ## Action Space
+
+    ``action_mode="acceleration"`` (default): ``Box(-1, 1, (2,), float32)``
+
+    | index | action                                                   | unit |
+    |-------|----------------------------------------------------------|------|
+    | 0     | acceleration: a >= 0 drives along the motion (or from rest) with ``a * max_acceleration``; a < 0 against the motion brakes with ``a * max_deceleration``; from rest or in reverse, a < 0 accelerates backwards with ``a * max_acceleration`` | 1 |
+    | 1     | steering target as a fraction of ``max_steer`` (+ left)  | 1    |
+
+    Precisely: the commanded acceleration is ``a * max_deceleration`` when ``a`` and the
+    speed have opposite signs (braking), else ``a * max_acceleration``. Speed passes through
+    zero (forward to reverse) and is clipped to ``[-max_reverse_speed, max_speed]``.
+
+    ``action_mode="pedals"``: ``Box([0, 0, -1, -1], [220, 70, 1, 1], float32)`` =
+    accelerator 0-220, brake 0-70 (the paper's scales; pedal map, creep and resistance in
+    :mod:`autopark_env.dynamics`), gear (>= 0 drive, < 0 reverse; changes only at
+    standstill), steering target fraction.
+
+    Out-of-range values are clipped; a NaN or infinite value raises ``ValueError``. The
+    steering follows its target through the rate limit ``max_steer_rate`` and the lag
+    ``steering_lag_s``; the longitudinal response through the lag ``pedal_lag_s``.
+
+    ## Observation Space
+
+    ``Dict`` (layout in :mod:`autopark_env.observation`, decoded by
+    :class:`~autopark_env.observation.ObservationLayout`), s = ``position_scale_m``:
+
+    | key             | shape            | content                                          | bounds   |
+    |-----------------|------------------|--------------------------------------------------|----------|
+    | observation     | (12 [+6] + 7 K,) | ego: x/s, y/s, cos, sin yaw (observed), speed / max_speed, steer / max_steer, gear, acceleration / max_deceleration, goal in the ego frame (dx/s, dy/s, cos, sin); [latest sensor pose: x/s, y/s, z/s, cos, sin, valid]; K nearest obstacle rectangles in the ego frame (dx/s, dy/s, cos, sin dyaw, length/s, width/s, valid), zero-padded | +-1e3, unit vectors +-1 |
+    | achieved_goal   | (4,)             | observed rear-axle pose [x/s, y/s, cos yaw, sin yaw], world frame | +-1e3 |
+    | desired_goal    | (4,)             | goal rear-axle pose, same encoding               | +-1e3    |
+    | lidar           | (max_points, 4)  | only with ``expose_scan="observation"``: latest scan, sensor frame [x, y, z, intensity] [m], zero rows = no return | +-inf |
+
+    With ``perception="ground_truth"`` the rectangles are the true obstacles (cars, kerb,
+    walls, trunks and poles as squares), plus ``rectangle_noise_m``; with ``"lidar"`` those
+    found by :func:`autopark_env.perception.perceive` in the latest scan, held between scans.
+
+    ## Rewards
+
+    ``compute_reward(achieved_goal, desired_goal, info)`` (vectorised; info a dict or a
+    sequence of dicts, as SB3's HER passes) is highway-env parking's weighted p-norm
+    ``-(w . |achieved - desired|) ** p`` (``reward_weights``, ``reward_p``), minus
+    ``collision_penalty`` if ``info["collision"]`` or ``info["out_of_bounds"]``, plus
+    ``success_reward`` if ``info["is_success"]``. The step reward equals
+    ``compute_reward(obs["achieved_goal"], obs["desired_goal"], info)``. Under HER
+    relabelling the penalty and the bonus keep the flags of the original transition.
+
+    ## Starting State
+
+    ``start="near"``: at rest near the nominal start point of the slot's manoeuvre, with
+    random offsets (``scene.near_*``). ``start="search"``: at rest behind the row of
+    parked cars, heading along the aisle, as in the paper (the car must find the slot).
+    Steering centred, drive gear. Everything is drawn from ``self.np_random``:
+    ``reset(seed=s)`` fixes the whole episode (scene, start, noise, scans).
+
+    ## Episode End
+
+    Terminated on success (``|speed| <= success_speed_mps``, the footprint inside the slot
+    polygon within ``slot_tolerance_m``, rear-axle distance to the goal
+    ``<= success_position_m`` (0.20 m) and heading error ``<= success_heading_deg``
+    (3 deg): far stricter than highway-env parking's, which accepts about 1.4 m and 34 deg),
+    on a collision (footprint touches an obstacle, checked every simulation step) or on
+    leaving ``scene.bounds``. Truncated by the registry's ``max_episode_steps`` (1000 = 100 s
+    at 10 Hz); an env built without ``gym.make`` never truncates.
+
+    ## Arguments
+
+    ``gym.make(id, config={...}, render_mode=None)``; ``config`` is a highway-env style
+    dict (or an :class:`~autopark_env.config.EnvConfig`); unknown keys and out-of-range
+    values raise ``ValueError``. An explicit ``config["kind"]`` wins over the id's kind.
+
+    | key | default | meaning |
+    |-----|---------|---------|
+    | kind | id's | 'parallel', 'perpendicular', 'random' (drawn per episode) |
+    | start | 'near' | 'near' or 'search' |
+    | perception | 'ground_truth' | 'ground_truth' or 'lidar' |
+    | action_mode | 'acceleration' | 'acceleration' or 'pedals' |
+    | vehicle | DEFAULT_CAR | dict of VehicleParams fields, or 'default' / 'tpcap' |
+    | scene | SceneConfig() | dict of SceneConfig fields |
+    | lidar | {} | dict of LidarConfig fields |
+    | policy_frequency | 10 | agent steps per second [Hz] |
+    | simulation_frequency | 20 | integration / collision steps per second [Hz], a multiple of the above |
+    | steering_lag_s | 0.1 | steering lag [s] |
+    | pedal_lag_s | 0.2 | longitudinal lag [s] |
+    | localization_noise_m / _deg | 0 / 0 | std of the observed pose error [m] / [deg] |
+    | rectangle_noise_m | 0 | std of ground-truth rectangle noise [m] |
+    | observation_rectangles | 12 | K nearest rectangles |
+    | expose_scan | 'none' | 'none', 'info' (info['lidar_points'], info['lidar_pose']), 'observation' |
+    | lidar_rate_hz | 10 | scans per second (at decision times) [Hz] |
+    | position_scale_m | 10 | s, the length scale of the observation [m] |
+    | success_position_m, success_heading_deg, success_speed_mps | 0.20, 3.0, 0.05 | success tolerances |
+    | slot_tolerance_m | 0.02 | footprint may leave the slot by this much [m] |
+    | reward_weights | (1, 1, 0.3, 0.3) | weights of the goal components |
+    | reward_p | 0.5 | p of the p-norm |
+    | collision_penalty, success_reward | 5, 5 | terminal penalty and bonus |
+    | screen_width, screen_height | 900, 500 | rendered size [px] |
+    | trail_length | 400 | past positions drawn |
+
+    ``info``: ``is_success``, ``collision``, ``out_of_bounds``, ``slot``
+    (``Slot.as_dict()``, the true slot), ``goal`` (rear-axle pose), ``position_error_m``,
+    ``heading_error_deg``, ``speed``, ``kind``, ``rear_axle_pose`` (true), ``time`` [s],
+    ``detected_slot`` (``Slot.as_dict()`` or None; None unless ``perception="lidar"``),
+    and with ``expose_scan="info"``: ``lidar_points`` (n, 4) and ``lidar_pose`` (x, y, z, yaw).
+
+    ## Version History
+
+    - v0: initial version.
+
+    ## Example
+
+    >>> import gymnasium as gym, autopark_env
+    >>> env = gym.make("autopark/ParallelParking-v0", config={"start": "near"})
+    >>> obs, info = env.reset(seed=0)
+    >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    >>> info["is_success"], info["slot"]["kind"]
+    (False, 'parallel')
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        config: dict | EnvConfig | None = None,
+        render_mode: str | None = None,
+        kind: str | None = None,
+    ) -> None:
+        explicit_kind = isinstance(config, EnvConfig) or (
+            isinstance(config, dict) and "kind" in config
+        )
+        cfg = EnvConfig.from_dict(config)
+        if kind is not None and not explicit_kind:
+            cfg = cfg.with_(kind=kind)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
+        self.config = cfg
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": cfg.policy_frequency}
+        self.lidar = None
+        max_points = 0
+        if cfg.uses_lidar:
+            from autopark_env.lidar import HDL32E, LidarConfig
+
+            self.lidar = HDL32E(LidarConfig(**cfg.lidar))
+            lc = self.lidar.config
+            max_points = lc.n_beams * lc.n_azimuth
+        self.layout = ObservationLayout(cfg, max_points)
+        self.observation_space = self.layout.observation_space()
+        if cfg.action_mode == "acceleration":
+            self.action_space = spaces.Box(-1.0, 1.0, (2,), dtype=np.float32)
+        else:
+            self.action_space = spaces.Box(
+                np.array([0.0, 0.0, -1.0, -1.0], dtype=np.float32),
+                np.array([ACCEL_MAX, BRAKE_MAX, 1.0, 1.0], dtype=np.float32),
+                dtype=np.float32,
+            )
+        self._action_size = 2 if cfg.action_mode == "acceleration" else 4
+        v = cfg.vehicle
+        self._max_steer = v.max_steer
+        self._max_acc = v.max_acceleration
+        self._max_dec = v.max_deceleration
+        self._substeps = cfg.substeps
+        self._sim_dt = cfg.simulation_dt
+        self._weights = np.array(cfg.reward_weights)
+        self._w = cfg.reward_weights
+        self._p = cfg.reward_p
+        self._noise_m = cfg.localization_noise_m
+        self._noise_rad = math.radians(cfg.localization_noise_deg)
+        self._scan_period = 1.0 / cfg.lidar_rate_hz
+        # Set by reset().
+        self.scene: Scene | None = None
+        self.vehicle: EgoVehicle | None = None
+        self.collision_checker: CollisionChecker | None = None
+        self.time = 0.0
+        self.trail: deque = deque(maxlen=max(cfg.trail_length, 1))
+        self.display_path: np.ndarray | None = None
+        self._renderer = None
+        self._collision = False
+        self._out_of_bounds = False
+
+    # Gymnasium API ----------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        cfg = self.config
+        options = options or {}
+        unknown = sorted(str(k) for k in options if k not in _RESET_OPTIONS)
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; known: {list(_RESET_OPTIONS)}")
+        kind = options.get("kind", cfg.kind)
+        if kind not in (*SCENE_KINDS, "random"):
+            raise ValueError(
+                f"options['kind'] must be one of {[*SCENE_KINDS, 'random']}, got {kind!r}"
+            )
+        start = options.get("start", cfg.start)
+        if kind == "random":
+            kind = SCENE_KINDS[int(self.np_random.integers(len(SCENE_KINDS)))]
+        scene = generate_scene(kind, self.np_random, cfg.vehicle, cfg.scene, start)
+        self.scene = scene
+        self.vehicle = EgoVehicle(
+            cfg.vehicle, scene.start, 0.0, cfg.action_mode, cfg.steering_lag_s, cfg.pedal_lag_s
+        )
+        self.collision_checker = CollisionChecker(scene, cfg.vehicle)
+        self._slot_info = scene.slot.as_dict()
+        self._goal = tuple(scene.goal)
+        slot = scene.slot
+        self._slot_frame = (
+            slot.x,
+            slot.y,
+            math.cos(slot.yaw),
+            math.sin(slot.yaw),
+            slot.length / 2.0 + cfg.slot_tolerance_m,
+            slot.depth / 2.0 + cfg.slot_tolerance_m,
+        )
+        self._set_rectangles(scene.obstacle_rectangles())
+        self.time = 0.0
+        self._collision = False
+        self._out_of_bounds = False
+        self.trail.clear()
+        self.trail.append((self.vehicle.x, self.vehicle.y))
+        self.display_path = None
+        self._detected_slot = None
+        self._points = None
+        self._sensor_pose = None
+        self._reported_sensor_pose = None
+        self._next_scan = 0.0
+        self._observed_pose = self._observe_pose()
+        if self.lidar is not None:
+            self._scan()
+        obs = self._observation()
+        info = self._info()
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def step(self, action):
+        if self.vehicle is None:
+            raise RuntimeError("call reset() before step()")
+        self._apply_action(action)
+        vehicle = self.vehicle
+        checker = self.collision_checker
+        dt = self._sim_dt
+        for _ in range(self._substeps):
+            vehicle.step(dt)
+            self.time += dt
+            x, y, yaw = vehicle.x, vehicle.y, vehicle.yaw
+            if checker.collides(x, y, yaw):
+                self._collision = True
+                break
+            if checker.out_of_bounds(x, y, yaw):
+                self._out_of_bounds = True
+                break
+        self.trail.append((vehicle.x, vehicle.y))
+        self._observed_pose = self._observe_pose()
+        if self.lidar is not None and self.time >= self._next_scan - 1e-9:
+            self._scan()
+        obs = self._observation()
+        info = self._info()
+        reward = self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
+        terminated = info["is_success"] or self._collision or self._out_of_bounds
+        if self.render_mode == "human":
+            self.render()
+        return obs, reward, terminated, False, info
+
+    def compute_reward(self, achieved_goal, desired_goal, info) -> float | np.ndarray:
+        """Weighted p-norm goal reward, collision penalty and success bonus (see class doc).
+
+        Parameters
+        ----------
+        achieved_goal, desired_goal : array, shape (4,) or (B, 4)
+        info : dict, or a sequence / array of B dicts
+        Returns a float for one transition, an array (B,) for a batch.
+        """
+        cfg = self.config
+        ag = np.asarray(achieved_goal, dtype=np.float64)
+        dg = np.asarray(desired_goal, dtype=np.float64)
+        if ag.shape != dg.shape or ag.shape[-1:] != (4,):
+            raise ValueError(
+                "achieved_goal and desired_goal must both have shape (4,) or (B, 4), got "
+                f"{ag.shape} and {dg.shape}"
+            )
+        if ag.ndim == 1:
+            if not isinstance(info, dict):
+                raise ValueError(
+                    f"info must be a dict for one transition, got {type(info).__name__}"
+                )
+            w = self._w
+            dist = sum(w[i] * abs(float(ag[i]) - float(dg[i])) for i in range(4))
+            reward = -(dist**self._p)
+            if info.get("collision", False) or info.get("out_of_bounds", False):
+                reward -= cfg.collision_penalty
+            if info.get("is_success", False):
+                reward += cfg.success_reward
+            return float(reward)
+        reward = -np.power(np.abs(ag - dg) @ self._weights, self._p)
+        if isinstance(info, dict):
+            infos = [info] * reward.shape[0] if reward.ndim else [info]
+        else:
+            infos = list(np.asarray(info, dtype=object).ravel())
+        if len(infos) != reward.size:
+            raise ValueError(f"info must hold {reward.size} dicts, got {len(infos)}")
+        crash = np.array(
+            [bool(i.get("collision", False) or i.get("out_of_bounds", False)) for i in infos]
+        ).reshape(reward.shape)
+        success = np.array([bool(i.get("is_success", False)) for i in infos]).reshape(reward.shape)
+        return reward - cfg.collision_penalty * crash + cfg.success_reward * success
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() called without a render_mode; pass render_mode='rgb_array' or "
+                "'human' to gym.make"
+            )
+            return None
+        if self.scene is None:
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            from autopark_env.render import Renderer
+
+            self._renderer = Renderer(self.config, self.render_mode)
+        return self._renderer.render(self)
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # Agents' hooks ----------------------------------------------------------------------
+    def set_display_path(self, poses) -> None:
+        """Hand a planned path to draw: rear-axle poses, shape (N, 3) [m, m, rad], or None."""
+        if poses is None:
+            self.display_path = None
+            return
+        arr = np.array(poses, dtype=float)
+        if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 1:
+            raise ValueError(f"poses must have shape (N, 3), got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError("poses must be finite")
+        self.display_path = arr
+
+    @property
+    def rear_axle_pose(self) -> tuple[float, float, float]:
+        """True rear-axle pose (x, y, yaw) of the ego car."""
+        return self.vehicle.rear_axle_pose
+
+    # Internals --------------------------------------------------------------------------
+    def _apply_action(self, action) -> None:
+        a = np.asarray(action, dtype=np.float64)
+        if a.shape != (self._action_size,):
+            raise ValueError(
+                f"action must have shape ({self._action_size},) for action_mode="
+                f"{self.config.action_mode!r}, got shape {a.shape}"
+            )
+        values = a.tolist()
+        for v in values:
+            if not math.isfinite(v):
+                raise ValueError(f"action must be finite, got action={values}")
+        if self._action_size == 2:
+            acc, steer = values
+            acc = -1.0 if acc < -1.0 else (1.0 if acc > 1.0 else acc)
+            steer = -1.0 if steer < -1.0 else (1.0 if steer > 1.0 else steer)
+            speed = self.vehicle.speed
+            # Braking (against the motion) uses the stronger brake limit.
+            scale = self._max_dec if acc * speed < 0.0 else self._max_acc
+            self.vehicle.act({"steering": steer * self._max_steer, "acceleration": acc * scale})
+        else:
+            acc, brake, gear, steer = values
+            self.vehicle.act(
+                {
+                    "accelerator": min(max(acc, 0.0), ACCEL_MAX),
+                    "brake": min(max(brake, 0.0), BRAKE_MAX),
+                    "gear": 1 if gear >= 0.0 else -1,
+                    "steering": min(max(steer, -1.0), 1.0) * self._max_steer,
+                }
+            )
+
+    def _observe_pose(self) -> tuple[float, float, float]:
+        x, y, yaw = self.vehicle.x, self.vehicle.y, self.vehicle.yaw
+        if self._noise_m > 0.0 or self._noise_rad > 0.0:
+            nx, ny, nyaw = self.np_random.normal(0.0, 1.0, 3)
+            x += self._noise_m * nx
+            y += self._noise_m * ny
+            yaw = math.remainder(yaw + self._noise_rad * nyaw, _TWO_PI)
+        return (x, y, yaw)
+
+    def _set_rectangles(self, rects: np.ndarray) -> None:
+        self._rects = np.asarray(rects, dtype=float).reshape(-1, 5)
+        self._rect_cos = np.cos(self._rects[:, 2])
+        self._rect_sin = np.sin(self._rects[:, 2])
+
+    def _scan(self) -> None:
+        """Take one LiDAR revolution; with LiDAR perception, refresh the rectangles."""
+        true_pose = self.vehicle.rear_axle_pose
+        sensor_pose = self.lidar.sensor_pose(true_pose)
+        points = self.lidar.scan(self.scene, sensor_pose, self.np_random)
+        self._points = points
+        self._sensor_pose = sensor_pose
+        # What the car reports: the sensor pose through its own (noisy) localisation.
+        self._reported_sensor_pose = self.lidar.sensor_pose(self._observed_pose)
+        if self.config.perception == "lidar":
+            from autopark_env.perception import perceive
+
+            result = perceive(points, sensor_pose)
+            self._set_rectangles(result.rectangles)
+            self._detected_slot = None if result.slot is None else result.slot.as_dict()
+        period = self._scan_period
+        self._next_scan += period
+        if self._next_scan <= self.time + 1e-9:
+            self._next_scan = self.time + period
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        rects, rc, rs = self._rects, self._rect_cos, self._rect_sin
+        sigma = self.config.rectangle_noise_m
+        if sigma > 0.0 and len(rects) and self.config.perception == "ground_truth":
+            rects = rects.copy()
+            noise = self.np_random.normal(0.0, sigma, (len(rects), 4))
+            rects[:, 0] += noise[:, 0]
+            rects[:, 1] += noise[:, 1]
+            rects[:, 3] = np.maximum(rects[:, 3] + noise[:, 2], 0.05)
+            rects[:, 4] = np.maximum(rects[:, 4] + noise[:, 3], 0.05)
+        v = self.vehicle
+        return self.layout.build(
+            self._observed_pose,
+            (v.x, v.y, v.yaw),
+            v.speed,
+            v.steering.angle,
+            v.gear,
+            v.powertrain.acceleration,
+            self._goal,
+            rects,
+            rc,
+            rs,
+            self._reported_sensor_pose,
+            self._points,
+        )
+
+    def _in_slot(self) -> bool:
+        """Whether every footprint corner lies in the slot rectangle (within the tolerance)."""
+        sx, sy, sc, ss, hl, hw = self._slot_frame
+        for px, py in self.collision_checker.corners(*self.vehicle.rear_axle_pose).tolist():
+            dx, dy = px - sx, py - sy
+            if abs(sc * dx + ss * dy) > hl or abs(sc * dy - ss * dx) > hw:
+                return False
+        return True
+
+    def _info(self) -> dict[str, Any]:
+        cfg = self.config
+        v = self.vehicle
+        x, y, yaw = v.x, v.y, v.yaw
+        gx, gy, gyaw = self._goal
+        pos_err = math.hypot(x - gx, y - gy)
+        head_err = abs(math.remainder(yaw - gyaw, _TWO_PI))
+        success = (
+            not self._collision
+            and not self._out_of_bounds
+            and abs(v.speed) <= cfg.success_speed_mps
+            and pos_err <= cfg.success_position_m
+            and head_err <= cfg.success_heading_rad
+            and self._in_slot()
+        )
+        info = {
+            "is_success": bool(success),
+            "collision": self._collision,
+            "out_of_bounds": self._out_of_bounds,
+            "slot": dict(self._slot_info),
+            "goal": self._goal,
+            "position_error_m": pos_err,
+            "heading_error_deg": math.degrees(head_err),
+            "speed": v.speed,
+            "kind": self.scene.kind,
+            "rear_axle_pose": (x, y, yaw),
+            "time": self.time,
+            "detected_slot": self._detected_slot,
+        }
+        if cfg.expose_scan == "info":
+            info["lidar_points"] = self._points
+            info["lidar_pose"] = self._reported_sensor_pose
+        return info

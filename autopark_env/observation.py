@@ -1,0 +1,324 @@
+"""The observation layout of :class:`~autopark_env.env.ParkingEnv`: build it, and decode it.
+
+One place knows where each number sits, so the env builds with :meth:`ObservationLayout.build`
+and an agent (the expert) reads with :meth:`ObservationLayout.decode`, its exact inverse up
+to float32 rounding.
+
+``observation`` (float32 vector), with s = ``config.position_scale_m``:
+
+======  ====================================================================  =========
+index   meaning                                                               unit
+======  ====================================================================  =========
+0, 1    observed rear-axle x / s, y / s (world frame, localisation noise)     1
+2, 3    cos yaw, sin yaw of the observed heading                              1
+4       signed rear-axle speed / max_speed (negative in reverse)              1
+5       actual road-wheel steering angle / max_steer                          1
+6       gear: +1 drive, -1 reverse (acceleration mode: sign of the speed)     1
+7       actual longitudinal acceleration / max_deceleration                   1
+8, 9    goal rear axle in the observed ego frame: dx / s, dy / s              1
+10, 11  cos, sin of the goal heading relative to the observed heading         1
+[12-17] only with ``expose_scan='observation'``: sensor pose of the latest
+        scan in the world frame x / s, y / s, z / s, cos yaw, sin yaw, and a
+        valid flag (0 before the first scan)                                  1
+then    K rows of 7: obstacle rectangle in the ego frame: centre dx / s,
+        dy / s, cos dyaw, sin dyaw, length / s, width / s, valid (1; a zero
+        row = no rectangle); nearest first (distance from the body centre
+        to the rectangle's outline)                                           1
+======  ====================================================================  =========
+
+Frames: world-anchored quantities (pose, goal) go through the observed, possibly noisy,
+pose; sensed ones (rectangles) are measured relative to the car, so they are exact
+relative to the true pose (what a sensor on the car measures). Decoding puts the
+rectangles in the world through the observed pose: the world as the car believes it is.
+With no localisation noise, decode returns the built values exactly (up to float32).
+
+``achieved_goal`` and ``desired_goal``: the observed and the goal rear-axle pose as
+``[x / s, y / s, cos yaw, sin yaw]`` in the world frame. ``lidar`` (only with
+``expose_scan='observation'``): the latest scan, shape (max_points, 4), raw
+``[x, y, z, intensity]`` in the sensor frame, padded with zero rows.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from gymnasium import spaces
+
+from autopark_env.config import EnvConfig
+
+__all__ = ["ObservationLayout", "DecodedObservation", "EGO_SIZE", "RECT_SIZE", "SCAN_SIZE"]
+
+EGO_SIZE = 12
+RECT_SIZE = 7
+SCAN_SIZE = 6
+_POSITION_BOUND = 1.0e3
+"""Bound of scaled positions in the spaces (1e4 m at s = 10: far beyond any scene)."""
+
+
+@dataclass(frozen=True)
+class DecodedObservation:
+    """An observation in SI units, world frame.
+
+    Attributes
+    ----------
+    ego_pose : array, shape (3,)
+        Observed rear-axle pose (x, y, yaw) [m, m, rad].
+    speed : float
+        Signed rear-axle speed [m/s].
+    steer : float
+        Road-wheel steering angle [rad].
+    gear : int
+        +1 drive, -1 reverse.
+    acceleration : float
+        Longitudinal acceleration [m/s^2].
+    goal : array, shape (3,)
+        Goal rear-axle pose (x, y, yaw) [m, m, rad] (from ``desired_goal``).
+    rectangles : array, shape (k, 5)
+        Valid obstacle rectangles ``[cx, cy, yaw, length, width]`` [m, m, rad, m, m].
+    lidar_points : array, shape (n, 4)
+        The latest scan without its padding, sensor frame ``[x, y, z, intensity]``
+        (empty unless ``expose_scan='observation'``).
+    sensor_pose : array, shape (4,) or None
+        World pose ``(x, y, z, yaw)`` of the sensor when it took that scan.
+    """
+
+    ego_pose: np.ndarray
+    speed: float
+    steer: float
+    gear: int
+    acceleration: float
+    goal: np.ndarray
+    rectangles: np.ndarray
+    lidar_points: np.ndarray
+    sensor_pose: np.ndarray | None
+
+
+class ObservationLayout:
+    """Sizes, spaces, build and decode of the observation for one :class:`EnvConfig`.
+
+    Parameters
+    ----------
+    config : EnvConfig
+    max_points : int
+        Rows of the ``lidar`` key (the sensor's rays per revolution); needed only with
+        ``expose_scan='observation'``.
+    """
+
+    def __init__(self, config: EnvConfig, max_points: int = 0) -> None:
+        self.config = config
+        self.scale = config.position_scale_m
+        self.n_rectangles = config.observation_rectangles
+        self.has_scan = config.expose_scan == "observation"
+        if self.has_scan and max_points <= 0:
+            raise ValueError(
+                f"max_points must be > 0 with expose_scan='observation', got {max_points}"
+            )
+        self.max_points = int(max_points) if self.has_scan else 0
+        self.scan_offset = EGO_SIZE
+        self.rect_offset = EGO_SIZE + (SCAN_SIZE if self.has_scan else 0)
+        self.size = self.rect_offset + RECT_SIZE * self.n_rectangles
+        v = config.vehicle
+        self._speed_scale = v.max_speed
+        self._steer_scale = v.max_steer
+        self._accel_scale = v.max_deceleration
+
+    # Spaces ---------------------------------------------------------------------------
+    def observation_space(self) -> spaces.Dict:
+        low = np.full(self.size, -_POSITION_BOUND, dtype=np.float32)
+        high = np.full(self.size, _POSITION_BOUND, dtype=np.float32)
+        unit = [2, 3, 10, 11]  # cos / sin entries
+        low[unit], high[unit] = -1.0, 1.0
+        low[4:8], high[4:8] = -10.0, 10.0  # speed, steer, gear, acceleration (normalised)
+        if self.has_scan:
+            o = self.scan_offset
+            low[o + 3 : o + 5], high[o + 3 : o + 5] = -1.0, 1.0
+            low[o + 5], high[o + 5] = 0.0, 1.0
+        rect = low[self.rect_offset :].reshape(-1, RECT_SIZE)
+        rect_high = high[self.rect_offset :].reshape(-1, RECT_SIZE)
+        rect[:, 2:4], rect_high[:, 2:4] = -1.0, 1.0
+        rect[:, 4:6] = 0.0
+        rect[:, 6], rect_high[:, 6] = 0.0, 1.0
+        goal_low = np.array([-_POSITION_BOUND, -_POSITION_BOUND, -1.0, -1.0], dtype=np.float32)
+        goal_space = spaces.Box(goal_low, -goal_low, dtype=np.float32)
+        entries = {
+            "observation": spaces.Box(low, high, dtype=np.float32),
+            "achieved_goal": goal_space,
+            "desired_goal": spaces.Box(goal_low, -goal_low, dtype=np.float32),
+        }
+        if self.has_scan:
+            entries["lidar"] = spaces.Box(-np.inf, np.inf, (self.max_points, 4), dtype=np.float32)
+        return spaces.Dict(entries)
+
+    def goal_vector(self, pose) -> np.ndarray:
+        """``[x / s, y / s, cos yaw, sin yaw]``, shape (4,) float32, of a rear-axle pose."""
+        x, y, yaw = pose
+        s = self.scale
+        return np.array([x / s, y / s, math.cos(yaw), math.sin(yaw)], dtype=np.float32)
+
+    # Build ----------------------------------------------------------------------------
+    def build(
+        self,
+        observed_pose,
+        true_pose,
+        speed: float,
+        steer: float,
+        gear: int,
+        acceleration: float,
+        goal,
+        rectangles: np.ndarray,
+        rect_cos: np.ndarray | None = None,
+        rect_sin: np.ndarray | None = None,
+        sensor_pose=None,
+        points: np.ndarray | None = None,
+    ) -> dict[str, np.ndarray]:
+        """The observation dict.
+
+        Parameters
+        ----------
+        observed_pose, true_pose : (x, y, yaw) [m, m, rad]
+            Rear-axle pose as localised (noisy) and as it is.
+        speed, steer, gear, acceleration : float [m/s, rad, -, m/s^2]
+        goal : (x, y, yaw)
+            Goal rear-axle pose [m, m, rad].
+        rectangles : array, shape (M, 5)
+            Obstacle rectangles ``[cx, cy, yaw, length, width]`` in the world frame.
+        rect_cos, rect_sin : array, shape (M,), optional
+            cos / sin of the rectangles' yaw (precomputed per episode in the hot path).
+        sensor_pose : (x, y, z, yaw) or None
+            World pose of the sensor at the latest scan (``expose_scan='observation'``).
+        points : array, shape (n, 4) or None
+            The latest scan, sensor frame.
+        """
+        s = self.scale
+        ox, oy, oyaw = observed_pose
+        oc, os_ = math.cos(oyaw), math.sin(oyaw)
+        gx, gy, gyaw = goal
+        gdx, gdy = gx - ox, gy - oy
+        dgyaw = gyaw - oyaw
+        ego = [
+            ox / s,
+            oy / s,
+            oc,
+            os_,
+            speed / self._speed_scale,
+            steer / self._steer_scale,
+            float(gear),
+            acceleration / self._accel_scale,
+            (oc * gdx + os_ * gdy) / s,
+            (oc * gdy - os_ * gdx) / s,
+            math.cos(dgyaw),
+            math.sin(dgyaw),
+        ]
+        out = np.zeros(self.size, dtype=np.float32)
+        out[:EGO_SIZE] = ego
+        if self.has_scan and sensor_pose is not None:
+            sx, sy, sz, syaw = sensor_pose
+            o = self.scan_offset
+            out[o : o + SCAN_SIZE] = (sx / s, sy / s, sz / s, math.cos(syaw), math.sin(syaw), 1.0)
+        k = self.n_rectangles
+        m = len(rectangles)
+        if k > 0 and m > 0:
+            self._write_rectangles(out, true_pose, rectangles, rect_cos, rect_sin, k, m)
+        obs = {
+            "observation": out,
+            "achieved_goal": self.goal_vector(observed_pose),
+            "desired_goal": self.goal_vector(goal),
+        }
+        if self.has_scan:
+            lidar = np.zeros((self.max_points, 4), dtype=np.float32)
+            if points is not None and len(points):
+                n = min(len(points), self.max_points)
+                lidar[:n] = points[:n]
+            obs["lidar"] = lidar
+        return obs
+
+    def _write_rectangles(self, out, true_pose, rects, rc, rs, k, m) -> None:
+        s = self.scale
+        x, y, yaw = true_pose
+        c, sn = math.cos(yaw), math.sin(yaw)
+        if rc is None or rs is None:
+            rc, rs = np.cos(rects[:, 2]), np.sin(rects[:, 2])
+        d = self.config.vehicle.center_offset
+        bx, by = x + d * c, y + d * sn
+        dx = rects[:, 0] - bx
+        dy = rects[:, 1] - by
+        # Distance from the body centre to each rectangle's outline (0 inside).
+        u = np.abs(rc * dx + rs * dy) - 0.5 * rects[:, 3]
+        v = np.abs(rc * dy - rs * dx) - 0.5 * rects[:, 4]
+        np.maximum(u, 0.0, out=u)
+        np.maximum(v, 0.0, out=v)
+        dist = u * u + v * v
+        if m > k:
+            order = np.argpartition(dist, k - 1)[:k]
+            order = order[np.argsort(dist[order], kind="stable")]
+        else:
+            order = np.argsort(dist, kind="stable")
+        n = len(order)
+        sel = rects[order]
+        # Rectangle centres relative to the rear axle, in the ego frame.
+        dx = dx[order] + d * c
+        dy = dy[order] + d * sn
+        block = np.empty((n, RECT_SIZE))
+        block[:, 0] = (c * dx + sn * dy) / s
+        block[:, 1] = (c * dy - sn * dx) / s
+        rco, rso = rc[order], rs[order]
+        block[:, 2] = rco * c + rso * sn
+        block[:, 3] = rso * c - rco * sn
+        block[:, 4] = sel[:, 3] / s
+        block[:, 5] = sel[:, 4] / s
+        block[:, 6] = 1.0
+        o = self.rect_offset
+        out[o : o + n * RECT_SIZE] = block.ravel()
+
+    # Decode ---------------------------------------------------------------------------
+    def decode(self, obs: dict) -> DecodedObservation:
+        """Invert :meth:`build`: SI units, world frame (see :class:`DecodedObservation`)."""
+        try:
+            vec = np.asarray(obs["observation"], dtype=np.float64)
+            desired = np.asarray(obs["desired_goal"], dtype=np.float64)
+        except (KeyError, TypeError, IndexError):
+            raise ValueError(
+                "obs must be a dict with 'observation' and 'desired_goal' (one env's "
+                "observation, not a batch)"
+            ) from None
+        if vec.shape != (self.size,):
+            raise ValueError(f"obs['observation'] must have shape ({self.size},), got {vec.shape}")
+        s = self.scale
+        x, y = vec[0] * s, vec[1] * s
+        yaw = math.atan2(vec[3], vec[2])
+        goal = np.array([desired[0] * s, desired[1] * s, math.atan2(desired[3], desired[2])])
+        sensor_pose = None
+        points = np.zeros((0, 4), dtype=np.float32)
+        if self.has_scan:
+            o = self.scan_offset
+            if vec[o + 5] > 0.5:
+                sensor_pose = np.array(
+                    [vec[o] * s, vec[o + 1] * s, vec[o + 2] * s, math.atan2(vec[o + 4], vec[o + 3])]
+                )
+            if "lidar" in obs:
+                raw = np.asarray(obs["lidar"], dtype=np.float32)
+                points = raw[np.any(raw != 0.0, axis=1)]
+        rows = vec[self.rect_offset :].reshape(-1, RECT_SIZE)
+        rows = rows[rows[:, 6] > 0.5]
+        c, sn = math.cos(yaw), math.sin(yaw)
+        lx, ly = rows[:, 0] * s, rows[:, 1] * s
+        rects = np.empty((len(rows), 5))
+        rects[:, 0] = x + c * lx - sn * ly
+        rects[:, 1] = y + sn * lx + c * ly
+        rects[:, 2] = np.arctan2(rows[:, 3], rows[:, 2]) + yaw
+        rects[:, 2] = np.pi - np.mod(np.pi - rects[:, 2], 2.0 * np.pi)
+        rects[:, 3] = rows[:, 4] * s
+        rects[:, 4] = rows[:, 5] * s
+        return DecodedObservation(
+            ego_pose=np.array([x, y, yaw]),
+            speed=float(vec[4] * self._speed_scale),
+            steer=float(vec[5] * self._steer_scale),
+            gear=1 if vec[6] >= 0.0 else -1,
+            acceleration=float(vec[7] * self._accel_scale),
+            goal=goal,
+            rectangles=rects,
+            lidar_points=points,
+            sensor_pose=sensor_pose,
+        )
