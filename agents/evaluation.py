@@ -481,25 +481,21 @@ def init_worker() -> None:
 def minimum_slot_length(kind: str, vehicle) -> float:
     """Smallest slot length along the row [m] for ``kind`` and ``vehicle``.
 
-    From :mod:`planners.slot_geometry` when it is importable (the same minimum the
-    expert's slot detection uses); otherwise the car's own length (parallel) or width
-    (perpendicular), which is what a slot of tightness 1 then means.
+    :func:`planners.slot_geometry.min_parallel_slot` / ``min_perpendicular_slot`` with
+    their default safety margin (l_s = 0.2 m) and, for perpendicular bays, an aisle wide
+    enough (eq 6): the paper's one-manoeuvre minimum, so tightness 1 is the tightest slot
+    the paper's method parks in. Without the planners, the car's own length (parallel) or
+    width (perpendicular).
     """
     try:
-        from planners import slot_geometry
+        from planners.slot_geometry import min_parallel_slot, min_perpendicular_slot
     except ImportError:
-        slot_geometry = None
-    if slot_geometry is not None:
-        fn = getattr(slot_geometry, "minimum_slot_size", None)
-        if callable(fn):
-            size = fn(kind, vehicle)
-            length = getattr(size, "length", None)
-            if length is None:
-                length = size[0]
-            return float(length)
+        min_parallel_slot = min_perpendicular_slot = None
     if kind == "parallel":
-        return float(vehicle.length)
+        return float(min_parallel_slot(vehicle).length if min_parallel_slot else vehicle.length)
     if kind == "perpendicular":
+        if min_perpendicular_slot:
+            return float(min_perpendicular_slot(vehicle).length)
         return float(vehicle.width)
     return math.nan
 
