@@ -46,9 +46,7 @@ __all__ = [
     "reference_scan",
 ]
 
-HDL32E_ELEVATIONS_DEG: tuple[float, ...] = tuple(
-    round(-30.67 + k * 4.0 / 3.0, 2) for k in range(32)
-)
+HDL32E_ELEVATIONS_DEG: tuple[float, ...] = tuple(round((4 * k - 92) / 3, 2) for k in range(32))
 """The 32 laser elevations of the HDL-32E datasheet [deg]: -30.67 to +10.67 in 1.33 deg steps."""
 
 CABIN_WIDTH_RATIO = 0.85
