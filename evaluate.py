@@ -221,27 +221,23 @@ def run_tasks(tasks: list, args: EvalArgs) -> list:
 
     from agents.evaluation import init_worker, run_task
 
+    if args.ray is not None:
+        from agents.ray_tools import ray_map
+
+        # One thread per task for the numerical libraries, as in the worker processes.
+        env_vars = {v: "1" for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")}
+        return ray_map(
+            run_task,
+            [(t,) for t in tasks],
+            address=None if args.ray == "local" else args.ray,
+            runtime_env={"env_vars": env_vars},
+            progress=args.progress,
+        )  # its own progress bar; results in task order
     bar = tqdm(
         total=len(tasks), desc="episodes", unit="ep", disable=not args.progress, file=sys.stderr
     )
     results: list = [None] * len(tasks)
-    if args.ray is not None:
-        import ray
-
-        ray.init(
-            address=None if args.ray == "local" else args.ray,
-            runtime_env={"env_vars": {"OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}},
-            include_dashboard=False,
-            log_to_driver=False,
-        )
-        remote = ray.remote(run_task)
-        pending = {remote.remote(t): i for i, t in enumerate(tasks)}
-        while pending:
-            done, _ = ray.wait(list(pending), num_returns=1)
-            for ref in done:
-                results[pending.pop(ref)] = ray.get(ref)
-                bar.update()
-    elif args.workers == 1:
+    if args.workers == 1:
         for i, task in enumerate(tasks):
             results[i] = run_task(task)
             bar.update()
@@ -340,7 +336,9 @@ def format_table(results: dict) -> str:
     return "\n".join(out)
 
 
-def collect(records: list, args: EvalArgs, config: dict[str, Any], wall_s: float) -> dict:
+def collect(
+    records: list, args: EvalArgs, config: dict[str, Any], wall_s: float, argv: Sequence[str]
+) -> dict:
     """The JSON document: the run's settings, and per agent its summary, per-env summaries
     and every episode."""
     from agents.evaluation import summarize
@@ -359,7 +357,7 @@ def collect(records: list, args: EvalArgs, config: dict[str, Any], wall_s: float
             summary["by_env"][env_id] = sub
         agents[agent] = summary
     return {
-        "command": ["evaluate.py", *sys.argv[1:]] if sys.argv else ["evaluate.py"],
+        "command": ["evaluate.py", *argv],
         "args": asdict(args),
         "env_config": config,
         "env_ids": list(args.env),
@@ -372,6 +370,7 @@ def collect(records: list, args: EvalArgs, config: dict[str, Any], wall_s: float
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args, parser = parse_args(argv)
     config = validate(args, parser)
     tasks = make_tasks(args, config)
@@ -383,7 +382,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     t0 = time.perf_counter()
     records = run_tasks(tasks, args)
-    results = collect(records, args, config, time.perf_counter() - t0)
+    results = collect(records, args, config, time.perf_counter() - t0, argv)
 
     print(format_table(results))
     for r in records:

@@ -303,3 +303,38 @@ def test_gear_shifts_count_direction_changes_while_moving():
     # Creeping through zero with noise below the standstill speed is no shift.
     assert count_gear_shifts(np.array([0.5, 0.01, -0.01, 0.02, 0.6])) == 0
     assert count_gear_shifts(np.array([])) == 0
+
+
+def _load_evaluate():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("evaluate_cli", ROOT / "evaluate.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_ray_gives_the_same_records_as_a_local_run(one_worker, tmp_path):
+    ray = pytest.importorskip("ray", reason="Ray is an optional extra: pip install -e '.[ray]'")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        path = tmp_path / "ray.json"
+        rc = _load_evaluate().main([*SHORT, "--no-progress", "--ray", "auto", "--json", str(path)])
+    finally:
+        ray.shutdown()
+    assert rc == 0
+    got = _strict_json(path)["agents"]["random"]["episodes"]
+    assert _without_timing(got) == _without_timing(one_worker["agents"]["random"]["episodes"])
+
+
+def test_ray_missing_is_a_clear_error():
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        pass
+    else:
+        pytest.skip("Ray is installed")
+    proc = _evaluate(*SHORT, "--ray", "auto", timeout=60)
+    assert proc.returncode == 2
+    assert "--ray needs Ray" in proc.stderr and "Traceback" not in proc.stderr
