@@ -210,8 +210,9 @@ class Renderer:
             if cyl.kind == "trunk":
                 pg.draw.circle(surf, TRUNK, center, max(2, radius))
             elif cyl.kind == "pole":
-                pg.draw.circle(surf, POLE, center, max(2, radius + 1))
-                pg.draw.circle(surf, (200, 200, 90), center, max(1, radius - 1))
+                # A lamp post is a few centimetres thick: draw it at least 4 px wide.
+                pg.draw.circle(surf, POLE, center, max(4, radius + 1))
+                pg.draw.circle(surf, (230, 220, 120), center, max(2, radius - 1))
             else:  # crown: translucent, above everything on the ground
                 pg.draw.circle(self.overlay, CROWN, center, radius)
                 pg.draw.circle(self.overlay, (30, 90, 40, 180), center, radius, 1)
