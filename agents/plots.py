@@ -141,13 +141,9 @@ def plot_path_error(record: Any, path: str | Path) -> Path:
         )
         final = rec.get("final_position_error_m")
         if final is not None:
-            ax.axhline(
-                100.0 * final,
-                color="k",
-                ls="--",
-                lw=1,
-                label=f"final position error {100.0 * final:.1f} cm",
-            )
+            # As text, not a line: a failed episode's final error would squash the curve.
+            ax.plot([], [], " ", label=f"final position error {100.0 * final:.1f} cm")
+
         ax.legend(fontsize=8)
     else:
         ax.text(0.5, 0.5, "the agent exposes no planned path", ha="center", transform=ax.transAxes)
