@@ -3,7 +3,10 @@
 A library that knows nothing of Gymnasium: a :class:`PlanningProblem` in, a :class:`Plan` out.
 """
 
+from planners import slot_geometry
 from planners.collision import CollisionChecker
 from planners.problem import Plan, PlanningProblem
+from planners.rrt import RRT, ImprovedRRT, RRTParams
 
 __all__ = ["CollisionChecker", "Plan", "PlanningProblem"]
+__all__ += ["RRT", "ImprovedRRT", "RRTParams", "slot_geometry"]
