@@ -63,6 +63,8 @@ class EvalArgs:
     """Time limit in steps per episode; default: the registered one."""
     json: str | None = None
     """Write the summaries and every episode's record (with its time series) to this JSON file."""
+    series: bool = True
+    """Keep each episode's time series (paths, speeds, errors) in the JSON (--no-series: summaries and metrics only)."""
     plots: str | None = None
     """Write the figures (paper figures 12-14 / 16-18 per kind, success against slot tightness) into this folder."""
     video: str | None = None
@@ -349,7 +351,7 @@ def collect(
         by_agent.setdefault(r.agent, []).append(r)
     agents = {}
     for agent, recs in by_agent.items():
-        summary = summarize(recs)
+        summary = summarize(recs, include_series=args.series)
         summary["by_env"] = {}
         for env_id in args.env:
             sub = summarize([r for r in recs if r.env_id == env_id], include_series=False)
@@ -401,7 +403,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.plots is not None:
         from agents.plots import make_all_plots
 
-        by_agent = {a: s["episodes"] for a, s in results["agents"].items()}
+        by_agent: dict[str, list] = {}
+        for r in records:  # the records, not the JSON: it may hold no series
+            by_agent.setdefault(r.agent, []).append(r)
         for p in make_all_plots(by_agent, args.plots):
             print(f"wrote {p}", file=sys.stderr)
     if args.video is not None:

@@ -61,6 +61,9 @@ MOVING_SPEED = 0.05
 """Below this speed [m/s] the car counts as standing (for gear shifts): the env's default
 ``success_speed_mps``, and the pedal model's gear-change interlock speed."""
 
+SERIES_DECIMALS = 5
+"""Decimals kept of the time series in the JSON records (SI units)."""
+
 Z95 = 1.959963984540054
 """Standard normal quantile for a two-sided 95 % interval."""
 
@@ -125,9 +128,15 @@ class EpisodeRecord:
     ``slot_polygon`` (4, 2); ``obstacles`` list of (n_i, 2) or None; ``goal`` (3,)."""
 
     def to_dict(self, include_series: bool = True) -> dict:
-        """A JSON-ready dict (NaN becomes None, numpy types become Python numbers)."""
+        """A JSON-ready dict (NaN becomes None, numpy types become Python numbers).
+
+        The time series are rounded to ``SERIES_DECIMALS`` decimals (10 um, 10 us: far
+        below what a plot shows), which halves the file; the scalar metrics are exact.
+        """
         out = asdict(self)
-        if not include_series:
+        if include_series:
+            out["series"] = _rounded(out["series"], SERIES_DECIMALS)
+        else:
             out.pop("series")
         return _jsonable(out)
 
@@ -606,6 +615,16 @@ def summarize(records: list[EpisodeRecord] | list[dict], include_series: bool = 
         }
     out["episodes"] = [r.to_dict(include_series=include_series) for r in recs]
     return _jsonable(out)
+
+
+def _rounded(value: Any, decimals: int) -> Any:
+    if isinstance(value, dict):
+        return {k: _rounded(v, decimals) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_rounded(v, decimals) for v in value]
+    if isinstance(value, (float, np.floating)) and math.isfinite(value):
+        return round(float(value), decimals)
+    return value
 
 
 def _as_float(value: Any) -> float:

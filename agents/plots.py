@@ -250,6 +250,7 @@ def make_all_plots(records_by_agent: dict[str, Sequence[Any]], out_dir: str | Pa
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    records_by_agent = {a: [_as_dict(r) for r in recs] for a, recs in records_by_agent.items()}
     written = []
     for agent, recs in records_by_agent.items():
         kinds = sorted({_as_dict(r)["kind"] for r in recs})
