@@ -136,6 +136,13 @@ def validate(args: EvalArgs, parser: argparse.ArgumentParser) -> dict[str, Any]:
     for name in args.agent:
         if name not in AGENT_NAMES:
             parser.error(f"unknown agent {name!r}; known agents: {', '.join(AGENT_NAMES)}")
+    if any(a.startswith("expert") for a in args.agent):
+        try:
+            import agents.expert  # noqa: F401
+        except ImportError as exc:
+            parser.error(
+                f"the expert agents need agents/expert.py, which cannot be imported: {exc}"
+            )
     learned = [a for a in args.agent if a in LEARNED_AGENTS]
     if len(args.model) != len(learned):
         parser.error(
