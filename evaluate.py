@@ -86,7 +86,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="evaluate.py",
         description="Score agents on the same seeded parking episodes.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     defaults = EvalArgs()
     for f in fields(EvalArgs):
@@ -97,10 +96,17 @@ def build_parser() -> argparse.ArgumentParser:
                 flag, action=argparse.BooleanOptionalAction, default=default, help=docs[f.name]
             )
         elif isinstance(default, list):
-            parser.add_argument(flag, action="append", default=None, help=docs[f.name])
+            # None when not given, so the dataclass's default applies (argparse would
+            # append to a default list instead of replacing it).
+            shown = " ".join(default) if default else "none"
+            parser.add_argument(
+                flag, action="append", default=None, help=f"{docs[f.name]} (default: {shown})"
+            )
         else:
             kind = int if f.type in ("int", "int | None") else str
-            parser.add_argument(flag, type=kind, default=default, help=docs[f.name])
+            parser.add_argument(
+                flag, type=kind, default=default, help=f"{docs[f.name]} (default: {default})"
+            )
     return parser
 
 
