@@ -64,6 +64,7 @@ def _rollout(env, seed, steps=120):
         obs, reward, terminated, truncated, info = env.step(
             rng.uniform(-1, 1, 2).astype(np.float32)
         )
+        assert env.observation_space.contains(obs)
         out.append((obs, reward, info))
         if terminated or truncated:
             obs, info = env.reset()
@@ -410,3 +411,29 @@ def test_info_carries_the_documented_keys():
     assert set(info["slot"]) == {"center", "length", "depth", "kind"}
     _, _, _, _, info2 = env.step(env.action_space.sample())
     assert info2["slot"] is not info["slot"]
+
+
+@pytest.mark.slow
+def test_sb3_her_learns_a_few_steps_through_compute_reward():
+    """HER relabels goals and calls compute_reward on batches of goals and info dicts."""
+    from stable_baselines3 import SAC, HerReplayBuffer
+
+    env = gym.make(
+        "autopark/ParallelParking-v0", config={"observation_rectangles": 4}, max_episode_steps=20
+    )
+    model = SAC(
+        "MultiInputPolicy",
+        env,
+        replay_buffer_class=HerReplayBuffer,
+        replay_buffer_kwargs={"n_sampled_goal": 2, "goal_selection_strategy": "future"},
+        learning_starts=40,
+        batch_size=16,
+        policy_kwargs={"net_arch": [16]},
+        seed=0,
+        device="cpu",
+    )
+    model.learn(total_timesteps=64)
+    buffer = model.replay_buffer
+    assert buffer.size() > 0
+    samples = buffer.sample(16)
+    assert np.all(np.isfinite(samples.rewards.cpu().numpy()))

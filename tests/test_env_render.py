@@ -66,3 +66,15 @@ def test_render_without_mode_warns_and_returns_none():
     env.reset(seed=0)
     with pytest.warns(UserWarning, match="render_mode"):
         assert env.render() is None
+
+
+@pytest.mark.parametrize("mode", ["rgb_array"])
+def test_check_env_renders_without_warnings(mode):
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(gym.make("autopark/Parking-v0", render_mode=mode).unwrapped)
+    assert [str(w.message) for w in caught] == []
