@@ -162,6 +162,95 @@ def _first_collision(poses, front, rear, hw, verts, starts, bboxes, bounds, use_
 
 
 @njit(cache=True)
+def _first_collisions(poses, front, rear, hw, verts, starts, bboxes, bounds, use_bounds, out):
+    """For each row k of ``poses`` (K, n, 3): the first colliding index, or -1; returns checks."""
+    checks = 0
+    for k in range(poses.shape[0]):
+        out[k] = -1
+        for m in range(poses.shape[1]):
+            checks += 1
+            if _pose_collides(
+                poses[k, m, 0], poses[k, m, 1], poses[k, m, 2], front, rear, hw,
+                verts, starts, bboxes, bounds, use_bounds,
+            ):  # fmt: skip
+                out[k] = m
+                break
+    return checks
+
+
+@njit(cache=True)
+def _pose_on_arc(x, y, yaw, kappa, d):
+    """Pose after signed arc length ``d`` [m] at curvature ``kappa`` [1/m] from (x, y, yaw)."""
+    if abs(kappa) < 1e-12:
+        return x + d * np.cos(yaw), y + d * np.sin(yaw), yaw
+    q = yaw + kappa * d
+    return (
+        x + (np.sin(q) - np.sin(yaw)) / kappa,
+        y - (np.cos(q) - np.cos(yaw)) / kappa,
+        q,
+    )
+
+
+@njit(cache=True)
+def _arcs_free_length(
+    x, y, yaw, kappas, gears, length, ds, tol,
+    front, rear, hw, verts, starts, bboxes, bounds, use_bounds, out,
+):  # fmt: skip
+    """Per arc: the free length up to the first contact (bisected to ``tol``), or ``length``."""
+    checks = 0
+    n = max(1, int(np.ceil(length / ds - 1e-9)))
+    step = length / n
+    for k in range(kappas.shape[0]):
+        out[k] = length
+        for j in range(1, n + 1):
+            px, py, pyaw = _pose_on_arc(x, y, yaw, kappas[k], gears[k] * j * step)
+            checks += 1
+            if _pose_collides(
+                px, py, pyaw, front, rear, hw, verts, starts, bboxes, bounds, use_bounds
+            ):
+                lo = (j - 1) * step
+                hi = j * step
+                while hi - lo > tol:
+                    mid = 0.5 * (lo + hi)
+                    px, py, pyaw = _pose_on_arc(x, y, yaw, kappas[k], gears[k] * mid)
+                    checks += 1
+                    if _pose_collides(
+                        px, py, pyaw, front, rear, hw, verts, starts, bboxes, bounds, use_bounds
+                    ):
+                        hi = mid
+                    else:
+                        lo = mid
+                out[k] = lo
+                break
+    return checks
+
+
+@njit(cache=True)
+def _segments_first_collision(
+    x, y, yaw, kappas, lengths, ds,
+    front, rear, hw, verts, starts, bboxes, bounds, use_bounds,
+):  # fmt: skip
+    """Walk arcs/straights (signed lengths) in steps <= ds; arc length of the first hit or -1."""
+    travelled = 0.0
+    checks = 0
+    for i in range(kappas.shape[0]):
+        d = lengths[i]
+        if abs(d) < 1e-12:
+            continue
+        n = max(1, int(np.ceil(abs(d) / ds - 1e-9)))
+        for j in range(1, n + 1):
+            px, py, pyaw = _pose_on_arc(x, y, yaw, kappas[i], d * j / n)
+            checks += 1
+            if _pose_collides(
+                px, py, pyaw, front, rear, hw, verts, starts, bboxes, bounds, use_bounds
+            ):
+                return travelled + abs(d) * j / n, checks
+        x, y, yaw = _pose_on_arc(x, y, yaw, kappas[i], d)
+        travelled += abs(d)
+    return -1.0, checks
+
+
+@njit(cache=True)
 def _discs_collide(centers, radius, verts, starts, bboxes, out):
     """Discs (closed) of one radius vs the polygons: centre inside, or an edge within reach."""
     r2 = radius * radius
@@ -314,6 +403,75 @@ class CollisionChecker:
         )  # fmt: skip
         self.checks += arr.shape[0] if idx < 0 else idx + 1
         return idx
+
+    def first_collisions(self, paths) -> np.ndarray:
+        """First colliding index along each of ``paths`` (K, n, 3), or -1 where free: int (K,).
+
+        Each path stops at its first hit (``checks`` counts the poses actually tested); a
+        planner uses it to test all motion primitives of a node in one call.
+        """
+        arr = np.ascontiguousarray(np.asarray(paths, dtype=float))
+        if arr.ndim != 3 or arr.shape[2] != 3:
+            raise ValueError(f"paths must have shape (K, n, 3), got {arr.shape}")
+        out = np.empty(arr.shape[0], dtype=np.int64)
+        self.checks += int(
+            _first_collisions(
+                arr, self._front, self._rear, self._hw, self._verts, self._starts,
+                self._bboxes, self._bounds_arr, self._use_bounds, out,
+            )
+        )  # fmt: skip
+        return out
+
+    def arcs_free_length(
+        self, pose, curvatures, gears, length: float, step: float, tol: float = 1e-3
+    ) -> np.ndarray:
+        """How far the car can drive along each arc from ``pose`` before its first contact.
+
+        Arc ``k`` has curvature ``curvatures[k]`` [1/m] and gear ``gears[k]`` (+1 / -1);
+        it is sampled every ``step`` [m] (evenly, at most ``step``) up to ``length`` [m].
+        Returns (K,) lengths [m]: ``length`` where every sample is free, else the arc
+        length of the last free point before the first colliding sample, found by
+        bisection to ``tol`` [m]. Every sample before that point and the point itself
+        were checked free.
+        """
+        kap = np.ascontiguousarray(np.asarray(curvatures, dtype=float).ravel())
+        gr = np.ascontiguousarray(np.asarray(gears, dtype=float).ravel())
+        if kap.shape != gr.shape:
+            raise ValueError(f"curvatures {kap.shape} and gears {gr.shape} must match")
+        if not (length > 0 and step > 0 and tol > 0):
+            raise ValueError(f"length, step and tol must be > 0, got {length}, {step}, {tol}")
+        out = np.empty(kap.shape[0])
+        x, y, yaw = (float(v) for v in pose)
+        self.checks += int(
+            _arcs_free_length(
+                x, y, yaw, kap, gr, float(length), float(step), float(tol),
+                self._front, self._rear, self._hw, self._verts, self._starts,
+                self._bboxes, self._bounds_arr, self._use_bounds, out,
+            )
+        )  # fmt: skip
+        return out
+
+    def segments_first_collision(self, pose, curvatures, lengths, step: float) -> float:
+        """Drive arcs/straights from ``pose``: arc length [m] of the first colliding sample, or -1.
+
+        Segment ``i`` has curvature ``curvatures[i]`` [1/m] (0: straight) and signed
+        length ``lengths[i]`` [m] (negative: reverse); each is sampled evenly at most
+        ``step`` apart, its end included. Used to test Reeds-Shepp / Dubins steering
+        without building the pose array.
+        """
+        kap = np.ascontiguousarray(np.asarray(curvatures, dtype=float).ravel())
+        lens = np.ascontiguousarray(np.asarray(lengths, dtype=float).ravel())
+        if kap.shape != lens.shape:
+            raise ValueError(f"curvatures {kap.shape} and lengths {lens.shape} must match")
+        if not step > 0:
+            raise ValueError(f"step must be > 0, got {step}")
+        x, y, yaw = (float(v) for v in pose)
+        hit, checks = _segments_first_collision(
+            x, y, yaw, kap, lens, float(step), self._front, self._rear, self._hw,
+            self._verts, self._starts, self._bboxes, self._bounds_arr, self._use_bounds,
+        )  # fmt: skip
+        self.checks += int(checks)
+        return float(hit)
 
     def path_collides(self, poses) -> bool:
         """Whether any pose of the path ``poses`` (M, 3) collides (stops at the first hit)."""

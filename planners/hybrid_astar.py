@@ -1,0 +1,661 @@
+"""Hybrid A* (Dolgov, Thrun, Montemerlo, Diebel 2008) for parking, with Reeds-Shepp shots.
+
+The search runs over continuous poses binned into (x, y, yaw) cells. A node expands by
+arcs at a few steering angles, forward and in reverse; each arc is sampled every
+``motion_resolution`` and checked with the exact :class:`~planners.collision.CollisionChecker`.
+An arc blocked part-way is also kept up to its last free sample ("drive until contact"):
+those short moves are what a car does in a slot shorter than its one-manoeuvre minimum,
+several back-and-forth moves that each gain a few degrees of heading.
+
+Heuristic: the larger of two lower bounds, weighted by ``heuristic_weight``:
+
+* holonomic with obstacles: 2-D Dijkstra distance of the rear-axle point on a grid
+  whose blocked cells are those where the car's rear-axle disc (radius
+  ``min(width / 2, rear_overhang)``, inside the body) would touch an obstacle;
+* non-holonomic without obstacles: the Reeds-Shepp length to the target.
+
+Analytic expansion: from expanded nodes, the Reeds-Shepp words to the target are tried,
+cheapest first; the first collision-free one ends the search.
+
+The search can run from the start to the goal, from the goal to the start (a car that
+parks in reverse is a car that drives out forwards: the path is then reversed and its
+gears flipped), or both, interleaved, the first to finish winning (``direction="both"``,
+the default): the goal side is the hard side in a tight slot, and a search from there
+meets open space, where a Reeds-Shepp shot succeeds, quickly.
+
+Continuous safety: poses are checked with the body grown by ``sweep_margin`` = half the
+largest distance any body point moves between two samples, so the swept area between
+samples is covered too (a point that moves at most d lies within d / 2 of one of the two
+sampled positions).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from autopark_env.geometry import wrap_angle
+from planners.collision import CollisionChecker
+from planners.problem import Plan, PlanningProblem
+from planners.reeds_shepp import _CODES, _lengths_to, reeds_shepp_paths
+
+__all__ = ["HybridAStar", "Lattice"]
+
+
+@dataclass
+class _Node:
+    pose: np.ndarray
+    g: float
+    gear: int  # +1 / -1 in the search's own time direction
+    steer: float
+    parent: int
+    prim: int  # index of the primitive driven from the parent (-1 at the root)
+    length: float  # arc length driven along it [m]
+    cell: int
+
+
+class _HolonomicGrid:
+    """Dijkstra distance [m] of the rear-axle point to a target, around obstacles."""
+
+    def __init__(self, checker: CollisionChecker, bounds, vehicle, target_xy, resolution: float):
+        self.res = resolution
+        self.x0, x1, self.y0, y1 = bounds
+        self.nx = int(math.ceil((x1 - self.x0) / resolution)) + 1
+        self.ny = int(math.ceil((y1 - self.y0) / resolution)) + 1
+        cx = self.x0 + resolution * np.arange(self.nx)
+        cy = self.y0 + resolution * np.arange(self.ny)
+        gx, gy = np.meshgrid(cx, cy, indexing="ij")
+        centers = np.column_stack([gx.ravel(), gy.ravel()])
+        # The disc of this radius about the rear axle lies inside the body, so a rear
+        # axle anywhere in a blocked cell means a collision: blocking never cuts a route.
+        radius = max(
+            0.0, min(vehicle.width / 2.0, vehicle.rear_overhang) - resolution / math.sqrt(2)
+        )
+        free = ~checker.discs_collide(centers, radius)
+        x_lo, x_hi, y_lo, y_hi = bounds
+        free &= (centers[:, 0] >= x_lo + radius) & (centers[:, 0] <= x_hi - radius)
+        free &= (centers[:, 1] >= y_lo + radius) & (centers[:, 1] <= y_hi - radius)
+        target = self.index(target_xy[0], target_xy[1])
+        free[target] = True
+        idx = np.arange(self.nx * self.ny).reshape(self.nx, self.ny)
+        rows, cols, w = [], [], []
+        for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
+            i_lo, i_hi = max(0, -di), self.nx - max(0, di)
+            j_lo, j_hi = max(0, -dj), self.ny - max(0, dj)
+            a = idx[i_lo:i_hi, j_lo:j_hi].ravel()
+            b = idx[i_lo + di : i_hi + di, j_lo + dj : j_hi + dj].ravel()
+            ok = free[a] & free[b]
+            rows.append(a[ok])
+            cols.append(b[ok])
+            w.append(np.full(ok.sum(), resolution * math.hypot(di, dj)))
+        n = self.nx * self.ny
+        graph = coo_matrix(
+            (np.concatenate(w), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
+        ).tocsr()
+        self.dist = dijkstra(graph, directed=False, indices=target)
+        self.dist[~free] = np.inf
+
+    def index(self, x, y):
+        i = np.clip(np.rint((np.asarray(x) - self.x0) / self.res).astype(np.int64), 0, self.nx - 1)
+        j = np.clip(np.rint((np.asarray(y) - self.y0) / self.res).astype(np.int64), 0, self.ny - 1)
+        return i * self.ny + j
+
+    def lookup(self, xy: np.ndarray) -> np.ndarray:
+        return self.dist[self.index(xy[:, 0], xy[:, 1])]
+
+
+@dataclass(frozen=True)
+class Lattice:
+    """Discretisation of one search: cells and motion primitives.
+
+    ``xy_resolution`` [m] and ``yaw_resolution`` [rad] bin the poses; each node expands
+    by ``n_steer`` arcs (odd, evenly over [-max_steer, max_steer]) of ``step_length`` [m],
+    forward and in reverse.
+    """
+
+    xy_resolution: float
+    yaw_resolution: float
+    step_length: float
+    n_steer: int = 5
+
+    def __post_init__(self) -> None:
+        for name in ("xy_resolution", "yaw_resolution", "step_length"):
+            val = getattr(self, name)
+            if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+                raise ValueError(f"Lattice.{name} must be a finite number > 0, got {val!r}")
+        if not (isinstance(self.n_steer, int) and self.n_steer >= 3 and self.n_steer % 2 == 1):
+            raise ValueError(f"Lattice.n_steer must be an odd integer >= 3, got {self.n_steer!r}")
+
+
+@dataclass(frozen=True)
+class _Primitives:
+    curvatures: np.ndarray  # (P,) [1/m]
+    gears: np.ndarray  # (P,) +1 / -1
+    steers: np.ndarray  # (P,) [rad]
+    local: np.ndarray  # (P, n, 3) output samples of the full arcs, relative to the node
+    step: float
+    max_steer: float
+
+    @classmethod
+    def build(cls, lattice: Lattice, vehicle, spacing: float) -> _Primitives:
+        n = max(1, math.ceil(lattice.step_length / spacing - 1e-9))
+        s = lattice.step_length * np.arange(1, n + 1) / n
+        steers = np.linspace(-vehicle.max_steer, vehicle.max_steer, lattice.n_steer)
+        kap, gears, st, local = [], [], [], []
+        for gear in (1, -1):
+            for delta in steers:
+                k = math.tan(delta) / vehicle.wheelbase
+                kap.append(k)
+                gears.append(gear)
+                st.append(delta)
+                local.append(_arc_local(k, gear * s))
+        return cls(
+            np.array(kap), np.array(gears), np.array(st), np.array(local),
+            lattice.step_length, vehicle.max_steer,
+        )  # fmt: skip
+
+
+def _arc_local(k: float, d: np.ndarray) -> np.ndarray:
+    """Poses (len(d), 3) after signed arc lengths ``d`` [m] at curvature ``k``, from the origin."""
+    if abs(k) < 1e-12:
+        return np.column_stack([d, np.zeros_like(d), np.zeros_like(d)])
+    return np.column_stack([np.sin(k * d) / k, (1 - np.cos(k * d)) / k, k * d])
+
+
+def _arcs_end(kappas: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """End poses (K, 3) of arcs of curvatures ``kappas`` (K,) and signed lengths ``d`` (K,)."""
+    straight = np.abs(kappas) < 1e-12
+    k = np.where(straight, 1.0, kappas)
+    x = np.where(straight, d, np.sin(k * d) / k)
+    y = np.where(straight, 0.0, (1 - np.cos(k * d)) / k)
+    return np.column_stack([x, y, np.where(straight, 0.0, k * d)])
+
+
+def _to_world(pose, local: np.ndarray) -> np.ndarray:
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    out = np.empty_like(local)
+    out[..., 0] = pose[0] + c * local[..., 0] - s * local[..., 1]
+    out[..., 1] = pose[1] + s * local[..., 0] + c * local[..., 1]
+    out[..., 2] = pose[2] + local[..., 2]
+    return out
+
+
+_LETTER_SIGN = {"L": 1.0, "S": 0.0, "R": -1.0}
+
+
+class _Search:
+    """One Hybrid A* search from ``source`` to ``target``; ``flip`` when driven backwards."""
+
+    def __init__(self, planner, lattice, problem, checker, holo, source, target, flip, name):
+        self.p = planner
+        self.lattice = lattice
+        self.name = name
+        self.checker = checker
+        self.source = np.asarray(source, dtype=float)
+        self.target = np.asarray(target, dtype=float)
+        self.flip = flip
+        self.radius = problem.vehicle.min_turning_radius
+        self.kmax = problem.vehicle.max_curvature
+        self.holo = holo
+        self.prims = _Primitives.build(lattice, problem.vehicle, planner.motion_resolution)
+        self.nyaw = int(round(2 * math.pi / lattice.yaw_resolution))
+        self.yaw_res = 2 * math.pi / self.nyaw
+        x0, x1, y0, y1 = problem.bounds
+        self.x0, self.y0 = x0, y0
+        self.ny = int(math.ceil((y1 - y0) / lattice.xy_resolution)) + 1
+        self.nodes: list[_Node] = []
+        self.best_g: dict[int, float] = {}
+        self.closed: set[int] = set()
+        self.heap: list[tuple[float, int, int]] = []
+        self.counter = 0
+        self.expanded = 0
+        self.result: np.ndarray | None = None
+        self.result_dirs: np.ndarray | None = None
+        start_h = self._heuristic(self.source[None, :])[0]
+        self.unreachable = not math.isfinite(start_h)
+        self.exhausted = self.unreachable
+        if self.unreachable:
+            return
+        cell = int(self._cells(self.source[None, :])[0])
+        self.nodes.append(_Node(self.source, 0.0, 0, 0.0, -1, -1, 0.0, cell))
+        self.best_g[cell] = 0.0
+        heapq.heappush(self.heap, (start_h, 0, 0))
+
+    # Costs are those of the real (time-forward) car: in a flipped search, a search
+    # "forward" move is a real reverse move.
+    def _gear_factor(self, gear: int) -> float:
+        real = -gear if self.flip else gear
+        return 1.0 if real > 0 else self.p.reverse_cost
+
+    def _cells(self, poses: np.ndarray) -> np.ndarray:
+        r = self.lattice.xy_resolution
+        ix = np.floor((poses[:, 0] - self.x0) / r).astype(np.int64)
+        iy = np.floor((poses[:, 1] - self.y0) / r).astype(np.int64)
+        iyaw = np.floor(np.mod(poses[:, 2], 2 * math.pi) / self.yaw_res).astype(np.int64)
+        iyaw = np.minimum(iyaw, self.nyaw - 1)
+        return (ix * self.ny + iy) * self.nyaw + iyaw
+
+    def _heuristic(self, poses: np.ndarray) -> np.ndarray:
+        h_holo = self.holo.lookup(poses[:, :2])
+        h_rs = np.empty(poses.shape[0])
+        t = self.target
+        _lengths_to(np.ascontiguousarray(poses), t[0], t[1], t[2], self.radius, _CODES, h_rs)
+        return self.p.heuristic_weight * np.maximum(h_holo, h_rs)
+
+    def _word_cost(self, path, gear0: int) -> float:
+        c = 0.0
+        prev = gear0
+        for _, d in path.segments:
+            if abs(d) < 1e-9:
+                continue
+            gear = 1 if d > 0 else -1
+            c += abs(d) * self._gear_factor(gear)
+            if prev != 0 and gear != prev:
+                c += self.p.gear_change_cost
+            prev = gear
+        return c
+
+    def _try_analytic(self, node_idx: int) -> bool:
+        node = self.nodes[node_idx]
+        paths = reeds_shepp_paths(node.pose, self.target, self.radius)
+        paths.sort(key=lambda path: self._word_cost(path, node.gear))
+        for path in paths[: self.p.analytic_candidates]:
+            kap = [_LETTER_SIGN[ch] / self.radius for ch, _ in path.segments]
+            lens = [d for _, d in path.segments]
+            hit = self.checker.segments_first_collision(
+                node.pose, kap, lens, self.p.check_resolution
+            )
+            if hit < 0:
+                poses, dirs = path.sample(node.pose, self.p.motion_resolution)
+                self._finish(node_idx, poses[1:], dirs[1:])
+                return True
+        return False
+
+    def _finish(self, node_idx: int, tail_poses: np.ndarray, tail_dirs: np.ndarray) -> None:
+        chain = []
+        i = node_idx
+        while i >= 0:
+            chain.append(i)
+            i = self.nodes[i].parent
+        chain.reverse()
+        poses = [self.source[None, :]]
+        dirs = []
+        for i in chain[1:]:
+            nd = self.nodes[i]
+            samples = self._move_samples(self.nodes[nd.parent].pose, nd.prim, nd.length)
+            poses.append(samples)
+            dirs.append(np.full(len(samples), nd.gear, dtype=int))
+        poses.append(tail_poses)
+        dirs.append(tail_dirs.astype(int))
+        poses = np.concatenate(poses, axis=0)
+        dirs = np.concatenate(dirs)
+        # dirs[k] is the gear driving into poses[k + 1]; the first pose takes the first gear.
+        dirs = np.concatenate([dirs[:1], dirs]) if len(dirs) else np.array([1])
+        if self.flip:
+            poses = poses[::-1].copy()
+            into = -dirs[1:][::-1]
+            dirs = np.concatenate([into[:1], into])
+        poses[:, 2] = wrap_angle(poses[:, 2])
+        self.result = poses
+        self.result_dirs = dirs.astype(int)
+
+    def step(self) -> bool:
+        """Expand one node; True when the search has ended (found or exhausted)."""
+        while self.heap:
+            _, _, idx = heapq.heappop(self.heap)
+            node = self.nodes[idx]
+            if node.cell in self.closed:
+                continue
+            self.closed.add(node.cell)
+            self.expanded += 1
+            if self.expanded == 1 or self.expanded % self.p.analytic_every == 0:
+                if self._try_analytic(idx):
+                    return True
+            self._expand(idx)
+            return False
+        self.exhausted = True
+        return True
+
+    def _move_samples(self, pose, k: int, length: float) -> np.ndarray:
+        """Output poses (m, 3) of primitive ``k`` driven ``length`` [m] from ``pose``.
+
+        A full move gives the precomputed samples; a move cut at contact the full move's
+        samples short of the contact point, then the contact point itself. All of them
+        lie on the part of the arc the collision kernel checked free.
+        """
+        prims = self.prims
+        if length >= prims.step:
+            return _to_world(pose, prims.local[k])
+        ds = prims.step / prims.local.shape[1]
+        m = int(math.floor(length / ds - 1e-9))
+        d = prims.gears[k] * np.append(ds * np.arange(1, m + 1), length)
+        return _to_world(pose, _arc_local(prims.curvatures[k], d))
+
+    def _expand(self, idx: int) -> None:
+        node = self.nodes[idx]
+        prims = self.prims
+        free = self.checker.arcs_free_length(
+            node.pose, prims.curvatures, prims.gears, prims.step, self.p.check_resolution,
+            self.p.contact_tolerance,
+        )  # fmt: skip
+        ok = (free >= prims.step) | (free >= self.p.min_truncated_length)
+        if not np.any(ok):
+            return
+        ks = np.flatnonzero(ok)
+        lengths = np.minimum(free[ks], prims.step)
+        # End poses of the (possibly cut) moves; their samples are rebuilt only for the
+        # final path (see _move_samples).
+        ends = _to_world(node.pose, _arcs_end(prims.curvatures[ks], prims.gears[ks] * lengths))
+        cells = self._cells(ends)
+        hs = None
+        for j, k in enumerate(ks.tolist()):
+            length = float(lengths[j])
+            cell = int(cells[j])
+            if cell == node.cell or cell in self.closed:
+                continue
+            gear = int(prims.gears[k])
+            steer = float(prims.steers[k])
+            g = node.g + length * self._gear_factor(gear)
+            if node.gear != 0 and gear != node.gear:
+                g += self.p.gear_change_cost
+            g += self.p.steer_cost * abs(steer) / prims.max_steer * length
+            g += self.p.steer_change_cost * abs(steer - node.steer) / prims.max_steer
+            if g >= self.best_g.get(cell, math.inf):
+                continue
+            if hs is None:
+                hs = self._heuristic(ends)
+            h = hs[j]
+            if not math.isfinite(h):
+                continue
+            self.best_g[cell] = g
+            self.nodes.append(_Node(ends[j], g, gear, steer, idx, k, length, cell))
+            self.counter += 1
+            heapq.heappush(self.heap, (g + h, self.counter, len(self.nodes) - 1))
+
+
+DEFAULT_FINE_LATTICE = Lattice(0.03, math.radians(0.5), 0.3, 5)
+"""Fine lattice for tight slots: 3 cm cells, 0.5 deg bins, 0.3 m moves."""
+
+
+class HybridAStar:
+    """Hybrid A* with Reeds-Shepp analytic expansion; ``plan(problem) -> Plan``.
+
+    Several searches run interleaved, one expansion each in turn, and the first to reach
+    its target wins: from the start and from the goal on a coarse lattice, and (unless
+    ``fine=None``) from the goal on a fine one, for slots below the one-manoeuvre
+    minimum, where the car gains position centimetre by centimetre.
+
+    Parameters
+    ----------
+    xy_resolution, yaw_resolution, step_length, n_steer
+        The coarse lattice: cell size [m], heading bin [rad], primitive arc length [m],
+        number of steering angles (odd).
+    fine : Lattice or None
+        The lattice of the fine search from the goal; None: no fine search.
+    fine_after_s : float
+        When the fine search joins [s]: at once if the car at the goal is boxed in (no
+        coarse move is free for its full length), else after this much planning time.
+    motion_resolution : float
+        Spacing of the returned poses along the path [m].
+    check_resolution : float
+        Spacing of the collision-checked poses along every move [m] (<= motion_resolution).
+    contact_tolerance : float
+        Precision of the contact point of a blocked move [m].
+    reverse_cost : float
+        Multiplier on the length driven in reverse (>= 1).
+    gear_change_cost : float
+        Cost of each change of gear [m-equivalent].
+    steer_cost : float
+        Cost per metre at full lock, proportional to |steer| [m-equivalent / m].
+    steer_change_cost : float
+        Cost of a lock-to-lock change of steering between moves [m-equivalent].
+    heuristic_weight : float
+        Weight (>= 1) on the heuristic; above 1 trades optimality for speed.
+    heuristic_resolution : float
+        Cell size of the 2-D Dijkstra grid [m].
+    analytic_every : int
+        Try the Reeds-Shepp shot every this many expansions (and at the first).
+    analytic_candidates : int
+        How many of the cheapest Reeds-Shepp words to try per shot.
+    min_truncated_length : float
+        A blocked move is kept up to contact only if at least this much of it is free [m].
+    directions : tuple of {"forward", "reverse"}
+        Which coarse searches run: from the start, from the goal (path reversed).
+    margin : float
+        Clearance added around the body [m], on top of the sweep margin.
+    sweep_safe : bool
+        Grow the checked body by half the largest displacement of any body point between
+        two checked samples, so that the continuous motion, not only the samples, is
+        collision-free.
+    time_limit_s : float
+        Planning time cap [s]; past it the plan fails with a reason.
+    """
+
+    def __init__(
+        self,
+        xy_resolution: float = 0.5,
+        yaw_resolution: float = math.radians(5.0),
+        step_length: float = 0.8,
+        n_steer: int = 5,
+        fine: Lattice | None = DEFAULT_FINE_LATTICE,
+        fine_after_s: float = 0.5,
+        motion_resolution: float = 0.1,
+        check_resolution: float = 0.02,
+        contact_tolerance: float = 1e-3,
+        reverse_cost: float = 1.5,
+        gear_change_cost: float = 2.0,
+        steer_cost: float = 0.2,
+        steer_change_cost: float = 0.3,
+        heuristic_weight: float = 1.5,
+        heuristic_resolution: float = 0.5,
+        analytic_every: int = 3,
+        analytic_candidates: int = 8,
+        min_truncated_length: float = 0.05,
+        directions: tuple[str, ...] = ("forward", "reverse"),
+        margin: float = 0.0,
+        sweep_safe: bool = True,
+        time_limit_s: float = 5.0,
+    ) -> None:
+        self.coarse = Lattice(xy_resolution, yaw_resolution, step_length, n_steer)
+        if fine is not None and not isinstance(fine, Lattice):
+            raise ValueError(f"HybridAStar.fine must be a Lattice or None, got {fine!r}")
+        self.fine = fine
+        self.fine_after_s = float(fine_after_s)
+        for name, val in (
+            ("motion_resolution", motion_resolution),
+            ("check_resolution", check_resolution),
+            ("contact_tolerance", contact_tolerance),
+            ("heuristic_resolution", heuristic_resolution),
+            ("time_limit_s", time_limit_s),
+        ):
+            if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+                raise ValueError(f"HybridAStar.{name} must be a finite number > 0, got {val!r}")
+        for name, val in (
+            ("gear_change_cost", gear_change_cost),
+            ("steer_cost", steer_cost),
+            ("steer_change_cost", steer_change_cost),
+            ("margin", margin),
+            ("min_truncated_length", min_truncated_length),
+            ("fine_after_s", fine_after_s),
+        ):
+            if not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
+                raise ValueError(f"HybridAStar.{name} must be a finite number >= 0, got {val!r}")
+        if not reverse_cost >= 1.0:
+            raise ValueError(f"HybridAStar.reverse_cost must be >= 1, got {reverse_cost}")
+        if not heuristic_weight >= 1.0:
+            raise ValueError(f"HybridAStar.heuristic_weight must be >= 1, got {heuristic_weight}")
+        for name, val in (
+            ("analytic_every", analytic_every),
+            ("analytic_candidates", analytic_candidates),
+        ):
+            if not (isinstance(val, int) and val >= 1):
+                raise ValueError(f"HybridAStar.{name} must be an integer >= 1, got {val!r}")
+        directions = tuple(directions)
+        if not set(directions) <= {"forward", "reverse"} or (not directions and fine is None):
+            raise ValueError(
+                "HybridAStar.directions must be a tuple of 'forward' / 'reverse' (and not empty "
+                f"without a fine search), got {directions!r}"
+            )
+        if check_resolution > motion_resolution:
+            raise ValueError(
+                f"HybridAStar.check_resolution ({check_resolution}) must not exceed "
+                f"motion_resolution ({motion_resolution})"
+            )
+        for lat in (self.coarse, fine):
+            if lat is not None and motion_resolution > lat.step_length:
+                raise ValueError(
+                    f"HybridAStar.motion_resolution ({motion_resolution}) must not exceed "
+                    f"a lattice step_length ({lat.step_length})"
+                )
+        self.motion_resolution = float(motion_resolution)
+        self.check_resolution = float(check_resolution)
+        self.contact_tolerance = float(contact_tolerance)
+        self.reverse_cost = float(reverse_cost)
+        self.gear_change_cost = float(gear_change_cost)
+        self.steer_cost = float(steer_cost)
+        self.steer_change_cost = float(steer_change_cost)
+        self.heuristic_weight = float(heuristic_weight)
+        self.heuristic_resolution = float(heuristic_resolution)
+        self.analytic_every = analytic_every
+        self.analytic_candidates = analytic_candidates
+        self.min_truncated_length = float(min_truncated_length)
+        self.directions = directions
+        self.margin = float(margin)
+        self.sweep_safe = bool(sweep_safe)
+        self.time_limit_s = float(time_limit_s)
+
+    def sweep_margin(self, vehicle) -> float:
+        """Half the largest displacement [m] of a body point between two checked samples.
+
+        On an arc of curvature k a point at distance rho from the turning centre moves
+        rho * k * ds; the body point farthest from the centre at full lock is the outer
+        front corner (``vehicle.outer_turning_radius``), and arcs below full lock give a
+        smaller ratio. On a straight every point moves ds.
+        """
+        if not self.sweep_safe:
+            return 0.0
+        ratio = max(1.0, vehicle.outer_turning_radius / vehicle.min_turning_radius)
+        return 0.5 * self.check_resolution * ratio
+
+    def plan(self, problem: PlanningProblem) -> Plan:
+        """Plan from ``problem.start`` to ``problem.goal``; never raises for an unsolvable problem."""
+        t0 = time.perf_counter()
+        vehicle = problem.vehicle
+        margin = self.margin + self.sweep_margin(vehicle)
+        checker = CollisionChecker.from_problem(problem, margin=margin)
+        stats = {"nodes_expanded": 0, "collision_checks": 0, "search": ""}
+
+        def fail(reason):
+            stats["collision_checks"] = checker.checks
+            return Plan(False, reason=reason, planning_time_s=time.perf_counter() - t0, stats=stats)
+
+        if checker.collides(problem.start):
+            return fail(f"start pose collides or leaves the bounds (body grown by {margin:.3f} m)")
+        if checker.collides(problem.goal):
+            return fail(
+                f"goal pose collides or leaves the bounds (body grown by {margin:.3f} m): "
+                "the car does not fit there"
+            )
+        to_goal = _HolonomicGrid(
+            checker, problem.bounds, vehicle, problem.goal[:2], self.heuristic_resolution
+        )
+        to_start = _HolonomicGrid(
+            checker, problem.bounds, vehicle, problem.start[:2], self.heuristic_resolution
+        )
+        if not math.isfinite(to_goal.lookup(problem.start[None, :2])[0]):
+            return fail(
+                "no route: the goal is unreachable even for a disc of the car's half-width "
+                "(2-D Dijkstra on the obstacle grid)"
+            )
+        searches = []
+        if "forward" in self.directions:
+            searches.append(
+                _Search(
+                    self,
+                    self.coarse,
+                    problem,
+                    checker,
+                    to_goal,
+                    problem.start,
+                    problem.goal,
+                    False,
+                    "coarse-forward",
+                )  # fmt: skip
+            )
+        if "reverse" in self.directions:
+            searches.append(
+                _Search(
+                    self,
+                    self.coarse,
+                    problem,
+                    checker,
+                    to_start,
+                    problem.goal,
+                    problem.start,
+                    True,
+                    "coarse-reverse",
+                )  # fmt: skip
+            )
+        fine_search = None
+        if self.fine is not None:
+            fine_search = _Search(self, self.fine, problem, checker, to_start, problem.goal,
+                                  problem.start, True, "fine-reverse")  # fmt: skip
+            searches.append(fine_search)
+            prims = searches[0].prims if searches else fine_search.prims
+            free = checker.arcs_free_length(
+                problem.goal, prims.curvatures, prims.gears, self.coarse.step_length,
+                self.check_resolution,
+            )  # fmt: skip
+            boxed_in = bool(np.all(free < self.coarse.step_length))
+            stats["goal_boxed_in"] = boxed_in
+        active = [s for s in searches if not s.exhausted and s is not fine_search]
+        waiting = fine_search if fine_search is not None and not fine_search.exhausted else None
+        if waiting is not None and (boxed_in or not active):
+            active.append(waiting)
+            waiting = None
+        winner = None
+        while active and winner is None:
+            elapsed = time.perf_counter() - t0
+            if elapsed > self.time_limit_s:
+                break
+            if waiting is not None and elapsed > self.fine_after_s:
+                active.append(waiting)
+                waiting = None
+            for s in list(active):
+                if s.step():
+                    if s.result is not None:
+                        winner = s
+                        break
+                    active.remove(s)
+                    if not active and waiting is not None:
+                        active.append(waiting)
+                        waiting = None
+        stats["nodes_expanded"] = sum(s.expanded for s in searches)
+        stats["nodes_by_search"] = {s.name: s.expanded for s in searches}
+        stats["collision_checks"] = checker.checks
+        if winner is None:
+            if not active:
+                return fail("search space exhausted: no collision-free path on these lattices")
+            return fail(f"time limit of {self.time_limit_s:.1f} s reached")
+        poses, dirs = winner.result, winner.result_dirs
+        poses[0] = problem.start
+        stats["search"] = winner.name
+        # Belt and braces: every returned pose once more through an exact checker
+        # without the sweep margin (the margin already covered what lies between samples).
+        exact = CollisionChecker.from_problem(problem, margin=self.margin)
+        if exact.path_collides(poses):
+            return fail("internal error: the assembled path collides")
+        stats["collision_checks"] = checker.checks
+        return Plan(
+            True,
+            poses=poses,
+            directions=dirs,
+            planning_time_s=time.perf_counter() - t0,
+            stats=stats,
+        )
