@@ -13,6 +13,13 @@ Made for the hot path (checked every simulation step):
   (their union is the box: still exact) so that the bounding-circle prefilter stays tight;
 - a bounding-circle prefilter keeps only the nearby obstacles, and one vectorised SAT
   runs on them.
+
+No tunnelling: between two simulation steps the rear axle moves at most
+``max_speed / simulation_frequency`` (0.15 m by default) along the heading, far less than
+the car's length, and turns by at most that over ``min_turning_radius`` (0.044 rad). The
+two footprints then cover the swept area except for slivers at the corners whose width is
+the arc's sagitta, ``r (1 - cos(dyaw / 2))`` with r ~ 5.5 m: about 1.3 mm, far thinner than
+the thinnest obstacle (a pole, >= 0.12 m across).
 """
 
 from __future__ import annotations

@@ -9,7 +9,7 @@ documented here; the env's docstring lists them too.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any
 
 from autopark_env.config_utils import check_choice, check_range
@@ -130,6 +130,9 @@ class EnvConfig:
             raise ValueError(f"config.scene must be a SceneConfig, got {type(self.scene).__name__}")
         if not isinstance(self.lidar, dict):
             raise ValueError(f"config.lidar must be a dict, got {type(self.lidar).__name__}")
+        if self.lidar:
+            # Settings given are checked now, used or not: a misspelled key must not pass.
+            self.lidar_config()
         pf = check_range(
             "config.policy_frequency", self.policy_frequency, 0.0, 100.0, low_inclusive=False
         )
@@ -152,7 +155,14 @@ class EnvConfig:
         check_range("config.localization_noise_deg", self.localization_noise_deg, 0.0, 45.0)
         check_range("config.rectangle_noise_m", self.rectangle_noise_m, 0.0, 5.0)
         _check_int("config.observation_rectangles", self.observation_rectangles, 0, 64)
-        check_range("config.lidar_rate_hz", self.lidar_rate_hz, 0.0, pf, low_inclusive=False)
+        # Scans happen at decision times: with a LiDAR, at most one per policy step.
+        check_range(
+            "config.lidar_rate_hz",
+            self.lidar_rate_hz,
+            0.0,
+            pf if self.uses_lidar else None,
+            low_inclusive=False,
+        )
         check_range(
             "config.position_scale_m", self.position_scale_m, 0.0, 1000.0, low_inclusive=False
         )
@@ -213,6 +223,22 @@ class EnvConfig:
     def success_heading_rad(self) -> float:
         return math.radians(self.success_heading_deg)
 
+    def lidar_config(self):
+        """The ``autopark_env.lidar.LidarConfig`` of the ``lidar`` dict (imports the LiDAR)."""
+        from autopark_env.lidar import LidarConfig
+
+        known = {f.name for f in fields(LidarConfig)}
+        unknown = sorted(str(k) for k in self.lidar if k not in known)
+        if unknown:
+            raise ValueError(f"unknown config.lidar key(s) {unknown}; known keys: {sorted(known)}")
+        return LidarConfig(**self.lidar)
+
+    def __getitem__(self, key: str) -> Any:
+        """highway-env style read access: ``config["policy_frequency"]``."""
+        if key not in {f.name for f in fields(self)}:
+            raise KeyError(key)
+        return getattr(self, key)
+
     def with_(self, **changes: Any) -> EnvConfig:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
@@ -256,6 +282,9 @@ class EnvConfig:
                     f"unknown config.scene key(s) {bad}; known keys: {sorted(known_scene)}"
                 )
             kwargs["scene"] = SceneConfig(**scene)
-        if "lidar" in kwargs and isinstance(kwargs["lidar"], dict):
-            kwargs["lidar"] = dict(kwargs["lidar"])
+        if "lidar" in kwargs:
+            lidar = kwargs["lidar"]
+            if is_dataclass(lidar) and not isinstance(lidar, type):
+                lidar = {f.name: getattr(lidar, f.name) for f in fields(lidar)}
+            kwargs["lidar"] = dict(lidar) if isinstance(lidar, dict) else lidar
         return cls(**kwargs)

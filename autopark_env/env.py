@@ -116,7 +116,7 @@ class ParkingEnv(gym.Env):
     | action_mode | 'acceleration' | 'acceleration' or 'pedals' |
     | vehicle | DEFAULT_CAR | dict of VehicleParams fields, or 'default' / 'tpcap' |
     | scene | SceneConfig() | dict of SceneConfig fields |
-    | lidar | {} | dict of LidarConfig fields |
+    | lidar | {} | dict of LidarConfig fields (checked when given, used only with a LiDAR) |
     | policy_frequency | 10 | agent steps per second [Hz] |
     | simulation_frequency | 20 | integration / collision steps per second [Hz], a multiple of the above |
     | steering_lag_s | 0.1 | steering lag [s] |
@@ -180,9 +180,9 @@ class ParkingEnv(gym.Env):
         self.lidar = None
         max_points = 0
         if cfg.uses_lidar:
-            from autopark_env.lidar import HDL32E, LidarConfig
+            from autopark_env.lidar import HDL32E
 
-            self.lidar = HDL32E(LidarConfig(**cfg.lidar))
+            self.lidar = HDL32E(cfg.lidar_config())
             lc = self.lidar.config
             max_points = lc.n_beams * lc.n_azimuth
         self.layout = ObservationLayout(cfg, max_points)

@@ -104,6 +104,22 @@ def test_random_kind_draws_both_kinds_and_reset_option_overrides():
     assert env.reset(seed=0)[1]["kind"] == "parallel"
 
 
+def test_reset_option_start_overrides_for_one_episode():
+    env = ParkingEnv({"kind": "parallel", "start": "near"})
+    env.reset(seed=3, options={"start": "search"})
+    first_car = min(float(c.polygon()[:, 0].min()) for c in env.scene.cars)
+    assert env.vehicle.x < first_car
+    env.reset(seed=3)
+    assert env.vehicle.x > env.scene.slot.x
+
+
+def test_config_reads_like_a_highway_env_dict():
+    cfg = ParkingEnv({"policy_frequency": 5, "simulation_frequency": 15}).config
+    assert cfg["policy_frequency"] == 5.0 and cfg.substeps == 3
+    with pytest.raises(KeyError):
+        cfg["steering_range"]
+
+
 def test_config_kind_wins_over_the_id():
     env = gym.make("autopark/ParallelParking-v0", config={"kind": "perpendicular"})
     assert env.reset(seed=1)[1]["kind"] == "perpendicular"
@@ -339,7 +355,8 @@ def test_wrong_action_shape_is_rejected():
         ({"localization_noise_m": float("nan")}, "config.localization_noise_m"),
         ({"observation_rectangles": 100}, "config.observation_rectangles"),
         ({"observation_rectangles": 2.5}, "config.observation_rectangles"),
-        ({"lidar_rate_hz": 20}, "config.lidar_rate_hz"),
+        ({"lidar_rate_hz": 20, "expose_scan": "info"}, "config.lidar_rate_hz"),
+        ({"lidar_rate_hz": 0}, "config.lidar_rate_hz"),
         ({"success_position_m": 0}, "config.success_position_m"),
         ({"reward_weights": [1, 2]}, "config.reward_weights"),
         ({"reward_weights": [1, 2, -1, 0]}, r"config.reward_weights\[2\]"),
@@ -351,6 +368,7 @@ def test_wrong_action_shape_is_rejected():
         ({"scene": {"slots": 2}}, r"unknown config.scene key\(s\) \['slots'\]"),
         ({"scene": {"parallel_slot_length": (2.0, 1.5)}}, "parallel_slot_length"),
         ({"lidar": [1, 2]}, "config.lidar must be a dict"),
+        ({"lidar": {"max_rnage": 50.0}}, r"unknown config.lidar key\(s\) \['max_rnage'\]"),
     ],
 )
 def test_bad_config_raises_naming_it(config, match):
