@@ -64,12 +64,28 @@ def _canonical(cx, cy, yaw, a, b) -> np.ndarray:
     return np.array([cx, cy, yaw, a, b])
 
 
+@numba.njit(cache=True)
+def _extents(xy, theta):
+    c = math.cos(theta)
+    s = math.sin(theta)
+    u0 = np.inf
+    u1 = -np.inf
+    v0 = np.inf
+    v1 = -np.inf
+    for i in range(xy.shape[0]):
+        u = xy[i, 0] * c + xy[i, 1] * s
+        v = -xy[i, 0] * s + xy[i, 1] * c
+        u0 = min(u0, u)
+        u1 = max(u1, u)
+        v0 = min(v0, v)
+        v1 = max(v1, v)
+    return u0, u1, v0, v1
+
+
 def _box_at(xy: np.ndarray, theta: float) -> np.ndarray:
     """Bounding rectangle of ``xy`` with sides along ``theta`` and ``theta + 90 deg``."""
     c, s = math.cos(theta), math.sin(theta)
-    u = xy[:, 0] * c + xy[:, 1] * s
-    v = -xy[:, 0] * s + xy[:, 1] * c
-    u0, u1, v0, v1 = u.min(), u.max(), v.min(), v.max()
+    u0, u1, v0, v1 = _extents(xy, theta)
     um, vm = (u0 + u1) / 2, (v0 + v1) / 2
     return _canonical(um * c - vm * s, um * s + vm * c, theta, u1 - u0, v1 - v0)
 
@@ -104,18 +120,73 @@ def _monotone_chain(pts):
     return hull[: k - 1].copy()
 
 
+@numba.njit(cache=True)
+def _hull_unsorted(xy):
+    """Hull of any points (N, 2): sort by (x, y), drop duplicates, monotone chain."""
+    n = xy.shape[0]
+    order = np.argsort(xy[:, 0], kind="mergesort")
+    pts = xy[order]
+    # Ties in x: order them by y (insertion sort within each run; runs are short).
+    i = 0
+    while i < n:
+        j = i + 1
+        while j < n and pts[j, 0] == pts[i, 0]:
+            j += 1
+        for a in range(i + 1, j):
+            k = a
+            while k > i and pts[k, 1] < pts[k - 1, 1]:
+                tx, ty = pts[k, 0], pts[k, 1]
+                pts[k, 0], pts[k, 1] = pts[k - 1, 0], pts[k - 1, 1]
+                pts[k - 1, 0], pts[k - 1, 1] = tx, ty
+                k -= 1
+        i = j
+    uniq = np.empty((n, 2))
+    m = 0
+    for i in range(n):
+        if m == 0 or pts[i, 0] != uniq[m - 1, 0] or pts[i, 1] != uniq[m - 1, 1]:
+            uniq[m] = pts[i]
+            m += 1
+    if m <= 2:
+        return uniq[:m].copy()
+    return _monotone_chain(uniq[:m])
+
+
 def convex_hull(xy) -> np.ndarray:
     """Convex hull (Andrew's monotone chain), counter-clockwise, shape (H, 2) [m].
 
     Collinear points are left out; one or two distinct points return themselves.
     """
-    pts = _check_xy(xy, "convex_hull")
-    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]  # by x, then y
-    dup = np.r_[False, (pts[1:] == pts[:-1]).all(axis=1)]
-    pts = pts[~dup]
-    if pts.shape[0] <= 2:
-        return pts
-    return _monotone_chain(np.ascontiguousarray(pts))
+    return _hull_unsorted(np.ascontiguousarray(_check_xy(xy, "convex_hull")))
+
+
+@numba.njit(cache=True)
+def _min_area_angle(hull):
+    """Heading of the hull edge whose bounding rectangle has the least area."""
+    h = hull.shape[0]
+    best = np.inf
+    best_theta = 0.0
+    for e in range(h):
+        dx = hull[(e + 1) % h, 0] - hull[e, 0]
+        dy = hull[(e + 1) % h, 1] - hull[e, 1]
+        theta = math.atan2(dy, dx)
+        c = math.cos(theta)
+        s = math.sin(theta)
+        u0 = np.inf
+        u1 = -np.inf
+        v0 = np.inf
+        v1 = -np.inf
+        for i in range(h):
+            u = hull[i, 0] * c + hull[i, 1] * s
+            v = -hull[i, 0] * s + hull[i, 1] * c
+            u0 = min(u0, u)
+            u1 = max(u1, u)
+            v0 = min(v0, v)
+            v1 = max(v1, v)
+        area = (u1 - u0) * (v1 - v0)
+        if area < best:
+            best = area
+            best_theta = theta
+    return best_theta
 
 
 def min_area_rectangle(xy) -> np.ndarray:
@@ -127,13 +198,7 @@ def min_area_rectangle(xy) -> np.ndarray:
     hull = convex_hull(xy)
     if hull.shape[0] == 1:
         return np.array([hull[0, 0], hull[0, 1], 0.0, 0.0, 0.0])
-    edges = np.roll(hull, -1, axis=0) - hull
-    angles = np.arctan2(edges[:, 1], edges[:, 0])
-    c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
-    u = hull[None, :, 0] * c + hull[None, :, 1] * s
-    v = -hull[None, :, 0] * s + hull[None, :, 1] * c
-    area = (u.max(axis=1) - u.min(axis=1)) * (v.max(axis=1) - v.min(axis=1))
-    return _box_at(hull, float(angles[int(np.argmin(area))]))
+    return _box_at(hull, float(_min_area_angle(hull)))
 
 
 @numba.njit(cache=True)

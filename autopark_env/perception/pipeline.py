@@ -1,5 +1,6 @@
 """The paper's perception pipeline in one call: ROI -> height filter -> Euclidean
-clustering -> projection to the ground -> one rectangle per cluster -> slots.
+clustering -> joining of ring fragments -> projection to the ground -> one rectangle per
+cluster -> slots.
 
 Deviation from the paper, checked on the benchmark scenes: the clustering links points
 by their distance on the ground (x, y), not in 3-D. The HDL-32E's lasers are 1.33 deg
@@ -20,7 +21,7 @@ import numpy as np
 
 from autopark_env.config_utils import check_choice, check_range
 from autopark_env.perception.boxes import BOX_METHODS, fit_rectangle, project_to_ground
-from autopark_env.perception.clustering import euclidean_clustering
+from autopark_env.perception.clustering import euclidean_clustering, merge_fragments
 from autopark_env.perception.filters import height_filter
 from autopark_env.perception.roi import as_points, region_of_interest
 from autopark_env.perception.slots import detect_slots
@@ -56,6 +57,13 @@ class PerceptionConfig:
     """Smaller clusters are dropped [points]."""
     cluster_max_size: int = 20000
     """Larger clusters are cut into pieces of at most this size [points]."""
+    merge_tolerance: float = 1.2
+    """Clusters closer than this [m] are joined when both fit one car (0: never); see
+    :func:`~autopark_env.perception.clustering.merge_fragments`."""
+    merge_max_length: float = 6.0
+    """Largest joined object, along its long side [m]."""
+    merge_max_width: float = 2.2
+    """Largest joined object, across [m]."""
     box_method: str = "l_shape"
     """'l_shape' (Zhang et al. 2017) or 'min_area' (the paper's rotating calipers)."""
     l_shape_angle_step_deg: float = 1.0
@@ -95,6 +103,9 @@ class PerceptionConfig:
                 f"perception.cluster_min_size ({self.cluster_min_size}) must be <= "
                 f"cluster_max_size ({self.cluster_max_size})"
             )
+        check_range("perception.merge_tolerance", self.merge_tolerance, 0.0, 10.0)
+        check_range("perception.merge_max_length", self.merge_max_length, 0.0, 50.0)
+        check_range("perception.merge_max_width", self.merge_max_width, 0.0, 50.0)
         check_choice("perception.box_method", self.box_method, BOX_METHODS)
         check_range(
             "perception.l_shape_angle_step_deg",
@@ -136,6 +147,8 @@ class PerceptionResult:
     """Clusters dropped for being smaller than ``cluster_min_size``."""
     n_split_clusters: int
     """Clusters larger than ``cluster_max_size`` that were cut into pieces."""
+    n_joined: int
+    """Joins of fragments into one object (``merge_tolerance``)."""
 
 
 def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> PerceptionResult:
@@ -155,7 +168,10 @@ def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> Per
             f"sensor_pose must be a finite (x, y, z, yaw) [m, rad], got {np.asarray(sensor_pose)}"
         )
     sx, sy, sz, syaw = (float(v) for v in pose)
-    pts = as_points(points)
+    pts = np.asarray(points)
+    if pts.size == 0 or pts.ndim != 2 or pts.shape[1] < 3 or pts.dtype.kind not in "fiu":
+        pts = as_points(pts)  # raises on a bad shape, or gives an empty cloud
+    # NaN rows fail the ROI's and the height filter's bounds: no separate pass for them.
     roi = region_of_interest(
         pts[:, :3], config.roi_left, config.roi_right, config.roi_front, config.roi_back
     )
@@ -170,8 +186,11 @@ def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> Per
     result = euclidean_clustering(
         xy, config.cluster_tolerance, config.cluster_min_size, config.cluster_max_size
     )
+    members_list, n_joined = merge_fragments(
+        xy, result.clusters, config.merge_tolerance, config.merge_max_length, config.merge_max_width
+    )
     c, s = math.cos(syaw), math.sin(syaw)
-    rectangles = np.zeros((len(result.clusters), 5))
+    rectangles = np.zeros((len(members_list), 5))
     clusters = []
     options = (
         {
@@ -181,7 +200,7 @@ def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> Per
         if config.box_method == "l_shape"
         else {}
     )
-    for i, members in enumerate(result.clusters):
+    for i, members in enumerate(members_list):
         cx, cy, yaw, length, width = fit_rectangle(xy[members], config.box_method, **options)
         yaw = yaw + syaw
         rectangles[i] = (
@@ -215,4 +234,5 @@ def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> Per
         int(kept.shape[0]),
         result.n_too_small,
         result.n_split,
+        n_joined,
     )
