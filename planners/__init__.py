@@ -3,10 +3,11 @@
 A library that knows nothing of Gymnasium: a :class:`PlanningProblem` in, a :class:`Plan` out.
 """
 
-from planners import slot_geometry
+from planners import slot_geometry, tpcap
 from planners.collision import CollisionChecker
+from planners.hybrid_astar import HybridAStar, Lattice
 from planners.problem import Plan, PlanningProblem
 from planners.rrt import RRT, ImprovedRRT, RRTParams
 
-__all__ = ["CollisionChecker", "Plan", "PlanningProblem"]
+__all__ = ["CollisionChecker", "HybridAStar", "Lattice", "Plan", "PlanningProblem", "tpcap"]
 __all__ += ["RRT", "ImprovedRRT", "RRTParams", "slot_geometry"]

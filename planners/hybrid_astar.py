@@ -187,6 +187,40 @@ def _to_world(pose, local: np.ndarray) -> np.ndarray:
 
 
 _LETTER_SIGN = {"L": 1.0, "S": 0.0, "R": -1.0}
+_MEET_BUCKET = 2.0
+"""Bucket size [m] of the closed-node index used to meet the opposite search."""
+_MEET_PER_BUCKET = 3
+
+
+def _orient(poses: np.ndarray, gears: np.ndarray, flip: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Search-time poses (N, 3) and gears into each pose (N,) -> real time.
+
+    A flipped search drives the real path backwards in time: the poses run in reverse
+    order and every move is driven in the other gear.
+    """
+    poses = poses.copy()
+    gears = gears.astype(int).copy()
+    if flip:
+        poses = poses[::-1].copy()
+        gears = np.concatenate([[0], -gears[1:][::-1]])
+    if len(gears) > 1:
+        gears[0] = gears[1]
+    return poses, gears
+
+
+def _join(pieces) -> tuple[np.ndarray, np.ndarray]:
+    """Concatenate real-time pieces that share end poses; wrap the headings."""
+    poses = [pieces[0][0]]
+    gears = [pieces[0][1]]
+    for p, g in pieces[1:]:
+        poses.append(p[1:])
+        gears.append(g[1:])
+    poses = np.concatenate(poses)
+    gears = np.concatenate(gears).astype(int)
+    if len(gears) > 1:
+        gears[0] = gears[1]
+    poses[:, 2] = wrap_angle(poses[:, 2])
+    return poses, gears
 
 
 class _Search:
@@ -217,6 +251,9 @@ class _Search:
         self.expanded = 0
         self.result: np.ndarray | None = None
         self.result_dirs: np.ndarray | None = None
+        self.buckets: dict[tuple[int, int, int], list[int]] = {}
+        self.opposite: list[_Search] = []  # searches of the other time direction, to meet
+        self.met = ""
         start_h = self._heuristic(self.source[None, :])[0]
         self.unreachable = not math.isfinite(start_h)
         self.exhausted = self.unreachable
@@ -277,7 +314,12 @@ class _Search:
                 return True
         return False
 
-    def _finish(self, node_idx: int, tail_poses: np.ndarray, tail_dirs: np.ndarray) -> None:
+    def real_piece(self, node_idx: int) -> tuple[np.ndarray, np.ndarray]:
+        """The tree path to a node in real (driving) time: poses (N, 3), gears (N,).
+
+        A forward search gives start -> node, a flipped one node -> goal. ``gears[i]`` is
+        the gear driving into pose ``i``; ``gears[0]`` repeats ``gears[1]``.
+        """
         chain = []
         i = node_idx
         while i >= 0:
@@ -285,25 +327,84 @@ class _Search:
             i = self.nodes[i].parent
         chain.reverse()
         poses = [self.source[None, :]]
-        dirs = []
+        dirs = [np.zeros(1, dtype=int)]
         for i in chain[1:]:
             nd = self.nodes[i]
             samples = self._move_samples(self.nodes[nd.parent].pose, nd.prim, nd.length)
             poses.append(samples)
             dirs.append(np.full(len(samples), nd.gear, dtype=int))
-        poses.append(tail_poses)
-        dirs.append(tail_dirs.astype(int))
-        poses = np.concatenate(poses, axis=0)
-        dirs = np.concatenate(dirs)
-        # dirs[k] is the gear driving into poses[k + 1]; the first pose takes the first gear.
-        dirs = np.concatenate([dirs[:1], dirs]) if len(dirs) else np.array([1])
-        if self.flip:
-            poses = poses[::-1].copy()
-            into = -dirs[1:][::-1]
-            dirs = np.concatenate([into[:1], into])
-        poses[:, 2] = wrap_angle(poses[:, 2])
-        self.result = poses
-        self.result_dirs = dirs.astype(int)
+        return _orient(np.concatenate(poses), np.concatenate(dirs), self.flip)
+
+    def _finish(self, node_idx: int, tail_poses: np.ndarray, tail_dirs: np.ndarray) -> None:
+        """Store tree path + analytic tail (search time, tail without its first pose)."""
+        poses, dirs = self.real_piece(node_idx)
+        tail_p = np.concatenate([self.nodes[node_idx].pose[None, :], tail_poses])
+        tail_d = np.concatenate([[0], tail_dirs.astype(int)])
+        tail_p, tail_d = _orient(tail_p, tail_d, self.flip)
+        pieces = (
+            [(tail_p, tail_d), (poses, dirs)] if self.flip else [(poses, dirs), (tail_p, tail_d)]
+        )
+        self.result, self.result_dirs = _join(pieces)
+
+    def register_closed(self, node_idx: int) -> None:
+        """Index a closed node for meetings: at most a few per 2 m bucket and 45 deg of heading.
+
+        The cap keeps a meeting attempt cheap where a search has crowded a small area
+        (a fine search in a slot): more nodes there add little that a Reeds-Shepp shot
+        from another pose could not reach.
+        """
+        pose = self.nodes[node_idx].pose
+        key = (
+            int(pose[0] // _MEET_BUCKET),
+            int(pose[1] // _MEET_BUCKET),
+            int((pose[2] % (2 * math.pi)) // (math.pi / 4)),
+        )
+        bucket = self.buckets.setdefault(key, [])
+        if len(bucket) < _MEET_PER_BUCKET:
+            bucket.append(node_idx)
+
+    def closed_near(self, pose) -> list[int]:
+        bx, by = int(pose[0] // _MEET_BUCKET), int(pose[1] // _MEET_BUCKET)
+        out: list[int] = []
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for yb in range(8):
+                    out.extend(self.buckets.get((bx + dx, by + dy, yb), ()))
+        return out
+
+    def try_meet(self, node_idx: int, other: _Search) -> bool:
+        """Reeds-Shepp shot from this search's node to closed nodes of the opposite search."""
+        near = other.closed_near(self.nodes[node_idx].pose)
+        if not near:
+            return False
+        node = self.nodes[node_idx]
+        cand = np.array([other.nodes[j].pose for j in near])
+        d = np.empty(len(near))
+        # Reeds-Shepp distance is symmetric, so one call measures node -> each candidate.
+        _lengths_to(cand, node.pose[0], node.pose[1], node.pose[2], self.radius, _CODES, d)
+        fwd, rev = (self, other) if not self.flip else (other, self)
+        for j in np.argsort(d, kind="stable")[: self.p.meet_candidates]:
+            m = near[int(j)]
+            n_idx, r_idx = (node_idx, m) if not self.flip else (m, node_idx)
+            a, b = fwd.nodes[n_idx], rev.nodes[r_idx]
+            paths = reeds_shepp_paths(a.pose, b.pose, self.radius)
+            paths.sort(key=lambda path: fwd._word_cost(path, a.gear))
+            for path in paths[: self.p.meet_words]:
+                kap = [_LETTER_SIGN[ch] / self.radius for ch, _ in path.segments]
+                lens = [dd for _, dd in path.segments]
+                if (
+                    self.checker.segments_first_collision(
+                        a.pose, kap, lens, self.p.check_resolution
+                    )
+                    < 0
+                ):
+                    mid_p, mid_d = path.sample(a.pose, self.p.motion_resolution)
+                    self.result, self.result_dirs = _join(
+                        [fwd.real_piece(n_idx), (mid_p, mid_d), rev.real_piece(r_idx)]
+                    )
+                    self.met = other.name
+                    return True
+        return False
 
     def step(self) -> bool:
         """Expand one node; True when the search has ended (found or exhausted)."""
@@ -313,10 +414,14 @@ class _Search:
             if node.cell in self.closed:
                 continue
             self.closed.add(node.cell)
+            self.register_closed(idx)
             self.expanded += 1
             if self.expanded == 1 or self.expanded % self.p.analytic_every == 0:
                 if self._try_analytic(idx):
                     return True
+                for other in self.opposite:
+                    if self.try_meet(idx, other):
+                        return True
             self._expand(idx)
             return False
         self.exhausted = True
@@ -379,8 +484,9 @@ class _Search:
             heapq.heappush(self.heap, (g + h, self.counter, len(self.nodes) - 1))
 
 
-DEFAULT_FINE_LATTICE = Lattice(0.03, math.radians(0.5), 0.3, 5)
-"""Fine lattice for tight slots: 3 cm cells, 0.5 deg bins, 0.3 m moves."""
+DEFAULT_FINE_LATTICE = Lattice(0.03, math.radians(0.5), 0.5, 3)
+"""Fine lattice for tight slots: 3 cm cells, 0.5 deg bins, 0.5 m moves at full lock or straight
+(the bang-bang steering of shortest paths; three arcs expand far faster than five)."""
 
 
 class HybridAStar:
@@ -401,6 +507,12 @@ class HybridAStar:
     fine_after_s : float
         When the fine search joins [s]: at once if the car at the goal is boxed in (no
         coarse move is free for its full length), else after this much planning time.
+    fine_share : int
+        Expansions of the fine search per expansion of each other search, when the goal
+        is boxed in.
+    fine_refinements : int
+        How many times an exhausted fine search restarts with cells and heading bins
+        halved.
     motion_resolution : float
         Spacing of the returned poses along the path [m].
     check_resolution : float
@@ -423,6 +535,10 @@ class HybridAStar:
         Try the Reeds-Shepp shot every this many expansions (and at the first).
     analytic_candidates : int
         How many of the cheapest Reeds-Shepp words to try per shot.
+    meet_candidates, meet_words : int
+        Searches of opposite time direction meet: at each shot, the ``meet_candidates``
+        closed nodes of the other search nearest (Reeds-Shepp distance, within about
+        2-4 m) are tried, with ``meet_words`` cheapest words each.
     min_truncated_length : float
         A blocked move is kept up to contact only if at least this much of it is free [m].
     directions : tuple of {"forward", "reverse"}
@@ -445,17 +561,21 @@ class HybridAStar:
         n_steer: int = 5,
         fine: Lattice | None = DEFAULT_FINE_LATTICE,
         fine_after_s: float = 0.5,
+        fine_share: int = 2,
+        fine_refinements: int = 2,
         motion_resolution: float = 0.1,
-        check_resolution: float = 0.02,
+        check_resolution: float = 0.01,
         contact_tolerance: float = 1e-3,
         reverse_cost: float = 1.5,
         gear_change_cost: float = 2.0,
         steer_cost: float = 0.2,
         steer_change_cost: float = 0.3,
-        heuristic_weight: float = 1.5,
+        heuristic_weight: float = 3.0,
         heuristic_resolution: float = 0.5,
         analytic_every: int = 3,
         analytic_candidates: int = 8,
+        meet_candidates: int = 2,
+        meet_words: int = 4,
         min_truncated_length: float = 0.05,
         directions: tuple[str, ...] = ("forward", "reverse"),
         margin: float = 0.0,
@@ -467,6 +587,12 @@ class HybridAStar:
             raise ValueError(f"HybridAStar.fine must be a Lattice or None, got {fine!r}")
         self.fine = fine
         self.fine_after_s = float(fine_after_s)
+        self.fine_share = fine_share
+        if not (isinstance(fine_refinements, int) and fine_refinements >= 0):
+            raise ValueError(
+                f"HybridAStar.fine_refinements must be an integer >= 0, got {fine_refinements!r}"
+            )
+        self.fine_refinements = fine_refinements
         for name, val in (
             ("motion_resolution", motion_resolution),
             ("check_resolution", check_resolution),
@@ -493,6 +619,9 @@ class HybridAStar:
         for name, val in (
             ("analytic_every", analytic_every),
             ("analytic_candidates", analytic_candidates),
+            ("meet_candidates", meet_candidates),
+            ("meet_words", meet_words),
+            ("fine_share", fine_share),
         ):
             if not (isinstance(val, int) and val >= 1):
                 raise ValueError(f"HybridAStar.{name} must be an integer >= 1, got {val!r}")
@@ -524,6 +653,8 @@ class HybridAStar:
         self.heuristic_resolution = float(heuristic_resolution)
         self.analytic_every = analytic_every
         self.analytic_candidates = analytic_candidates
+        self.meet_candidates = meet_candidates
+        self.meet_words = meet_words
         self.min_truncated_length = float(min_truncated_length)
         self.directions = directions
         self.margin = float(margin)
@@ -603,6 +734,7 @@ class HybridAStar:
                 )  # fmt: skip
             )
         fine_search = None
+        boxed_in = False
         if self.fine is not None:
             fine_search = _Search(self, self.fine, problem, checker, to_start, problem.goal,
                                   problem.start, True, "fine-reverse")  # fmt: skip
@@ -614,12 +746,16 @@ class HybridAStar:
             )  # fmt: skip
             boxed_in = bool(np.all(free < self.coarse.step_length))
             stats["goal_boxed_in"] = boxed_in
+        for s in searches:
+            s.opposite = [o for o in searches if o.flip != s.flip]
         active = [s for s in searches if not s.exhausted and s is not fine_search]
         waiting = fine_search if fine_search is not None and not fine_search.exhausted else None
         if waiting is not None and (boxed_in or not active):
             active.append(waiting)
             waiting = None
         winner = None
+        refinements = 0
+        retired: list[_Search] = []
         while active and winner is None:
             elapsed = time.perf_counter() - t0
             if elapsed > self.time_limit_s:
@@ -628,11 +764,30 @@ class HybridAStar:
                 active.append(waiting)
                 waiting = None
             for s in list(active):
-                if s.step():
+                # A boxed-in goal is the fine search's job: give it the larger share.
+                turns = self.fine_share if (s is fine_search and boxed_in) else 1
+                if any(s.step() for _ in range(turns)):
                     if s.result is not None:
                         winner = s
                         break
                     active.remove(s)
+                    if s is fine_search and refinements < self.fine_refinements:
+                        # Exhausted: the lattice pruned the way out. Halve its cells.
+                        refinements += 1
+                        lat = fine_search.lattice
+                        finer = Lattice(lat.xy_resolution / 2, lat.yaw_resolution / 2,
+                                        lat.step_length, lat.n_steer)  # fmt: skip
+                        retired.append(fine_search)
+                        fine_search = _Search(self, finer, problem, checker, to_start,
+                                              problem.goal, problem.start, True,
+                                              f"fine-reverse/{2 ** refinements}")  # fmt: skip
+                        fine_search.opposite = [o for o in searches if not o.flip]
+                        for o in searches:
+                            if not o.flip:
+                                o.opposite = [fine_search]
+                        searches.append(fine_search)
+                        active.append(fine_search)
+                        continue
                     if not active and waiting is not None:
                         active.append(waiting)
                         waiting = None
@@ -645,7 +800,7 @@ class HybridAStar:
             return fail(f"time limit of {self.time_limit_s:.1f} s reached")
         poses, dirs = winner.result, winner.result_dirs
         poses[0] = problem.start
-        stats["search"] = winner.name
+        stats["search"] = winner.name + (f"+{winner.met}" if winner.met else "")
         # Belt and braces: every returned pose once more through an exact checker
         # without the sweep margin (the margin already covered what lies between samples).
         exact = CollisionChecker.from_problem(problem, margin=self.margin)

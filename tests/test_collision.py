@@ -149,3 +149,14 @@ def test_bad_input_raises(kwargs, match):
 def test_bad_pose_shape_raises():
     with pytest.raises(ValueError, match="poses"):
         CollisionChecker([], DEFAULT_CAR).poses_collide(np.zeros((4, 2)))
+
+
+def test_first_collisions_per_path():
+    wall = np.array([[10.0, -5.0], [11.0, -5.0], [11.0, 5.0], [10.0, 5.0]])
+    checker = CollisionChecker([wall], DEFAULT_CAR)
+    xs = np.linspace(0.0, 10.0, 101)
+    toward = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)])
+    away = toward.copy()
+    away[:, 0] = -xs
+    got = checker.first_collisions(np.stack([toward, away]))
+    assert got.tolist() == [checker.first_collision(toward), -1]
