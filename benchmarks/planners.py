@@ -31,7 +31,7 @@ sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 import numpy as np  # noqa: E402
 import shapely  # noqa: E402
 
-from autopark_env import DEFAULT_CAR  # noqa: E402
+from autopark_env import DEFAULT_CAR, TPCAP_CAR  # noqa: E402
 from autopark_env.geometry import footprint_polygons  # noqa: E402
 from autopark_env.scenarios import SceneConfig, generate_scene  # noqa: E402
 from planners import RRT, ImprovedRRT, PlanningProblem  # noqa: E402
@@ -43,6 +43,7 @@ from planners.slot_geometry import (  # noqa: E402
 )
 
 SAFETY = 0.2  # l_s [m]
+VEHICLES = {"default": DEFAULT_CAR, "tpcap": TPCAP_CAR}
 
 
 @dataclass
@@ -57,6 +58,8 @@ class Args:
     """Slot length / one-manoeuvre minimum."""
     kinds: list[str] = field(default_factory=lambda: ["parallel", "perpendicular"])
     planners: list[str] = field(default_factory=lambda: ["ImprovedRRT", "RRT", "HybridAStar"])
+    vehicle: str = "default"
+    """'default' (DEFAULT_CAR) or 'tpcap' (TPCAP_CAR)."""
 
 
 def parse_args() -> Args:
@@ -69,12 +72,13 @@ def parse_args() -> Args:
                         choices=["parallel", "perpendicular"])  # fmt: skip
     parser.add_argument("--planners", nargs="+", default=Args().planners,
                         choices=["ImprovedRRT", "RRT", "HybridAStar"])  # fmt: skip
+    parser.add_argument("--vehicle", default="default", choices=sorted(VEHICLES))
     ns = parser.parse_args()
     if ns.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {ns.episodes}")
     if any(not 0.5 <= r <= 3.0 for r in ns.ratios):
         parser.error(f"--ratios must lie in [0.5, 3], got {ns.ratios}")
-    return Args(ns.seed, ns.episodes, ns.json, ns.ratios, ns.kinds, ns.planners)
+    return Args(ns.seed, ns.episodes, ns.json, ns.ratios, ns.kinds, ns.planners, ns.vehicle)
 
 
 def make_planner(name: str, seed: int):
@@ -154,7 +158,8 @@ def main() -> None:
         except ImportError as err:
             print(f"skipping {name}: {err}")
     # Warm up compiled kernels (numba) outside the timings.
-    warm = make_problem("parallel", 1.2, args.seed)
+    vehicle = VEHICLES[args.vehicle]
+    warm = make_problem("parallel", 1.2, args.seed, vehicle)
     for name in planners:
         make_planner(name, args.seed).plan(warm)
 
@@ -162,7 +167,9 @@ def main() -> None:
     t_all = time.perf_counter()
     for kind in args.kinds:
         for ratio in args.ratios:
-            problems = [make_problem(kind, ratio, args.seed + i) for i in range(args.episodes)]
+            problems = [
+                make_problem(kind, ratio, args.seed + i, vehicle) for i in range(args.episodes)
+            ]
             for name in planners:
                 rows = []
                 for i, problem in enumerate(problems):

@@ -6,31 +6,37 @@ where the gear changes), test the car's exact footprint along every edge with
 paths (:mod:`planners.reeds_shepp`), and shorten the result with drivable Reeds-Shepp
 shortcuts. They differ in what the paper changes:
 
-============================  ==========================  ==================================
-                              ``RRT`` (plain)             ``ImprovedRRT`` (paper, section 3)
-============================  ==========================  ==================================
-tree root                     the start pose              the parking pose: it plans the
-                                                          drive-out and returns it reversed
-                                                          ("parking is reversible")
-random point                  uniform in the bounds       uniform in the region around start
-                                                          and goal
-new point                     one arc of length ``step``  drawn in the sector of +-70 deg
-                              steered toward the sample   (theta_max) about the parent's
-                              (curvature clipped)         heading, toward the sample
-nearest node                  Euclidean                   Euclidean plus ``goal_weight`` x
-                                                          distance to the target (the goal
-                                                          distance as a bias)
-heading of the new node       end of the arc              eq 9: mean of the parent's heading
-                                                          and the parent->node azimuth
-edge                          the arc                     shortest Reeds-Shepp path to that
-                                                          pose no longer than
-                                                          ``edge_stretch`` x the chord
-============================  ==========================  ==================================
+=====================  ============================  =========================================
+                       ``RRT`` (plain)               ``ImprovedRRT`` (paper, section 3)
+=====================  ============================  =========================================
+tree root              the start pose                the parking pose: it plans the drive-out
+                                                     and returns it reversed ("parking is
+                                                     reversible")
+random point           uniform in the bounds         uniform in the start-goal box grown by
+                                                     ``region_margin``
+nearest node           Euclidean                     Euclidean + ``goal_weight`` x the node's
+                                                     distance to the target
+new point              one arc of length ``step``    ``candidates`` points drawn in the sector
+                       steered toward the sample     of +-70 deg (theta_max) about the parent's
+                       (curvature clipped to the     heading, ranked by distance to the target
+                       limit)                        (the paper's approach bias); the first
+                                                     with a free, drivable edge is kept
+heading of new node    end of the arc                eq 9: mean of the parent's heading and
+                                                     the parent->node azimuth
+edge                   the arc                       shortest Reeds-Shepp path to that pose
+                                                     (one gear preferred) no longer than
+                                                     ``edge_stretch`` x the chord
+=====================  ============================  =========================================
+
+Both try a Reeds-Shepp connection from the root to the far end first, and from every new
+node within ``connect_radius`` of it, and shortcut the found path with Reeds-Shepp pieces
+that remove cusps or length (half the tries straddle a cusp).
 
 Eq 9 and drivability. A circular arc whose chord leaves at angle phi to the heading ends
 with heading ``theta + 2 phi``; eq 9 asks for ``theta + phi / 2``. No single arc reaches
 that pose, so the edge to it is a Reeds-Shepp path (full-lock arcs and straights), which is
-drivable, and edges that would need a long detour are rejected.
+drivable: one in a single gear when one of the three shortest words is, else one with a
+cusp; edges that would need a long detour are rejected.
 
 Determinism: for a given seed the result is identical as long as ``max_iterations`` ends
 the search before ``max_time_s`` does (the time cap only guards the caller).
@@ -40,6 +46,7 @@ from __future__ import annotations
 
 import math
 import time
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,10 +77,15 @@ class RRTParams:
     """Nodes within this distance [m] of the far end try a Reeds-Shepp connection to it."""
     connect_candidates: int = 4
     """Reeds-Shepp words (shortest first) tried per connection."""
-    check_step: float = 0.05
+    check_step: float = 0.025
     """Spacing of the poses tested for collision and returned [m] (<= 0.1)."""
     margin: float = 0.0
     """Growth of the car's footprint in collision tests [m]."""
+    sweep_safe: bool = True
+    """Grow the checked body by half the largest displacement of any body point between two
+    checked poses (``check_step`` x hypot(R + W/2, L - L_ro) / R at full lock), so that the
+    continuous motion, not only the returned poses, is free (0.02 m for DEFAULT_CAR at the
+    default ``check_step``; that much slot is lost at the one-manoeuvre minimum)."""
     shortcut_iterations: int = 40
     """Random shortcut attempts on the found path."""
 
@@ -92,6 +104,8 @@ class RRTParams:
         check_range("RRTParams.connect_radius", self.connect_radius, 0.0)
         check_range("RRTParams.check_step", self.check_step, 0.005, 0.1)
         check_range("RRTParams.margin", self.margin, 0.0, 1.0)
+        if not isinstance(self.sweep_safe, bool):
+            raise ValueError(f"RRTParams.sweep_safe must be a bool, got {self.sweep_safe!r}")
 
 
 class _Tree:
@@ -124,7 +138,7 @@ class _Tree:
         return out[::-1]
 
 
-class _CarRRT:
+class _CarRRT(ABC):
     """Machinery common to both RRTs: connections, edge checks, path assembly, shortcuts."""
 
     name = "rrt"
@@ -216,7 +230,13 @@ class _CarRRT:
         if not isinstance(problem, PlanningProblem):
             raise ValueError(f"problem must be a PlanningProblem, got {type(problem).__name__}")
         p = self.params
-        self._checker = CollisionChecker.from_problem(problem, p.margin)
+        v = problem.vehicle
+        sweep = 0.0
+        if p.sweep_safe:
+            # Fastest body point at full lock: the outer front corner, r_fo / R per metre.
+            reach = np.hypot(v.min_turning_radius + v.width / 2, v.wheelbase + v.front_overhang)
+            sweep = 0.5 * p.check_step * float(reach) / v.min_turning_radius
+        self._checker = CollisionChecker.from_problem(problem, p.margin + sweep)
         self._radius = problem.vehicle.min_turning_radius
         self._n_connect = 0
         rng = np.random.default_rng(self.seed)
@@ -272,13 +292,16 @@ class _CarRRT:
         )
 
     # Subclass hooks -----------------------------------------------------------------
-    def _root_and_target(self, problem):
-        raise NotImplementedError
+    @abstractmethod
+    def _root_and_target(self, problem) -> tuple[np.ndarray, np.ndarray]:
+        """The tree's root pose and the pose it grows toward."""
 
+    @abstractmethod
     def _extend(self, tree: _Tree, target: np.ndarray, problem, rng) -> int | None:
-        raise NotImplementedError
+        """Try one extension; the new node's index, or None."""
 
     def _orient(self, poses, dirs):
+        """Turn the root-to-target path into a start-to-goal path."""
         return poses, dirs
 
 

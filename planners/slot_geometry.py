@@ -368,9 +368,10 @@ def perpendicular_exit(
 
     S (eq 14-15): centred across the bay, rear axle ``L_ro + l_s`` from its back, nose
     toward the aisle (``yaw = slot.yaw + pi/2``). ``L_z`` is the shortest straight that lets
-    the full-lock right turn clear the right neighbour's front corner (corrected eq 18);
-    with ``aisle_width`` given and too narrow for that, the turn starts as late as the
-    aisle allows, and a ``ValueError`` says when the bay is then too narrow. E is one
+    the full-lock right turn clear the right neighbour's front corner (corrected eq 18).
+    With ``aisle_width`` given and too narrow for that turn, the car parks off-centre, as
+    far left as its swinging rear corner allows (the layout of :func:`min_perpendicular_slot`,
+    Fig 3b), and a ``ValueError`` says when even that does not let it turn out. E is one
     R_min ahead of S along the row and ``R + L_z`` toward the aisle (eq 16-17); the start
     is E plus one car length along the row.
     """

@@ -75,6 +75,15 @@ def test_paths_are_free_drivable_and_reach_the_goal(planner, kind, seed, vehicle
     problem = _scene_problem(kind, seed, vehicle)
     plan = planner(seed=seed).plan(problem)
     _assert_valid(plan, problem)
+    # sweep_safe (default): every pose keeps half a step's body motion clear of obstacles,
+    # so the continuous motion between returned poses is free too.
+    p = RRTParams()
+    reach = np.hypot(vehicle.min_turning_radius + vehicle.width / 2,
+                     vehicle.wheelbase + vehicle.front_overhang)  # fmt: skip
+    clearance = 0.5 * p.check_step * reach / vehicle.min_turning_radius
+    bodies = shapely.polygons(footprint_polygons(plan.poses, vehicle))
+    obstacles = shapely.union_all([shapely.Polygon(ob).buffer(0) for ob in problem.obstacles])
+    assert shapely.distance(bodies, obstacles).min() >= clearance - 1e-6
     assert plan.stats["collision_checks"] > 0
     assert plan.stats["nodes_expanded"] >= 0
     assert plan.planning_time_s > 0
