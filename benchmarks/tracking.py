@@ -5,9 +5,12 @@ Each episode draws one parking-like path (line and arc pieces, cusps; see
 (fuzzy pedals, steering actuator, exact bicycle integration; 20 Hz plant, 10 Hz control)
 with every steering law, under three conditions: ideal actuators and sensing; the expert's
 "realistic" imperfections (steering lag 0.1 s and rate limit, pedal lag 0.2 s, 3 cm / 0.5 deg
-localisation noise); and the realistic case on a jagged polyline version of the path (nodes
-every 0.5 m, heading constant between nodes, as a tree planner hands it over). Pure pursuit is
-the anchor: the last table gives each method's medians as a ratio to it.
+localisation noise); the realistic case on a jagged polyline version of the path (nodes
+every 0.5 m, heading constant between nodes, as a tree planner hands it over); and the
+realistic case on shortest Reeds-Shepp paths at the car's minimum turning radius to random
+goals within 6 m x 4 m (full-lock arcs, as the planners produce). Pure pursuit is the anchor:
+the last table gives each method's medians as a ratio to it. Speed tracking: the signed
+error |v| - |v_desired| over the steps with a non-zero desired speed.
 
     python benchmarks/tracking.py --seed 0 --episodes 40 --json runs/tracking.json
 """
@@ -17,19 +20,27 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
-import numpy as np
+# Run as a script, this folder comes first on sys.path, and its planners.py (the planners'
+# benchmark) would shadow the planners package.
+_HERE = Path(__file__).resolve().parent
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
 
-from autopark_env import DEFAULT_CAR
-from controllers.simulation import (
+import numpy as np  # noqa: E402
+
+from autopark_env import DEFAULT_CAR  # noqa: E402
+from controllers.simulation import (  # noqa: E402
     SimulationConfig,
     as_polyline_path,
     random_path,
     simulate_tracking,
 )
-from controllers.tracking import TRACKING_METHODS, TrackerConfig
+from controllers.tracking import TRACKING_METHODS, TrackerConfig  # noqa: E402
+from planners.reeds_shepp import reeds_shepp_shortest  # noqa: E402
 
 
 @dataclass
@@ -65,20 +76,33 @@ def summarise(values: list[float]) -> dict[str, float]:
 def main() -> None:
     args = parse_args()
     conditions = {
-        "ideal": (SimulationConfig(), False),
-        "realistic": (SimulationConfig.realistic(), False),
-        "realistic_polyline": (SimulationConfig.realistic(), True),
+        "ideal": (SimulationConfig(), "line_arc"),
+        "realistic": (SimulationConfig.realistic(), "line_arc"),
+        "realistic_polyline": (SimulationConfig.realistic(), "polyline"),
+        "realistic_reeds_shepp": (SimulationConfig.realistic(), "reeds_shepp"),
     }
     path_rng = np.random.default_rng(args.seed)
-    paths = [random_path(path_rng, DEFAULT_CAR) for _ in range(args.episodes)]
+    line_arc = [random_path(path_rng, DEFAULT_CAR) for _ in range(args.episodes)]
+    path_sets = {
+        "line_arc": line_arc,
+        "polyline": [as_polyline_path(p, d) for p, d in line_arc],
+        "reeds_shepp": [],
+    }
+    while len(path_sets["reeds_shepp"]) < args.episodes:
+        goal = (
+            path_rng.uniform(-6, 6),
+            path_rng.uniform(-4, 4),
+            path_rng.uniform(-math.pi, math.pi),
+        )
+        rs = reeds_shepp_shortest((0.0, 0.0, 0.0), goal, DEFAULT_CAR.min_turning_radius)
+        if rs is not None:
+            path_sets["reeds_shepp"].append(rs.sample((0.0, 0.0, 0.0), 0.05))
     results: dict[str, dict] = {}
-    for cond, (sim, polyline) in conditions.items():
+    for cond, (sim, kind) in conditions.items():
         for method in TRACKING_METHODS:
             rows = []
             wall = 0.0
-            for i, (poses, dirs) in enumerate(paths):
-                if polyline:
-                    poses, dirs = as_polyline_path(poses, dirs)
+            for i, (poses, dirs) in enumerate(path_sets[kind]):
                 rng = np.random.default_rng([args.seed, i])  # same noise for every method
                 t0 = time.perf_counter()
                 run = simulate_tracking(
@@ -87,6 +111,13 @@ def main() -> None:
                 wall += time.perf_counter() - t0
                 rows.append(run)
             key = f"{cond}/{method}"
+            speed_err = np.concatenate(
+                [
+                    np.abs(r.speed[r.desired_speed != 0])
+                    - np.abs(r.desired_speed[r.desired_speed != 0])
+                    for r in rows
+                ]
+            )
             results[key] = {
                 "done_rate": float(np.mean([r.done for r in rows])),
                 "max_tracking_error_m": summarise([r.max_cross_track_error for r in rows]),
@@ -95,12 +126,18 @@ def main() -> None:
                     [math.degrees(r.final_heading_error) for r in rows]
                 ),
                 "time_s": summarise([r.time_s for r in rows]),
+                "speed_error_mps": {
+                    "mean": float(np.mean(speed_err)),
+                    "median_abs": float(np.median(np.abs(speed_err))),
+                    "p95_abs": float(np.percentile(np.abs(speed_err), 95)),
+                },
                 "wall_s_per_episode": wall / len(rows),
             }
-    print(f"{len(paths)} paths, seed {args.seed}, DEFAULT_CAR")
+    print(f"{args.episodes} paths per condition, seed {args.seed}, DEFAULT_CAR")
     header = (
         f"{'condition/method':42s} {'done':>5s} {'maxXTE med/p95 [cm]':>20s} "
-        f"{'final pos med/p95 [cm]':>23s} {'heading med/p95 [deg]':>22s} {'time med [s]':>12s}"
+        f"{'final pos med/p95 [cm]':>23s} {'heading med/p95 [deg]':>22s} {'time med [s]':>12s} "
+        f"{'speed err mean, |med|, |p95| [m/s]':>36s}"
     )
     print(header)
     for key, r in results.items():
@@ -109,10 +146,12 @@ def main() -> None:
             r["final_position_error_m"],
             r["final_heading_error_deg"],
         )
+        v = r["speed_error_mps"]
         print(
             f"{key:42s} {r['done_rate']:5.2f} {100 * x['median']:9.1f} / {100 * x['p95']:6.1f}   "
             f"{100 * f['median']:10.1f} / {100 * f['p95']:6.1f}   "
-            f"{h['median']:9.2f} / {h['p95']:6.2f}   {r['time_s']['median']:10.1f}"
+            f"{h['median']:9.2f} / {h['p95']:6.2f}   {r['time_s']['median']:10.1f}   "
+            f"{v['mean']:+13.3f}, {v['median_abs']:.3f}, {v['p95_abs']:.3f}"
         )
     print("\nratio to pure_pursuit (medians; < 1 is better)")
     for cond in conditions:

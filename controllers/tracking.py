@@ -21,15 +21,20 @@ both). Two steering laws are available:
   short preview ahead to make up for the steering lag).
 
 ``benchmarks/tracking.py`` measures both on the same paths. Rear-wheel feedback is the
-default: with the realistic lags and noise it halves pure pursuit's maximum tracking error on
-line-arc paths and ends with about a fifth of its heading error (pure pursuit aims at a point on
-the end tangent and so leaves an arc-ending path with 1-3 deg of yaw error, over the expert's
-2 deg budget). Its weakness, a curvature read off a jagged planner polyline, is handled by
-averaging the curvature over ``curvature_window`` (1 m), which also makes it start a turn a
-little early, as the lagging steering needs.
+default. With the realistic lags and noise, on shortest Reeds-Shepp paths at the minimum
+turning radius (what the planners hand over: full-lock arcs between cusps) it keeps the
+maximum tracking error at 0.4 of pure pursuit's and ends with about a seventh of its heading
+error: pure pursuit cuts the full-lock arcs, has no authority left to come back, and aims at a
+point on the end tangent, leaving an arc-ending path with degrees of yaw error. On gentler
+line-arc paths the two are within 10 % on the maximum error. Rear-wheel feedback's weakness,
+a curvature read off a jagged planner polyline, is handled by averaging the curvature over
+``curvature_window`` (1 m), which also makes it start a turn a little early, as the lagging,
+rate-limited steering needs.
 
 Speed: a per-segment profile limited by the cruise speed of the direction, the lateral
-acceleration, the steering rate (``|d steer / ds| * v <= max_steer_rate``), and acceleration /
+acceleration, the steering rate (``|d steer / ds| * v <= steer_rate_margin * max_steer_rate``:
+at a jump from straight to full lock the car slows to about 0.3 m/s, so that the wheels turn
+over a short stretch; it is the largest single lever on the tracking error), and acceleration /
 deceleration limits toward a crawl ``approach_speed`` at the segment's end; the car is told to
 stop (desired speed 0) once the remaining distance falls under its predicted stopping
 distance ``v * stop_delay_s + v^2 / (2 stop_deceleration)``, and creeps again if it stopped
@@ -82,7 +87,7 @@ class TrackerConfig:
     curvature_window: float = 1.0
     """Path length over which the path's curvature is averaged [m] (a planner's polyline
     has its heading change in jumps at the nodes)."""
-    steer_rate_margin: float = 0.7
+    steer_rate_margin: float = 0.4
     """Fraction of the vehicle's steering rate the profile may ask for (rest for corrections)."""
     steer_rate_window: float = 1.0
     """Path length over which the steering-rate limit averages the curvature change [m]."""
@@ -90,9 +95,9 @@ class TrackerConfig:
     """Pure pursuit: look-ahead distance at standstill [m]."""
     lookahead_time: float = 0.4
     """Pure pursuit: look-ahead grows by this many seconds of travel [s]."""
-    k_e: float = 1.2
+    k_e: float = 0.6
     """Rear-wheel feedback: lateral-error gain [1/m^2]."""
-    k_heading: float = 1.6
+    k_heading: float = 1.0
     """Rear-wheel feedback: heading-error gain [1/m]."""
     preview_time: float = 0.3
     """Rear-wheel feedback: curvature read this many seconds ahead (steering lag) [s]."""
@@ -108,7 +113,7 @@ class TrackerConfig:
     """How many times per segment the car may creep on after stopping short."""
     search_distance: float = 2.5
     """How far ahead of the last projection the tracker looks for the nearest point [m]."""
-    pose_filter_gain: float = 0.3
+    pose_filter_gain: float = 0.15
     """Weight of a new pose measurement against the pose dead-reckoned from the measured speed
     and the modelled steering (a complementary filter: 1 uses the raw measurement). It keeps
     centimetre localisation noise out of the stop point and the steering."""
