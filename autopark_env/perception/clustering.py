@@ -17,8 +17,8 @@ sensor), the rings lie 0.3-1.1 m apart and no side face links them, so a toleran
 enough to keep neighbouring cars apart (their gaps go down to ~0.35 m) leaves one
 cluster per ring (on the benchmark scenes, the L-shape yaw error's 95th percentile is
 87 deg without joining, 0.7 deg with ``merge_tolerance`` = 1.2 m). Two clusters closer than a larger ``merge_tolerance`` are joined when
-the minimum-area rectangle around both still fits a car (``max_length`` x ``max_width``);
-two neighbouring cars never do.
+one is a thin ring line lying across the other and the minimum-area rectangle around
+both still fits a car (``max_length`` x ``max_width``); two neighbouring cars never do.
 """
 
 from __future__ import annotations
@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+
+from autopark_env.perception.boxes import _extents, _hull_unsorted, _min_area_angle
 
 __all__ = ["ClusteringResult", "euclidean_clustering", "merge_fragments"]
 
@@ -236,6 +238,34 @@ def _polygon_distance(a, b):
     return min(_vertex_to_edges(a, b), _vertex_to_edges(b, a))
 
 
+FRAGMENT_WIDTH = 0.35
+"""A fragment is thinner than this [m]: one ring across a roof or a bonnet."""
+
+
+def _is_fragment_of(thin: np.ndarray, other: np.ndarray) -> bool:
+    """Whether hull ``thin`` is a ring line lying across the object of hull ``other``.
+
+    Thin (its minimum-area width at most :data:`FRAGMENT_WIDTH`), and ``other`` covers at
+    least half of its length along its long side: the rings on one roof are parallel and
+    span the same width. A ring of the neighbouring car lies beside, not across.
+    """
+    if thin.shape[0] < 2:
+        return True
+    theta = (
+        _min_area_angle(thin)
+        if thin.shape[0] > 2
+        else math.atan2(thin[1, 1] - thin[0, 1], thin[1, 0] - thin[0, 0])
+    )
+    u0, u1, v0, v1 = _extents(thin, theta)
+    if u1 - u0 < v1 - v0:
+        theta += math.pi / 2
+        u0, u1, v0, v1 = _extents(thin, theta)
+    if v1 - v0 > FRAGMENT_WIDTH:
+        return False
+    o0, o1, _, _ = _extents(other, theta)
+    return min(u1, o1) - max(u0, o0) >= 0.5 * (u1 - u0)
+
+
 def merge_fragments(
     xy,
     clusters: list[np.ndarray],
@@ -247,11 +277,10 @@ def merge_fragments(
 
     ``clusters``: index arrays into ``xy``. Candidate pairs are those closer than
     ``merge_tolerance`` [m] (convex hull to convex hull), taken nearest first; a pair is
-    joined when the minimum-area rectangle around both groups is at most ``max_length`` x
-    ``max_width`` [m]. Returns the clusters (largest first) and the number of joins.
+    joined when one of the two is a fragment lying across the other (see
+    :func:`_is_fragment_of`) and the minimum-area rectangle around both is at most
+    ``max_length`` x ``max_width`` [m]. Returns the clusters (largest first) and the number of joins.
     """
-    from autopark_env.perception.boxes import _extents, _hull_unsorted, _min_area_angle
-
     for where, value in (
         ("merge_tolerance", merge_tolerance),
         ("max_length", max_length),
@@ -290,6 +319,11 @@ def merge_fragments(
     for _, a, b in pairs:
         ra, rb = find(a), find(b)
         if ra == rb:
+            continue
+        # The thin one is an original cluster (a ring), lying across the other's group.
+        if not (
+            _is_fragment_of(hulls[a], group_hull[rb]) or _is_fragment_of(hulls[b], group_hull[ra])
+        ):
             continue
         hull = _hull_unsorted(np.vstack((group_hull[ra], group_hull[rb])))
         u0, u1, v0, v1 = _extents(hull, _min_area_angle(hull))
