@@ -11,8 +11,10 @@ Made for the hot path (checked every simulation step):
   ego's four corners on them;
 - long boxes (kerb, walls) are cut into convex pieces of at most ``max_piece_length``
   (their union is the box: still exact) so that the bounding-circle prefilter stays tight;
-- a bounding-circle prefilter keeps only the nearby obstacles, and one vectorised SAT
-  runs on them.
+- a bounding-circle prefilter keeps only the nearby obstacles, and the SAT runs on them,
+  in a numba-compiled loop (:meth:`CollisionChecker.collides_numpy` is the same test
+  vectorised with numpy; profiling showed numpy's per-call overhead dominating: about
+  30 us a check against 1 us compiled).
 
 No tunnelling: between two simulation steps the rear axle moves at most
 ``max_speed / simulation_frequency`` (0.15 m by default) along the heading, far less than
@@ -26,6 +28,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from autopark_env.scene import Scene
@@ -57,6 +60,74 @@ def split_long_rectangle(polygon: np.ndarray, max_piece_length: float) -> list[n
     bottom = p0[None, :] + t[:, None] * (p1 - p0)[None, :]
     top = p3[None, :] + t[:, None] * (p2 - p3)[None, :]
     return [np.array([bottom[i], bottom[i + 1], top[i + 1], top[i]]) for i in range(n)]
+
+
+@numba.njit(cache=True, nogil=True)
+def _collides_kernel(
+    x,
+    y,
+    yaw,
+    front,
+    rear,
+    half_width,
+    center_offset,
+    cx,
+    cy,
+    reach2,
+    verts,
+    nverts,
+    normals,
+    own_min,
+    own_max,
+):  # pragma: no cover (compiled)
+    """Bounding-circle prefilter, then SAT on each nearby piece; plain loops, no allocation."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    ex, ey = x + center_offset * c, y + center_offset * s
+    # Ego corners (front-right, front-left, rear-left, rear-right).
+    kx = (
+        x + c * front + s * half_width,
+        x + c * front - s * half_width,
+        x + c * rear - s * half_width,
+        x + c * rear + s * half_width,
+    )
+    ky = (
+        y + s * front - c * half_width,
+        y + s * front + c * half_width,
+        y + s * rear + c * half_width,
+        y + s * rear - c * half_width,
+    )
+    a0 = x * c + y * s
+    b0 = y * c - x * s
+    for i in range(cx.shape[0]):
+        dx, dy = cx[i] - ex, cy[i] - ey
+        if dx * dx + dy * dy > reach2[i]:
+            continue
+        n = nverts[i]
+        # Ego axes: heading and its left normal, with the ego's own intervals analytic.
+        amin, amax, bmin, bmax = 1e300, -1e300, 1e300, -1e300
+        for j in range(n):
+            px, py = verts[i, j, 0], verts[i, j, 1]
+            a = px * c + py * s
+            b = py * c - px * s
+            amin, amax = min(amin, a), max(amax, a)
+            bmin, bmax = min(bmin, b), max(bmax, b)
+        if amax < a0 + rear or amin > a0 + front:
+            continue
+        if bmax < b0 - half_width or bmin > b0 + half_width:
+            continue
+        separated = False
+        for j in range(n):
+            nx, ny = normals[i, j, 0], normals[i, j, 1]
+            pmin, pmax = 1e300, -1e300
+            for k in range(4):
+                p = nx * kx[k] + ny * ky[k]
+                pmin, pmax = min(pmin, p), max(pmax, p)
+            if pmax < own_min[i, j] or pmin > own_max[i, j]:
+                separated = True
+                break
+        if not separated:
+            return True
+    return False
 
 
 class CollisionChecker:
@@ -102,6 +173,7 @@ class CollisionChecker:
             normals[i, :n, 0] = -edges[:, 1]
             normals[i, :n, 1] = edges[:, 0]
         self._verts = verts
+        self._nverts = np.array([len(p) for p in pieces], dtype=np.int64)
         self._normals = normals
         proj = np.einsum("mnk,mjk->mnj", normals, verts)  # (m, axes, vertices)
         self._own_min = proj.min(axis=2)
@@ -137,6 +209,26 @@ class CollisionChecker:
 
     def collides(self, x: float, y: float, yaw: float) -> bool:
         """Whether the footprint at rear-axle pose (x, y, yaw) touches an obstacle."""
+        return _collides_kernel(
+            float(x),
+            float(y),
+            float(yaw),
+            self._front,
+            self._rear,
+            self._half_width,
+            self._center_offset,
+            self._cx,
+            self._cy,
+            self._reach2,
+            self._verts,
+            self._nverts,
+            self._normals,
+            self._own_min,
+            self._own_max,
+        )
+
+    def collides_numpy(self, x: float, y: float, yaw: float) -> bool:
+        """The same test vectorised with numpy (the reference of the compiled kernel)."""
         idx = self.nearby(x, y, yaw)
         if idx.size == 0:
             return False

@@ -202,7 +202,6 @@ class ParkingEnv(gym.Env):
         self._max_dec = v.max_deceleration
         self._substeps = cfg.substeps
         self._sim_dt = cfg.simulation_dt
-        self._weights = np.array(cfg.reward_weights)
         self._w = cfg.reward_weights
         self._p = cfg.reward_p
         self._noise_m = cfg.localization_noise_m
@@ -319,31 +318,30 @@ class ParkingEnv(gym.Env):
                 "achieved_goal and desired_goal must both have shape (4,) or (B, 4), got "
                 f"{ag.shape} and {dg.shape}"
             )
+        # One expression for one transition and for a batch, element by element, so both
+        # give bit-identical rewards (SB3's check_env and HER compare them exactly).
+        diff = np.abs(ag - dg)
+        w0, w1, w2, w3 = self._w
+        dist = diff[..., 0] * w0 + diff[..., 1] * w1 + diff[..., 2] * w2 + diff[..., 3] * w3
+        reward = -np.power(dist, self._p)
         if ag.ndim == 1:
             if not isinstance(info, dict):
                 raise ValueError(
                     f"info must be a dict for one transition, got {type(info).__name__}"
                 )
-            w = self._w
-            dist = sum(w[i] * abs(float(ag[i]) - float(dg[i])) for i in range(4))
-            reward = -(dist**self._p)
-            if info.get("collision", False) or info.get("out_of_bounds", False):
-                reward -= cfg.collision_penalty
-            if info.get("is_success", False):
-                reward += cfg.success_reward
-            return float(reward)
-        reward = -np.power(np.abs(ag - dg) @ self._weights, self._p)
-        if isinstance(info, dict):
-            infos = [info] * reward.shape[0] if reward.ndim else [info]
+            infos = [info]
+        elif isinstance(info, dict):
+            infos = [info] * dist.size
         else:
             infos = list(np.asarray(info, dtype=object).ravel())
-        if len(infos) != reward.size:
-            raise ValueError(f"info must hold {reward.size} dicts, got {len(infos)}")
+        if len(infos) != dist.size:
+            raise ValueError(f"info must hold {dist.size} dicts, got {len(infos)}")
         crash = np.array(
             [bool(i.get("collision", False) or i.get("out_of_bounds", False)) for i in infos]
-        ).reshape(reward.shape)
-        success = np.array([bool(i.get("is_success", False)) for i in infos]).reshape(reward.shape)
-        return reward - cfg.collision_penalty * crash + cfg.success_reward * success
+        ).reshape(dist.shape)
+        success = np.array([bool(i.get("is_success", False)) for i in infos]).reshape(dist.shape)
+        out = reward - cfg.collision_penalty * crash + cfg.success_reward * success
+        return float(out) if ag.ndim == 1 else out
 
     def render(self):
         if self.render_mode is None:

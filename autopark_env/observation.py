@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from gymnasium import spaces
 
@@ -95,6 +96,38 @@ class DecodedObservation:
     sensor_pose: np.ndarray | None
 
 
+@numba.njit(cache=True, nogil=True)
+def _write_rectangles_kernel(out, offset, k, x, y, yaw, center_offset, scale, rects, rc, rs):
+    """Write the k nearest of ``rects`` (M, 5) into ``out[offset:]``, as the module says.
+
+    Distance: from the body centre to each rectangle's outline (0 inside); ties keep the
+    input order. Compiled: numpy's per-call overhead dominated this function (about 30 us).
+    """  # pragma: no cover (compiled)
+    c, sn = math.cos(yaw), math.sin(yaw)
+    bx, by = x + center_offset * c, y + center_offset * sn
+    m = rects.shape[0]
+    dist = np.empty(m)
+    for i in range(m):
+        dx, dy = rects[i, 0] - bx, rects[i, 1] - by
+        u = max(abs(rc[i] * dx + rs[i] * dy) - 0.5 * rects[i, 3], 0.0)
+        v = max(abs(rc[i] * dy - rs[i] * dx) - 0.5 * rects[i, 4], 0.0)
+        dist[i] = u * u + v * v
+    order = np.argsort(dist, kind="mergesort")
+    n = min(k, m)
+    for r in range(n):
+        i = order[r]
+        # Rectangle centre relative to the rear axle, in the ego frame.
+        dx, dy = rects[i, 0] - x, rects[i, 1] - y
+        o = offset + 7 * r
+        out[o] = (c * dx + sn * dy) / scale
+        out[o + 1] = (c * dy - sn * dx) / scale
+        out[o + 2] = rc[i] * c + rs[i] * sn
+        out[o + 3] = rs[i] * c - rc[i] * sn
+        out[o + 4] = rects[i, 3] / scale
+        out[o + 5] = rects[i, 4] / scale
+        out[o + 6] = 1.0
+
+
 class ObservationLayout:
     """Sizes, spaces, build and decode of the observation for one :class:`EnvConfig`.
 
@@ -123,6 +156,7 @@ class ObservationLayout:
         self._speed_scale = v.max_speed
         self._steer_scale = v.max_steer
         self._accel_scale = v.max_deceleration
+        self._center_offset = v.center_offset
 
     # Spaces ---------------------------------------------------------------------------
     def observation_space(self) -> spaces.Dict:
@@ -220,7 +254,22 @@ class ObservationLayout:
         k = self.n_rectangles
         m = len(rectangles)
         if k > 0 and m > 0:
-            self._write_rectangles(out, true_pose, rectangles, rect_cos, rect_sin, k, m)
+            if rect_cos is None or rect_sin is None:
+                rect_cos, rect_sin = np.cos(rectangles[:, 2]), np.sin(rectangles[:, 2])
+            x, y, yaw = true_pose
+            _write_rectangles_kernel(
+                out,
+                self.rect_offset,
+                k,
+                float(x),
+                float(y),
+                float(yaw),
+                self._center_offset,
+                float(s),
+                np.ascontiguousarray(rectangles, dtype=float),
+                rect_cos,
+                rect_sin,
+            )
         obs = {
             "observation": out,
             "achieved_goal": self.goal_vector(observed_pose),
@@ -233,44 +282,6 @@ class ObservationLayout:
                 lidar[:n] = points[:n]
             obs["lidar"] = lidar
         return obs
-
-    def _write_rectangles(self, out, true_pose, rects, rc, rs, k, m) -> None:
-        s = self.scale
-        x, y, yaw = true_pose
-        c, sn = math.cos(yaw), math.sin(yaw)
-        if rc is None or rs is None:
-            rc, rs = np.cos(rects[:, 2]), np.sin(rects[:, 2])
-        d = self.config.vehicle.center_offset
-        bx, by = x + d * c, y + d * sn
-        dx = rects[:, 0] - bx
-        dy = rects[:, 1] - by
-        # Distance from the body centre to each rectangle's outline (0 inside).
-        u = np.abs(rc * dx + rs * dy) - 0.5 * rects[:, 3]
-        v = np.abs(rc * dy - rs * dx) - 0.5 * rects[:, 4]
-        np.maximum(u, 0.0, out=u)
-        np.maximum(v, 0.0, out=v)
-        dist = u * u + v * v
-        if m > k:
-            order = np.argpartition(dist, k - 1)[:k]
-            order = order[np.argsort(dist[order], kind="stable")]
-        else:
-            order = np.argsort(dist, kind="stable")
-        n = len(order)
-        sel = rects[order]
-        # Rectangle centres relative to the rear axle, in the ego frame.
-        dx = dx[order] + d * c
-        dy = dy[order] + d * sn
-        block = np.empty((n, RECT_SIZE))
-        block[:, 0] = (c * dx + sn * dy) / s
-        block[:, 1] = (c * dy - sn * dx) / s
-        rco, rso = rc[order], rs[order]
-        block[:, 2] = rco * c + rso * sn
-        block[:, 3] = rso * c - rco * sn
-        block[:, 4] = sel[:, 3] / s
-        block[:, 5] = sel[:, 4] / s
-        block[:, 6] = 1.0
-        o = self.rect_offset
-        out[o : o + n * RECT_SIZE] = block.ravel()
 
     # Decode ---------------------------------------------------------------------------
     def decode(self, obs: dict) -> DecodedObservation:

@@ -82,8 +82,25 @@ def main() -> None:
 
     import highway_env  # noqa: F401  (registers parking-v0)
 
-    anchor = measure("parking-v0", args)
+    # The machine may be shared: measure the anchor before and after ours and pool the two.
+    before = measure("parking-v0", args)
     results = [measure(env_id, args) for env_id in args.ours]
+    after = measure("parking-v0", args)
+    steps, wall = before["steps"] + after["steps"], before["wall_s"] + after["wall_s"]
+    anchor = {
+        **before,
+        "episodes": 2 * args.episodes,
+        "steps": steps,
+        "wall_s": wall,
+        "steps_per_s": steps / wall,
+        "sim_s_per_wall_s": steps * before["policy_dt_s"] / wall,
+        "us_per_step": 1e6 * wall / steps,
+        "steps_per_s_before_after": (before["steps_per_s"], after["steps_per_s"]),
+    }
+    print(
+        f"parking-v0 steps/s before / after ours: {before['steps_per_s']:.0f} / "
+        f"{after['steps_per_s']:.0f} (pooled below)"
+    )
     print(
         f"{'env':36s} {'steps':>7s} {'steps/s':>9s} {'sim s/s':>9s} {'us/step':>9s} "
         f"{'x steps':>8s} {'x sim':>7s}"

@@ -161,8 +161,17 @@ def test_step_reward_equals_compute_reward_and_batches_agree():
     single = [base.compute_reward(a, d, i) for a, d, i in zip(ags, dgs, infos, strict=True)]
     batch_list = base.compute_reward(np.array(ags), np.array(dgs), infos)
     batch_array = base.compute_reward(np.array(ags), np.array(dgs), np.array(infos, dtype=object))
-    np.testing.assert_allclose(batch_list, single, rtol=1e-12)
-    np.testing.assert_allclose(batch_array, single, rtol=1e-12)
+    # Bit-identical, as SB3's check_env and HER require.
+    np.testing.assert_array_equal(batch_list, single)
+    np.testing.assert_array_equal(batch_array, single)
+    rng = np.random.default_rng(1)
+    many_a = rng.normal(size=(500, 4)).astype(np.float32)
+    many_d = rng.normal(size=(500, 4)).astype(np.float32)
+    many_i = [{"collision": bool(rng.integers(2))} for _ in range(500)]
+    np.testing.assert_array_equal(
+        base.compute_reward(many_a, many_d, many_i),
+        [base.compute_reward(a, d, i) for a, d, i in zip(many_a, many_d, many_i, strict=True)],
+    )
     assert single[0] == pytest.approx(rewards[0] - base.config.collision_penalty)
     assert single[1] == pytest.approx(rewards[1] + base.config.success_reward)
     # highway-env parking's weighted p-norm, recomputed by hand.

@@ -32,6 +32,7 @@ def test_matches_shapely_on_generated_scenes(kind, vehicle):
             expected = any(fp.intersects(p) for p in polys)
             n_hits += expected
             assert checker.collides(*pose) == expected, pose
+            assert checker.collides_numpy(*pose) == expected, pose
     assert 150 <= n_hits <= 750  # both outcomes well represented (of 900)
 
 
