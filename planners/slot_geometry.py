@@ -228,7 +228,9 @@ def _parallel_front_edge(v: VehicleParams, safety: float, depth: float) -> float
     return _max_reach_below(poses, v, depth)
 
 
-def min_parallel_slot(vehicle: VehicleParams, safety: float = 0.2) -> SlotSize:
+def min_parallel_slot(
+    vehicle: VehicleParams, safety: float = 0.2, depth: float | None = None
+) -> SlotSize:
     """Smallest parallel slot the car leaves (and so enters) in one manoeuvre.
 
     ``depth = W + 2 l_s`` (eq 1); ``length`` = eq 3 (see :func:`_parallel_front_edge` for
@@ -240,9 +242,15 @@ def min_parallel_slot(vehicle: VehicleParams, safety: float = 0.2) -> SlotSize:
     vehicle : VehicleParams
     safety : float
         l_s [m], in [0, 1].
+    depth : float or None
+        Depth of the slot and of the parked cars around it [m] (the car parks on the
+        slot's centreline, E moves out accordingly); None: the minimum, eq 1.
     """
     safety = _check(vehicle, safety)
-    depth = vehicle.width + 2 * safety
+    if depth is None:
+        depth = vehicle.width + 2 * safety
+    else:
+        depth = check_range("depth", depth, vehicle.width + 2 * safety, 10.0)
     length = _parallel_front_edge(vehicle, safety, depth)
     park = np.array([vehicle.rear_overhang + safety, depth / 2, 0.0])
     dy = _parallel_lateral_offset(vehicle, safety, depth)

@@ -64,10 +64,12 @@ def _parallel_sweep(vehicle, length, depth):
     return parallel_exit(slot, vehicle, L_S).sample(step=0.005)[0]
 
 
+@pytest.mark.parametrize("extra_depth", [0.0, 0.3], ids=["eq1-depth", "deeper"])
 @pytest.mark.parametrize("vehicle", VEHICLES, ids=IDS)
-def test_parallel_minimum_is_free_and_tight(vehicle):
-    size = min_parallel_slot(vehicle, L_S)
-    assert size.depth == pytest.approx(vehicle.width + 2 * L_S)  # eq 1
+def test_parallel_minimum_is_free_and_tight(vehicle, extra_depth):
+    depth = vehicle.width + 2 * L_S + extra_depth
+    size = min_parallel_slot(vehicle, L_S, depth=depth if extra_depth else None)
+    assert size.depth == pytest.approx(depth)  # eq 1 when not deeper
     poses = _parallel_sweep(vehicle, size.length, size.depth)
     assert not _hits(poses, vehicle, _parallel_world(vehicle, size.length, size.depth))
     # The car ahead 2 cm closer: the same exit hits it.
@@ -145,6 +147,8 @@ def test_exit_is_drivable_and_ends_at_start():
 def test_bad_inputs_raise():
     with pytest.raises(ValueError, match="safety"):
         min_parallel_slot(DEFAULT_CAR, -0.1)
+    with pytest.raises(ValueError, match="depth"):
+        min_parallel_slot(DEFAULT_CAR, 0.2, depth=DEFAULT_CAR.width)
     with pytest.raises(ValueError, match="vehicle"):
         min_parallel_slot("car")
     with pytest.raises(ValueError, match="cannot hold"):
