@@ -1,0 +1,364 @@
+"""The 20 public TPCAP cases, every planner we have, every path re-checked with shapely.
+
+For each case (``planners.tpcap.load_case``: the competition's car, huge coordinates
+shifted to a local origin) and each planner that imports (``HybridAStar``, and the
+paper's ``ImprovedRRT`` and the plain ``RRT``; with ``ompl`` importable also OMPL's
+Reeds-Shepp RRT, first solution, and RRT*, both behind the same exact collision checker):
+solved or not, wall and CPU planning time, path length, gear shifts, nodes expanded,
+collision checks. Every returned path is re-checked independently of the planners' own
+checker: each pose's footprint against the exact obstacle polygons and the bounds
+(shapely), the motion between consecutive poses (the arc through them rebuilt and
+re-checked every centimetre, with the smallest clearance reported), the curvature between samples against
+``vehicle.max_curvature``, the largest pose spacing, and the distance of the first and
+last pose from start and goal. A path failing any of these counts as unsolved.
+
+The anchor of ``--compare`` is the reference table of ``README.md`` in the cases folder
+(PythonRobotics Hybrid A* 15/20 at a median of about 11 s; OMPL RRT 13/20; RRT* 10/20),
+measured earlier on this kind of machine; OMPL runs in the same run when installed.
+
+    python benchmarks/tpcap.py --json runs/tpcap.json
+    python benchmarks/tpcap.py --planners HybridAStar --episodes 20 --seed 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import sys
+import time
+
+# Run as a file, this script's own folder comes first on sys.path and its name would
+# shadow nothing, but ``benchmarks/planners.py`` would shadow the ``planners`` package.
+_HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
+
+import numpy as np  # noqa: E402
+import shapely  # noqa: E402
+
+from autopark_env.geometry import footprint_polygons, wrap_angle  # noqa: E402
+from planners import CollisionChecker, Plan, PlanningProblem  # noqa: E402
+from planners.tpcap import load_case_with_origin  # noqa: E402
+
+DEFAULT_CASES = os.path.normpath(os.path.join(_HERE, "..", "..", "shared", "benchmarks", "tpcap"))
+REFERENCE = {
+    "PythonRobotics HybridA* (90 s cap)": "15/20, median ~11 s",
+    "OMPL RRT (RS, 20 s cap)": "13/20",
+    "OMPL RRT* (RS, 10 s)": "10/20",
+    "all three": "none solved cases 7, 19, 20",
+}
+TOL_POSE = 0.05  # [m] start / goal position tolerance of the re-check
+TOL_YAW = math.radians(2.0)
+
+
+SWEEP_STEP = 0.01  # [m] sub-sampling of the re-check between returned poses
+
+
+# ----------------------------------------------------------------------------- re-check
+def _sweep_subposes(poses: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Poses every ``step`` [m] along the motion between consecutive poses (N, 3).
+
+    Between two samples a car-like path is an arc (or a straight) tangent to the first
+    pose's heading: the arc is rebuilt from the chord and the heading change, so the
+    re-check sees the motion, not only the samples. Where the two poses are not joined by
+    such an arc (an end error above 1 mm), position and heading are interpolated
+    linearly. Returns the sub-poses (M, 3) and the interval index (M,) each belongs to.
+    """
+    out, owner = [], []
+    for i in range(len(poses) - 1):
+        a, b = poses[i], poses[i + 1]
+        chord = b[:2] - a[:2]
+        length = float(np.hypot(*chord))
+        if length < 1e-9:
+            continue
+        n = max(2, math.ceil(length / step) + 1)
+        t = np.linspace(0.0, 1.0, n)[1:-1]
+        dyaw = float(wrap_angle(b[2] - a[2]))
+        gear = 1.0 if chord @ np.array([math.cos(a[2]), math.sin(a[2])]) >= 0 else -1.0
+        linear = np.column_stack([a[0] + t * chord[0], a[1] + t * chord[1], a[2] + t * dyaw])
+        seg = linear
+        if abs(dyaw) >= 1e-9:
+            arc = gear * length * (dyaw / 2) / math.sin(dyaw / 2)  # signed arc length [m]
+            k = dyaw / arc
+            yaw = a[2] + dyaw * t
+            s0, c0 = math.sin(a[2]), math.cos(a[2])
+            end = (a[0] + (math.sin(a[2] + dyaw) - s0) / k, a[1] - (math.cos(a[2] + dyaw) - c0) / k)
+            if math.hypot(end[0] - b[0], end[1] - b[1]) <= 1e-3:
+                seg = np.column_stack(
+                    [a[0] + (np.sin(yaw) - s0) / k, a[1] - (np.cos(yaw) - c0) / k, yaw]
+                )
+        out.append(seg)
+        owner.append(np.full(len(seg), i))
+    if not out:
+        return np.zeros((0, 3)), np.zeros(0, dtype=int)
+    return np.concatenate(out), np.concatenate(owner)
+
+
+def recheck(plan: Plan, problem: PlanningProblem) -> dict:
+    """Independent exact checks of a returned path (shapely, margin 0)."""
+    poses = np.asarray(plan.poses, dtype=float)
+    v = problem.vehicle
+    obstacles = shapely.union_all([shapely.Polygon(p).buffer(0) for p in problem.obstacles])
+    x0, x1, y0, y1 = problem.bounds
+    area = shapely.box(x0, y0, x1, y1)
+    fps = footprint_polygons(poses, v)
+    cars = shapely.polygons(fps)
+    pose_hits = int(np.count_nonzero(shapely.intersects(cars, obstacles)))
+    out_of_bounds = int(np.count_nonzero(~shapely.covers(area, cars)))
+    sub, owner = _sweep_subposes(poses, SWEEP_STEP)
+    sub_cars = shapely.polygons(footprint_polygons(sub, v))
+    sub_hits = shapely.intersects(sub_cars, obstacles)
+    sweep_hits = len(set(owner[sub_hits].tolist()))
+    all_cars = np.concatenate([cars, sub_cars])
+    min_clearance = float(shapely.distance(all_cars, obstacles).min())
+    d = np.diff(poses[:, :2], axis=0)
+    ds = np.hypot(d[:, 0], d[:, 1])
+    dyaw = np.abs(wrap_angle(np.diff(poses[:, 2])))
+    moving = ds > 1e-6
+    # Chord length ds of an arc with heading change dyaw: radius ds / (2 sin(dyaw / 2)).
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = np.where(moving, 2.0 * np.sin(dyaw / 2.0) / ds, 0.0)
+    turning_in_place = int(np.count_nonzero(~moving & (dyaw > 1e-6)))
+    max_kappa = float(kappa.max()) if len(kappa) else 0.0
+    start_err = float(np.hypot(*(poses[0, :2] - problem.start[:2])))
+    goal_err = float(np.hypot(*(poses[-1, :2] - problem.goal[:2])))
+    start_yaw_err = abs(float(wrap_angle(poses[0, 2] - problem.start[2])))
+    goal_yaw_err = abs(float(wrap_angle(poses[-1, 2] - problem.goal[2])))
+    ok = (
+        pose_hits == 0
+        and sweep_hits == 0
+        and out_of_bounds == 0
+        and turning_in_place == 0
+        and max_kappa <= v.max_curvature * (1 + 1e-3) + 1e-6
+        and start_err <= TOL_POSE
+        and goal_err <= TOL_POSE
+        and start_yaw_err <= TOL_YAW
+        and goal_yaw_err <= TOL_YAW
+    )
+    return {
+        "valid": bool(ok),
+        "pose_collisions": pose_hits,
+        "sweep_collisions": sweep_hits,
+        "min_clearance_m": min_clearance,
+        "out_of_bounds": out_of_bounds,
+        "max_curvature": max_kappa,
+        "curvature_limit": v.max_curvature,
+        "max_spacing_m": float(ds.max()) if len(ds) else 0.0,
+        "start_error_m": start_err,
+        "goal_error_m": goal_err,
+        "goal_yaw_error_rad": goal_yaw_err,
+    }
+
+
+# ----------------------------------------------------------------------------- planners
+def our_planners(seed: int, time_limit: float) -> dict:
+    """Our planners that import, as name -> factory(problem) -> plan callable."""
+    found = {}
+    try:
+        from planners import HybridAStar
+
+        found["HybridAStar"] = lambda: HybridAStar(time_limit_s=time_limit)
+    except ImportError as err:  # pragma: no cover - the module is ours
+        print(f"HybridAStar unavailable: {err}")
+    for name in ("ImprovedRRT", "RRT"):
+        try:
+            import planners
+
+            cls = getattr(planners, name)
+            found[name] = (lambda c: lambda: c(seed=seed, max_time_s=time_limit))(cls)
+        except (ImportError, AttributeError, TypeError) as err:
+            print(f"{name} unavailable: {err}")
+    return found
+
+
+class OmplPlanner:
+    """OMPL's Reeds-Shepp RRT or RRT* behind our exact collision checker.
+
+    The state space is OMPL's ``ReedsSheppStateSpace`` at the car's minimum turning
+    radius with the problem's bounds for the rear axle; a state is valid when the
+    :class:`CollisionChecker` says the footprint is free. Motions are checked every
+    ``check_step`` metres (OMPL's resolution is a fraction of the space extent).
+    """
+
+    def __init__(self, algorithm: str, time_s: float, seed: int, check_step: float = 0.02):
+        self.algorithm = algorithm
+        self.time_s = time_s
+        self.seed = seed
+        self.check_step = check_step
+
+    def plan(self, problem: PlanningProblem) -> Plan:
+        from ompl import base as ob
+        from ompl import geometric as og
+        from ompl import util as ou
+
+        ou.setLogLevel(ou.LOG_NONE)
+        ou.RNG.setSeed(self.seed)
+        t0, c0 = time.perf_counter(), time.process_time()
+        v = problem.vehicle
+        checker = CollisionChecker.from_problem(problem)
+        space = ob.ReedsSheppStateSpace(v.min_turning_radius)
+        bounds = ob.RealVectorBounds(2)
+        x0, x1, y0, y1 = problem.bounds
+        bounds.setLow(0, x0)
+        bounds.setHigh(0, x1)
+        bounds.setLow(1, y0)
+        bounds.setHigh(1, y1)
+        space.setBounds(bounds)
+        ss = og.SimpleSetup(space)
+        ss.setStateValidityChecker(lambda s: not checker.collides((s.getX(), s.getY(), s.getYaw())))
+        start, goal = space.allocState(), space.allocState()
+        for st, pose in ((start, problem.start), (goal, problem.goal)):
+            st.setX(float(pose[0]))
+            st.setY(float(pose[1]))
+            st.setYaw(float(pose[2]))
+        ss.setStartAndGoalStates(start, goal, 0.01)
+        si = ss.getSpaceInformation()
+        si.setStateValidityCheckingResolution(self.check_step / space.getMaximumExtent())
+        planner = og.RRT(si) if self.algorithm == "RRT" else og.RRTstar(si)
+        ss.setPlanner(planner)
+        status = ss.solve(self.time_s)
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        stats = {"collision_checks": checker.checks, "cpu_time_s": cpu}
+        if not ss.haveExactSolutionPath():
+            return Plan(False, planning_time_s=wall, reason=f"OMPL: {status}", stats=stats)
+        path = ss.getSolutionPath()
+        path.interpolate(max(2, int(math.ceil(path.length() / 0.05)) + 1))
+        poses = np.array(
+            [
+                (s.getX(), s.getY(), s.getYaw())
+                for s in (path.getState(i) for i in range(path.getStateCount()))
+            ]
+        )
+        d = np.diff(poses[:, :2], axis=0)
+        heading = np.column_stack([np.cos(poses[:-1, 2]), np.sin(poses[:-1, 2])])
+        gear = np.where(np.sum(d * heading, axis=1) >= 0, 1, -1)
+        dirs = np.concatenate([gear[:1], gear]) if len(gear) else np.ones(1, dtype=int)
+        return Plan(True, poses=poses, directions=dirs, planning_time_s=wall, stats=stats)
+
+
+# ----------------------------------------------------------------------------- main
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--cases", default=DEFAULT_CASES, help="folder of Case1.csv .. Case20.csv")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sampling planners")
+    p.add_argument("--episodes", type=int, default=20, help="how many cases, from Case1")
+    p.add_argument("--json", default=None, help="write all figures here")
+    p.add_argument("--planners", nargs="+", default=None,
+                   help="subset of HybridAStar ImprovedRRT RRT OMPL-RRT OMPL-RRTstar")  # fmt: skip
+    p.add_argument("--time-limit", type=float, default=10.0,
+                   help="planning cap of our planners [s] (the target is 2 s)")  # fmt: skip
+    p.add_argument("--ompl-rrt-time", type=float, default=20.0, help="OMPL RRT cap [s]")
+    p.add_argument("--ompl-rrtstar-time", type=float, default=10.0, help="OMPL RRT* budget [s]")
+    args = p.parse_args()
+    if not 1 <= args.episodes <= 20:
+        p.error(f"--episodes must lie in 1..20, got {args.episodes}")
+    if not os.path.isdir(args.cases):
+        p.error(f"--cases {args.cases!r} is not a folder")
+
+    factories = our_planners(args.seed, args.time_limit)
+    try:
+        import ompl  # noqa: F401
+
+        factories["OMPL-RRT"] = lambda: OmplPlanner("RRT", args.ompl_rrt_time, args.seed)
+        factories["OMPL-RRTstar"] = lambda: OmplPlanner(
+            "RRTstar", args.ompl_rrtstar_time, args.seed
+        )
+    except ImportError:
+        print("ompl not importable: OMPL planners skipped (pip install ompl, the bench extra)")
+    if args.planners:
+        unknown = sorted(set(args.planners) - set(factories))
+        if unknown:
+            p.error(f"unknown or unavailable planners {unknown}; available: {sorted(factories)}")
+        factories = {k: v for k, v in factories.items() if k in args.planners}
+
+    problems = []
+    for i in range(1, args.episodes + 1):
+        problem, origin = load_case_with_origin(os.path.join(args.cases, f"Case{i}.csv"))
+        problems.append((i, problem, origin))
+    # Warm-up: numba kernels compile (or load from cache) outside the timings.
+    warm = problems[0][1]
+    for name in factories:
+        if not name.startswith("OMPL"):
+            factories[name]().plan(warm)
+
+    results: dict[str, list[dict]] = {}
+    for name, factory in factories.items():
+        planner = factory()
+        rows = []
+        for i, problem, origin in problems:
+            c0 = time.process_time()
+            plan = planner.plan(problem)
+            cpu = plan.stats.get("cpu_time_s", time.process_time() - c0)
+            row = {
+                "case": i,
+                "solved": False,
+                "returned": bool(plan.success),
+                "time_s": plan.planning_time_s,
+                "cpu_time_s": cpu,
+                "nodes_expanded": plan.stats.get("nodes_expanded"),
+                "collision_checks": plan.stats.get("collision_checks"),
+                "reason": plan.reason,
+                "origin_shift": origin.tolist(),
+            }
+            if plan.success:
+                check = recheck(plan, problem)
+                row.update(
+                    solved=check["valid"],
+                    path_length_m=plan.path_length,
+                    gear_shifts=plan.gear_shifts,
+                    check=check,
+                    search=plan.stats.get("search", ""),
+                )
+                if not check["valid"]:
+                    row["reason"] = f"path failed the re-check: {check}"
+            rows.append(row)
+            mark = "ok " if row["solved"] else ("BAD" if plan.success else "-- ")
+            extra = (
+                f"len {row['path_length_m']:6.1f} m  shifts {row['gear_shifts']:3d}"
+                if plan.success
+                else row["reason"][:60]
+            )
+            nodes = row["nodes_expanded"] if row["nodes_expanded"] is not None else "-"
+            print(
+                f"{name:13s} case {i:2d} {mark} wall {plan.planning_time_s:6.2f} s  cpu {cpu:6.2f} s  "
+                f"nodes {nodes!s:>6}  {extra}",
+                flush=True,
+            )
+        results[name] = rows
+
+    print("\nSummary (solved = returned and passed the shapely re-check)")
+    print(f"{'planner':14s} {'solved':>7s} {'<2s':>5s} {'median s':>9s} {'max s':>7s} {'unsolved'}")
+    summary = {}
+    for name, rows in results.items():
+        solved = [r for r in rows if r["solved"]]
+        times = [r["time_s"] for r in solved]
+        under2 = sum(r["time_s"] < 2.0 for r in solved)
+        med = statistics.median(times) if times else float("nan")
+        mx = max(times) if times else float("nan")
+        unsolved = [r["case"] for r in rows if not r["solved"]]
+        summary[name] = {
+            "solved": len(solved),
+            "cases": len(rows),
+            "solved_under_2s": under2,
+            "median_time_s": med,
+            "max_time_s": mx,
+            "unsolved": unsolved,
+            "invalid_returned": [r["case"] for r in rows if r["returned"] and not r["solved"]],
+        }
+        print(
+            f"{name:14s} {len(solved):3d}/{len(rows):<3d} {under2:5d} {med:9.2f} {mx:7.2f} {unsolved}"
+        )
+    print("Reference (README of the cases, earlier runs):")
+    for k, val in REFERENCE.items():
+        print(f"  {k}: {val}")
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        with open(args.json, "w", encoding="utf-8") as fh:
+            json.dump({"args": vars(args), "summary": summary, "results": results}, fh, indent=1)
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()
