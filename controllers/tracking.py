@@ -20,13 +20,15 @@ both). Two steering laws are available:
   lateral and ``th`` the heading error in the travel frame, ``k`` the path curvature (read a
   short preview ahead to make up for the steering lag).
 
-``benchmarks/tracking.py`` measures both on the same paths. Rear-wheel feedback is the
+``benchmarks/tracking.py`` measures both on the same paths (``python benchmarks/tracking.py
+--seed 0 --episodes 30``). Rear-wheel feedback is the
 default. With the realistic lags and noise, on shortest Reeds-Shepp paths at the minimum
-turning radius (what the planners hand over: full-lock arcs between cusps) it keeps the
-maximum tracking error at 0.4 of pure pursuit's and ends with about a seventh of its heading
-error: pure pursuit cuts the full-lock arcs, has no authority left to come back, and aims at a
-point on the end tangent, leaving an arc-ending path with degrees of yaw error. On gentler
-line-arc paths the two are within 10 % on the maximum error. Rear-wheel feedback's weakness,
+turning radius (what the planners hand over: full-lock arcs between cusps) its maximum
+tracking error is a third of pure pursuit's (median 3.2 cm against 10.3 cm) and its final
+heading error a fifth (0.8 deg against 4.6 deg): pure pursuit cuts the full-lock arcs, has no
+steering authority left to come back, and aims at a point on the end tangent, leaving an
+arc-ending path with degrees of yaw error. On gentler line-arc paths it is still about 25 %
+better on the maximum error. Rear-wheel feedback's weakness,
 a curvature read off a jagged planner polyline, is handled by averaging the curvature over
 ``curvature_window`` (1 m), which also makes it start a turn a little early, as the lagging,
 rate-limited steering needs.
