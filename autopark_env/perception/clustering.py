@@ -15,9 +15,10 @@ until every piece fits, and counted.
 sparse rings: on a car's roof or bonnet, seen end-on (a perpendicular car beside the
 sensor), the rings lie 0.3-1.1 m apart and no side face links them, so a tolerance small
 enough to keep neighbouring cars apart (their gaps go down to ~0.35 m) leaves one
-cluster per ring (on the benchmark scenes, the L-shape yaw error's 95th percentile is
-87 deg without joining, 0.7 deg with ``merge_tolerance`` = 1.2 m). Two clusters closer than a larger ``merge_tolerance`` are joined when
-one is a thin ring line lying across the other and the minimum-area rectangle around
+cluster per ring (``benchmarks/perception.py --seed 0``: the L-shape yaw error's 95th
+percentile is 87 deg without joining over 10 scenes per kind, 1.0 deg with
+``merge_tolerance`` = 1.2 m over 30). Two clusters closer than ``merge_tolerance`` are
+joined when one is a thin ring line lying across the other and the minimum-area rectangle around
 both still fits a car (``max_length`` x ``max_width``); two neighbouring cars never do.
 """
 
@@ -238,7 +239,7 @@ def _polygon_distance(a, b):
     return min(_vertex_to_edges(a, b), _vertex_to_edges(b, a))
 
 
-FRAGMENT_WIDTH = 0.35
+FRAGMENT_WIDTH = 0.6
 """A fragment is thinner than this [m]: one ring across a roof or a bonnet."""
 
 
