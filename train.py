@@ -24,8 +24,8 @@ import sys
 import types
 import typing
 
-from agents.hyperparams import ALGOS
-from agents.training import TrainArgs, field_docs
+from agents.hyperparams import ALGOS, get_hyperparams, parse_overrides
+from agents.training import TrainArgs, check_env_id, field_docs
 
 _CHOICES = {"algo": ALGOS, "start": ("near", "search"), "perception": ("ground_truth", "lidar")}
 
@@ -70,9 +70,8 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
             ns[key] = []
     try:
         args = TrainArgs(**ns)
-        from agents.training import check_env_id
-
         check_env_id(args.env)
+        get_hyperparams(args.algo, args.env, parse_overrides(args.config))
     except (ValueError, FileNotFoundError) as exc:
         parser.error(str(exc))
     return args

@@ -10,20 +10,20 @@ end flags and the next observation.
 
 Action conversion. The expert acts in ``action_mode="pedals"`` (accelerator 0-220, brake
 0-70, gear, steering target fraction); RL agents act in ``"acceleration"`` mode
-(``[a / d_max if a brakes (opposes the motion) else a / a_max, steering target fraction]``,
-where ``a`` is the net commanded acceleration along the car's +x axis [m/s^2],
-``a_max = max_acceleration``, ``d_max = max_deceleration``, as :class:`ParkingEnv` scales it). :func:`pedals_to_acceleration` converts one pedal action with
-the pedal map documented in :mod:`autopark_env.dynamics`: it evaluates
-:meth:`PedalPowertrain.commanded_acceleration` at the car's speed and gear (speed and gear
-decoded from the observation the expert acted on; a requested gear change is applied first
-when the car stands still, as the gearbox interlock does), which includes creep, rolling
-resistance, drag and brakes, i.e. the same net acceleration the pedals make the car do;
-then scales it to a fraction. Both modes pass the command through the same first-order lag
-(``pedal_lag_s``), and steering is the same quantity in both modes. What differs: at a
-standstill with the brake on, the pedal car stays put (brakes never push it back), which
-the acceleration car reproduces only approximately (a small negative command nudges it into
-reverse); ``tests/test_imitation.py`` replays converted actions in acceleration mode and
-checks the two trajectories agree.
+(``[c / d_max if c brakes (opposes the motion) else c / a_max, steering target fraction]``,
+``c`` the commanded net acceleration [m/s^2], ``a_max = max_acceleration``,
+``d_max = max_deceleration``, as :class:`ParkingEnv` scales it). The label of a pedal step
+is the acceleration command that, from the same speed and lagged acceleration (both in the
+observation), reaches the speed the pedals reached (``info["speed"]`` after the step):
+:func:`acceleration_label` solves the acceleration plant's lag recursion for it (it is
+linear in the command). Steering is the same quantity in both modes and is copied. This
+records what the pedals *did* (creep, rolling resistance, brakes, the gear interlock
+included) rather than re-deriving it from the pedal map, so it stays right if the pedal map
+in :mod:`autopark_env.dynamics` changes. What acceleration mode cannot copy: the pedal
+car's brakes stop it dead at zero speed and reset its lagged acceleration, so right after
+a stop the acceleration car may carry a few cm/s of residual speed; a policy must correct
+that itself. ``tests/test_imitation.py`` drives an acceleration-mode car with labels
+computed from its own state toward a pedal car's speeds and checks the two paths agree.
 
 File format (``.npz``, the layout of D4RL's offline datasets, one row per step)
 -------------------------------------------------------------------------------
@@ -72,9 +72,10 @@ from agents.training import RL_OBS_KEYS
 
 __all__ = [
     "Demonstrations",
+    "PursuitAgent",
     "DEMO_SEED_BASE",
     "FORMAT",
-    "pedals_to_acceleration",
+    "acceleration_label",
     "collect_demonstrations",
     "build_bc_model",
     "train_bc",
@@ -229,45 +230,107 @@ class Demonstrations:
 # Action conversion
 
 
-def pedals_to_acceleration(
-    pedal_action: Sequence[float], speed: float, gear: int, vehicle, pedal_lag_s: float = 0.0
+def acceleration_label(
+    speed: float,
+    acceleration: float,
+    next_speed: float,
+    steer_fraction: float,
+    vehicle,
+    substeps: int,
+    simulation_dt: float,
+    pedal_lag_s: float,
 ) -> np.ndarray:
-    """Convert one ``"pedals"`` action to the ``"acceleration"`` action with the same effect.
+    """The ``"acceleration"`` action that takes the car from ``speed`` to ``next_speed``.
+
+    The acceleration-mode plant (:class:`autopark_env.dynamics.AccelerationPowertrain`)
+    runs ``substeps`` steps of ``simulation_dt`` per action, each
+    ``alpha <- alpha + (c - alpha) * b`` with ``b = min(1, dt / pedal_lag_s)``, then
+    ``v <- v + alpha * dt``. From the lagged acceleration ``alpha0`` the speed after the
+    action is ``v + dt * sum_k [alpha0 (1 - b)^k + c (1 - (1 - b)^k)]``, linear in the
+    command ``c``: solved for ``c``, then scaled as :class:`ParkingEnv` scales its action
+    (by ``max_deceleration`` when ``c`` opposes the motion, else by ``max_acceleration``).
 
     Parameters
     ----------
-    pedal_action : (4,) [accelerator 0-220, brake 0-70, gear (>= 0 drive, < 0 reverse),
-        steering target fraction in [-1, 1]]
-    speed : signed rear-axle speed [m/s] before the step
-    gear : engaged gear before the step (+1 drive, -1 reverse)
+    speed : signed rear-axle speed before the action [m/s]
+    acceleration : lagged longitudinal acceleration before the action [m/s^2] (the
+        observation's acceleration entry)
+    next_speed : speed the demonstrator's action reached [m/s]
+    steer_fraction : steering target as a fraction of ``max_steer`` (the same in both modes)
     vehicle : :class:`autopark_env.vehicle_params.VehicleParams`
-    pedal_lag_s : unused by the conversion (both modes lag the command the same way); kept
-        so callers can pass the env config through unchanged.
+    substeps, simulation_dt, pedal_lag_s : the env config's (``EnvConfig``) values
 
     Returns
     -------
-    (2,) float32: [net acceleration / max_deceleration when it opposes the motion (braking),
-    else / max_acceleration; steering target fraction], clipped to [-1, 1].
+    (2,) float32 action, clipped to [-1, 1] (a demonstrated change beyond the car's limits
+    is clipped, not extrapolated).
     """
-    from autopark_env.dynamics import GEAR_CHANGE_SPEED, PedalPowertrain
+    b = min(1.0, simulation_dt / pedal_lag_s) if pedal_lag_s > 0.0 else 1.0
+    keep = [(1.0 - b) ** k for k in range(1, substeps + 1)]
+    gain = sum(1.0 - q for q in keep)
+    command = ((next_speed - speed) / simulation_dt - acceleration * sum(keep)) / gain
+    scale = vehicle.max_deceleration if command * speed < 0.0 else vehicle.max_acceleration
+    return np.clip(np.array([command / scale, steer_fraction], dtype=np.float32), -1.0, 1.0)
 
-    accelerator, brake, gear_cmd, steer = (float(v) for v in pedal_action)
-    requested = 1 if gear_cmd >= 0 else -1
-    engaged = 1 if gear >= 0 else -1
-    if requested != engaged and abs(speed) < GEAR_CHANGE_SPEED:
-        engaged = requested
-    train = PedalPowertrain(
-        max_acceleration=vehicle.max_acceleration,
-        max_deceleration=vehicle.max_deceleration,
-        max_speed=vehicle.max_speed,
-        max_reverse_speed=vehicle.max_reverse_speed,
-        gear=engaged,
-    )
-    accel = train.commanded_acceleration(speed, accelerator, brake)
-    # The env scales a braking command (against the motion) by max_deceleration, any
-    # other by max_acceleration (ParkingEnv, "Action Space").
-    scale = vehicle.max_deceleration if accel * speed < 0.0 else vehicle.max_acceleration
-    return np.clip(np.array([accel / scale, steer], dtype=np.float32), -1.0, 1.0)
+
+# --------------------------------------------------------------------------------------
+# A scripted demonstrator
+
+
+class PursuitAgent:
+    """Drive the rear axle straight at the goal and stop there (``"acceleration"`` mode).
+
+    A deliberately simple demonstrator for BC's plumbing and tests (the real demonstrator
+    is the expert): forward if the goal is ahead, reverse if behind, steering toward it
+    (pure-pursuit style), speed proportional to the distance, braking near the goal. It
+    ignores obstacles and the goal heading, so it rarely parks; it does get much closer to
+    the goal than random actions.
+
+    Parameters
+    ----------
+    env_config : the env's config dict (for the observation layout and the vehicle)
+    gain : speed per metre of distance [1/s]; cruise : speed limit [m/s]
+    """
+
+    env_overrides = {"action_mode": "acceleration"}
+
+    def __init__(
+        self, env_config: dict[str, Any] | None = None, gain: float = 0.5, cruise: float = 1.5
+    ) -> None:
+        from autopark_env.config import EnvConfig
+        from autopark_env.observation import ObservationLayout
+
+        cfg = EnvConfig.from_dict(
+            {**(env_config or {}), "action_mode": "acceleration", "expose_scan": "none"}
+        )
+        self.layout = ObservationLayout(cfg)
+        self.vehicle = cfg.vehicle
+        self.gain = gain
+        self.cruise = cruise
+
+    def reset(self, seed: int | None = None) -> None:
+        """Stateless."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        obs = {k: observation[k] for k in ("observation", "achieved_goal", "desired_goal")}
+        d = self.layout.decode(obs)
+        x, y, yaw = d.ego_pose
+        dx, dy = d.goal[0] - x, d.goal[1] - y
+        ahead = math.cos(yaw) * dx + math.sin(yaw) * dy  # goal in the ego frame
+        left = -math.sin(yaw) * dx + math.cos(yaw) * dy
+        distance = math.hypot(dx, dy)
+        direction = 1.0 if ahead >= 0.0 else -1.0
+        target_speed = direction * min(self.cruise, self.gain * distance)
+        accel = (target_speed - d.speed) * 2.0  # [m/s^2], P control of speed
+        scale = (
+            self.vehicle.max_deceleration
+            if accel * d.speed < 0.0
+            else self.vehicle.max_acceleration
+        )
+        heading_to_goal = math.atan2(left, abs(ahead))  # reversing: mirror the steering
+        steer = direction * heading_to_goal / self.vehicle.max_steer
+        action = np.clip(np.array([accel / scale, steer], dtype=np.float32), -1.0, 1.0)
+        return action, state
 
 
 # --------------------------------------------------------------------------------------
@@ -292,7 +355,7 @@ def collect_demonstrations(
     ``env_config`` is the RL training config; the agent's ``env_overrides`` (e.g. the
     expert's ``{"action_mode": "pedals", ...}``) are merged over it for the env it drives,
     without changing the scenes (the scene draw depends on the seed and scene config only).
-    Actions of a ``"pedals"`` env are converted with :func:`pedals_to_acceleration`.
+    Actions of a ``"pedals"`` env are converted with :func:`acceleration_label`.
     """
     import gymnasium as gym
 
@@ -307,7 +370,7 @@ def collect_demonstrations(
     if max_steps is not None:
         kwargs["max_episode_steps"] = int(max_steps)
     env = gym.make(env_id, **kwargs)
-    layout = env.unwrapped.layout  # decodes speed and gear for the pedal conversion
+    layout = env.unwrapped.layout  # decodes speed and acceleration for the conversion
     buffers: dict[str, list] = {
         name: []
         for name in (
@@ -338,12 +401,21 @@ def collect_demonstrations(
             while not done:
                 raw, _ = agent.predict(obs, deterministic=True)
                 raw = np.asarray(raw, dtype=np.float32)
+                before = layout.decode(obs) if pedals else None
+                next_obs, reward, terminated, truncated, info = env.step(raw)
                 if pedals:
-                    decoded = layout.decode(obs)
-                    action = pedals_to_acceleration(raw, decoded.speed, decoded.gear, typed.vehicle)
+                    action = acceleration_label(
+                        before.speed,
+                        before.acceleration,
+                        float(info["speed"]),
+                        float(raw[3]),
+                        typed.vehicle,
+                        typed.substeps,
+                        typed.simulation_dt,
+                        typed.pedal_lag_s,
+                    )
                 else:
                     action = np.clip(raw, -1.0, 1.0).astype(np.float32)
-                next_obs, reward, terminated, truncated, info = env.step(raw)
                 buffers["obs"].append(_rl_obs(obs))
                 buffers["next_obs"].append(_rl_obs(next_obs))
                 buffers["actions"].append(action)
@@ -372,7 +444,7 @@ def collect_demonstrations(
         "agent_env_config": config,
         "agent": agent_name,
         "action_conversion": (
-            "pedals_to_acceleration (agents/imitation.py)"
+            "acceleration_label (agents/imitation.py)"
             if pedals
             else "none (agent acts in acceleration mode)"
         ),

@@ -50,6 +50,10 @@ __all__ = [
     "evaluate_model",
     "plot_training_curve",
     "field_docs",
+    "check_env_id",
+    "detect_algo",
+    "init_policy_from",
+    "make_vec_env",
 ]
 
 EVAL_SEED_BASE = 1_000_000
@@ -95,10 +99,14 @@ class TrainArgs:
     """Episodes of the final deterministic evaluation on held-out seeds."""
     eval_seed: int = EVAL_SEED_BASE
     """First held-out evaluation seed (episodes use eval_seed, eval_seed + 1, ...)."""
+    eval_max_episode_steps: int | None = None
+    """Time limit of evaluation episodes; default: the registry's (what evaluate.py uses)."""
     eval_freq: int = 10_000
     """Steps between periodic evaluations (0: none); best_model.zip keeps the best."""
     eval_freq_episodes: int = 10
     """Episodes per periodic evaluation."""
+    max_minutes: float | None = None
+    """Stop training after this many wall-clock minutes (then save and evaluate as usual)."""
     checkpoint_minutes: float = 5.0
     """Wall-clock minutes between checkpoints (0: none)."""
     config: list[str] = field(default_factory=list)
@@ -135,10 +143,16 @@ class TrainArgs:
             raise ValueError(f"n_envs must be >= 1, got {self.n_envs}")
         if self.eval_episodes < 0 or self.eval_freq < 0 or self.eval_freq_episodes < 1:
             raise ValueError("eval_episodes and eval_freq must be >= 0, eval_freq_episodes >= 1")
+        if self.max_minutes is not None and self.max_minutes <= 0:
+            raise ValueError(f"max_minutes must be > 0, got {self.max_minutes}")
         if self.checkpoint_minutes < 0:
             raise ValueError(f"checkpoint_minutes must be >= 0, got {self.checkpoint_minutes}")
         if self.max_episode_steps is not None and self.max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be >= 1, got {self.max_episode_steps}")
+        if self.eval_max_episode_steps is not None and self.eval_max_episode_steps < 1:
+            raise ValueError(
+                f"eval_max_episode_steps must be >= 1, got {self.eval_max_episode_steps}"
+            )
         if self.threads < 1:
             raise ValueError(f"threads must be >= 1, got {self.threads}")
         if self.init_from is not None:
@@ -367,7 +381,12 @@ def load_model(path: str | os.PathLike, algo: str | None = None, env=None, devic
         raise FileNotFoundError(f"no such model file: {path}")
     if algo in (None, "bc"):
         algo = detect_algo(path)
-    return algo_class(algo).load(path, env=env, device=device)
+    kwargs: dict[str, Any] = {}
+    if env is None and algo in ("sac-her", "tqc-her"):
+        # A HerReplayBuffer cannot be rebuilt without the env, and prediction needs no
+        # buffer: load with a plain one-transition buffer.
+        kwargs = {"replay_buffer_class": None, "replay_buffer_kwargs": {}, "buffer_size": 1}
+    return algo_class(algo).load(path, env=env, device=device, **kwargs)
 
 
 def init_policy_from(model, source_path: str | os.PathLike) -> None:
@@ -402,7 +421,10 @@ def init_policy_from(model, source_path: str | os.PathLike) -> None:
         "features_extractor.",
     )
     state = {k: v for k, v in source.policy.state_dict().items() if k.startswith(prefixes)}
-    missing, unexpected = model.policy.load_state_dict(state, strict=False)
+    try:
+        missing, unexpected = model.policy.load_state_dict(state, strict=False)
+    except RuntimeError as exc:
+        raise ValueError(f"{source_path}: policy does not match ({exc})") from None
     bad = [k for k in unexpected] + [k for k in missing if k.startswith(prefixes)]
     if bad:
         raise ValueError(f"{source_path}: policy does not match (keys {bad})")
@@ -413,7 +435,11 @@ def init_policy_from(model, source_path: str | os.PathLike) -> None:
 
 
 def evaluate_model(
-    model, env_id: str, env_config: dict[str, Any], seeds: Sequence[int]
+    model,
+    env_id: str,
+    env_config: dict[str, Any],
+    seeds: Sequence[int],
+    max_episode_steps: int | None = None,
 ) -> dict[str, Any]:
     """Deterministic episodes of ``model`` on ``reset(seed=s)`` for each seed.
 
@@ -421,7 +447,7 @@ def evaluate_model(
     and ``episodes``: one dict per seed (seed, success, collision, return, steps,
     final_position_error_m, final_heading_error_deg).
     """
-    env = make_env(env_id, env_config)
+    env = make_env(env_id, env_config, max_episode_steps=max_episode_steps)
     episodes = []
     try:
         for seed in seeds:
@@ -475,15 +501,21 @@ def final_evaluation(
     env_id: str,
     env_config: dict[str, Any],
     seeds: Sequence[int],
+    max_episode_steps: int | None = None,
 ) -> dict[str, Any]:
     """The final evaluation: ``agents.evaluation`` (the project's episode loop) if present."""
     try:
         from agents.evaluation import run_episode, summarize
     except ImportError:
-        result = evaluate_model(model, env_id, env_config, seeds)
+        result = evaluate_model(model, env_id, env_config, seeds, max_episode_steps)
         result["evaluator"] = "agents.training.evaluate_model"
         return result
-    records = [run_episode(env_id, env_config, algo, int(s), model=str(model_path)) for s in seeds]
+    records = [
+        run_episode(
+            env_id, env_config, algo, int(s), model=str(model_path), max_steps=max_episode_steps
+        )
+        for s in seeds
+    ]
     summary = summarize(records, include_series=False)
     return {"evaluator": "agents.evaluation", **_jsonable(summary)}
 
@@ -578,7 +610,9 @@ def _callbacks(args: TrainArgs, run_dir: Path, env_id: str, env_config: dict[str
             if self.num_timesteps < self.next_at:
                 return True
             self.next_at += self.freq
-            result = evaluate_model(self.model, env_id, env_config, self.seeds)
+            result = evaluate_model(
+                self.model, env_id, env_config, self.seeds, args.eval_max_episode_steps
+            )
             for key in (
                 "success_rate",
                 "collision_rate",
@@ -603,7 +637,19 @@ def _callbacks(args: TrainArgs, run_dir: Path, env_id: str, env_config: dict[str
                 self.model.save(run_dir / "best_model.zip")
             return True
 
+    class WallClockLimit(BaseCallback):
+        """Stop ``learn`` once ``minutes`` of wall-clock time have passed."""
+
+        def __init__(self, minutes: float):
+            super().__init__()
+            self.deadline = time.monotonic() + minutes * 60.0
+
+        def _on_step(self) -> bool:
+            return time.monotonic() < self.deadline
+
     callbacks: list[BaseCallback] = []
+    if args.max_minutes is not None:
+        callbacks.append(WallClockLimit(args.max_minutes))
     if args.progress:
         callbacks.append(ProgressBar())
     if args.checkpoint_minutes > 0:
@@ -642,7 +688,10 @@ def train(args: TrainArgs) -> TrainResult:
         model, model_path, timesteps = _train_rl(args, hyperparams, env_config, run_dir)
     wall = time.monotonic() - t0
     seeds = [args.eval_seed + k for k in range(args.eval_episodes)]
-    evaluation = final_evaluation(model, model_path, args.algo, args.env, env_config, seeds)
+    evaluation = final_evaluation(
+        model, model_path, args.algo, args.env, env_config, seeds, args.eval_max_episode_steps
+    )
+    evaluation["eval_seeds"] = seeds
     evaluation["training_wall_time_s"] = round(wall, 1)
     evaluation["timesteps"] = timesteps
     (run_dir / "eval.json").write_text(json.dumps(_jsonable(evaluation), indent=2) + "\n")

@@ -1,0 +1,280 @@
+"""agents/imitation.py: action conversion, demonstration files, behaviour cloning, BC as a start."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import autopark_env  # noqa: F401
+from agents.imitation import (
+    FORMAT,
+    Demonstrations,
+    PursuitAgent,
+    acceleration_label,
+    build_bc_model,
+    collect_demonstrations,
+    train_bc,
+)
+from agents.random_agent import RandomAgent
+from agents.training import init_policy_from, load_model, make_vec_env
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _one_torch_thread():
+    """Small networks on a shared 2-core machine: one intra-op thread avoids oversubscription."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+ENV_ID = "autopark/ParallelParking-v0"
+# A slot of 3.5-4 car lengths: the scripted demonstrator (which ignores obstacles) gets
+# well toward the goal before it touches anything, so it has something worth cloning.
+WIDE = {"start": "near", "scene": {"parallel_slot_length": (3.5, 4.0)}}
+
+
+class PedalScript:
+    """A pedal-mode demonstrator: creep, throttle, brake to a stop, reverse, brake."""
+
+    env_overrides = {"action_mode": "pedals"}
+    SEQUENCE = (
+        [[0, 0, 1, 0.3]] * 10
+        + [[170, 0, 1, 0.3]] * 10
+        + [[0, 45, 1, -0.2]] * 8
+        + [[0, 70, 1, 0]] * 10
+        + [[0, 0, -1, -0.5]] * 15
+        + [[150, 0, -1, 0.5]] * 5
+        + [[0, 60, -1, 0]] * 10
+    )
+
+    def __init__(self):
+        self.k = 0
+
+    def reset(self, seed=None):
+        self.k = 0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        action = np.array(self.SEQUENCE[min(self.k, len(self.SEQUENCE) - 1)], dtype=np.float32)
+        self.k += 1
+        return action, state
+
+
+def test_acceleration_labels_make_an_acceleration_car_follow_a_pedal_car():
+    pedal_env = gym.make(ENV_ID, config={"start": "near", "action_mode": "pedals"})
+    accel_env = gym.make(ENV_ID, config={"start": "near"})
+    pedal_env.reset(seed=4)
+    obs, _ = accel_env.reset(seed=4)
+    cfg = pedal_env.unwrapped.config
+    layout = accel_env.unwrapped.layout
+    gaps, speed_gaps, labels = [], [], []
+    for pedals in PedalScript.SEQUENCE:
+        _, _, _, _, ped_info = pedal_env.step(np.array(pedals, dtype=np.float32))
+        d = layout.decode(obs)
+        label = acceleration_label(
+            d.speed,
+            d.acceleration,
+            ped_info["speed"],
+            pedals[3],
+            cfg.vehicle,
+            cfg.substeps,
+            cfg.simulation_dt,
+            cfg.pedal_lag_s,
+        )
+        obs, _, _, _, acc_info = accel_env.step(label)
+        labels.append(label)
+        gaps.append(
+            np.hypot(*np.subtract(ped_info["rear_axle_pose"][:2], acc_info["rear_axle_pose"][:2]))
+        )
+        speed_gaps.append(abs(ped_info["speed"] - acc_info["speed"]))
+    labels = np.array(labels)
+    assert np.all(np.abs(labels) <= 1.0)
+    assert labels[:, 0].min() < -0.3 and labels[:, 0].max() > 0.3  # braking and driving
+    # The car went forward, stopped, reversed: and the two cars stayed within 2 cm.
+    assert max(gaps) < 0.02, max(gaps)
+    assert np.median(speed_gaps) < 1e-3
+    # Without the lag term the labels would be wrong: a naive "delta v / dt" replay drifts.
+    naive_env = gym.make(ENV_ID, config={"start": "near"})
+    naive_env.reset(seed=4)
+    pedal_env.reset(seed=4)
+    drift = 0.0
+    prev_speed = 0.0
+    for pedals in PedalScript.SEQUENCE:
+        _, _, _, _, ped_info = pedal_env.step(np.array(pedals, dtype=np.float32))
+        a = (ped_info["speed"] - prev_speed) / 0.1 / cfg.vehicle.max_acceleration
+        prev_speed = ped_info["speed"]
+        _, _, _, _, info = naive_env.step(np.array([np.clip(a, -1, 1), pedals[3]], np.float32))
+        drift = max(
+            drift,
+            np.hypot(*np.subtract(ped_info["rear_axle_pose"][:2], info["rear_axle_pose"][:2])),
+        )
+    assert drift > 5 * max(gaps)
+
+
+def test_collected_pedal_demonstrations_round_trip_through_npz(tmp_path):
+    demos = collect_demonstrations(
+        PedalScript(), ENV_ID, {"start": "near"}, seeds=[3, 8], agent_name="script", max_steps=30
+    )
+    assert len(demos) == 60 and demos.n_episodes == 2
+    assert demos.actions.shape == (60, 2) and demos.expert_actions.shape == (60, 4)
+    assert demos.metadata["format"] == FORMAT
+    assert demos.metadata["agent_env_config"]["action_mode"] == "pedals"
+    assert demos.metadata["action_conversion"].startswith("acceleration_label")
+    assert demos.timeouts[29] and demos.timeouts[59] and not demos.timeouts[:29].any()
+    np.testing.assert_array_equal(demos.episode_ids, np.repeat([0, 1], 30))
+    # next_observations of a step are the observations of the next one, within an episode.
+    np.testing.assert_array_equal(
+        demos.next_observations["observation"][:29], demos.observations["observation"][1:30]
+    )
+    path = demos.save(tmp_path / "demos")
+    assert path.suffix == ".npz"
+    again = Demonstrations.load(path)
+    for key in demos.observations:
+        np.testing.assert_array_equal(again.observations[key], demos.observations[key])
+    np.testing.assert_array_equal(again.actions, demos.actions)
+    np.testing.assert_array_equal(again.episode_seeds, [3, 8])
+    assert again.metadata == json.loads(json.dumps(demos.metadata))
+    assert len(again.successful_only()) == 0  # the script never parks
+    np.savez(tmp_path / "other.npz", actions=np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="not an autopark demonstration file"):
+        Demonstrations.load(tmp_path / "other.npz")
+    with pytest.raises(FileNotFoundError):
+        Demonstrations.load(tmp_path / "missing.npz")
+
+
+def _min_goal_distance(env, agent, seed: int) -> float:
+    obs, info = env.reset(seed=seed)
+    best, done = info["position_error_m"], False
+    while not done:
+        action, _ = agent.predict(obs, deterministic=True)
+        obs, _, terminated, truncated, info = env.step(action)
+        best = min(best, info["position_error_m"])
+        done = terminated or truncated
+    return best
+
+
+@pytest.fixture(scope="module")
+def pursuit_demos():
+    return collect_demonstrations(
+        PursuitAgent(WIDE), ENV_ID, WIDE, seeds=range(10, 22), agent_name="pursuit", max_steps=60
+    )
+
+
+def test_bc_reduces_its_loss_and_the_clone_beats_random(pursuit_demos, tmp_path):
+    vec = make_vec_env(ENV_ID, WIDE, 1, seed=0, monitor_dir=None)
+    model = build_bc_model("sac-her", vec, {"net_arch": [64, 64]}, seed=0)
+    history = train_bc(
+        model,
+        pursuit_demos,
+        epochs=40,
+        batch_size=64,
+        learning_rate=3e-3,
+        validation_fraction=0.2,
+        seed=0,
+    )
+    vec.close()
+    assert history["train_loss"][-1] < 0.3 * history["train_loss"][0]
+    assert history["val_loss"][-1] < history["val_loss"][0]  # generalises to unseen scenes
+    env = gym.make(ENV_ID, config=WIDE, max_episode_steps=60)
+    clone = _min_goal_distance(env, model, seed=0)
+    demonstrator = _min_goal_distance(env, PursuitAgent(WIDE), seed=0)
+    random = _min_goal_distance(env, RandomAgent(env.action_space, seed=0), seed=0)
+    assert clone < random - 1.0, (clone, random, demonstrator)
+    # Saved as an ordinary SAC zip: the registry's "bc" loader and init_from read it.
+    model.save(tmp_path / "bc.zip")
+    from agents.registry import make_agent
+
+    agent = make_agent(
+        "bc",
+        model=tmp_path / "bc.zip",
+        action_space=env.action_space,
+        observation_space=env.observation_space,
+    )
+    obs, _ = env.reset(seed=5)
+    np.testing.assert_array_equal(agent.predict(obs)[0], model.predict(obs, deterministic=True)[0])
+
+
+@pytest.mark.parametrize("target", ["sac-her", "ppo"])
+def test_cloned_weights_start_an_rl_model(pursuit_demos, tmp_path, target):
+    from agents.hyperparams import get_hyperparams
+    from agents.training import build_model
+
+    vec = make_vec_env(ENV_ID, WIDE, 1, seed=0, monitor_dir=None, max_episode_steps=20)
+    bc = build_bc_model(target, vec, {"net_arch": [32, 32]}, seed=1)
+    history = train_bc(bc, pursuit_demos, epochs=5, batch_size=128, seed=1)
+    assert history["train_loss"][-1] < history["train_loss"][0]
+    bc.save(tmp_path / "bc.zip")
+    net_arch = [32, 32] if target == "sac-her" else {"pi": [32, 32], "vf": [32, 32]}
+    params = get_hyperparams(target, ENV_ID, {"policy_kwargs": {"net_arch": net_arch}})
+    if target == "sac-her":
+        params["buffer_size"] = 100
+    fresh = build_model(target, vec, params, seed=2)
+    obs = {k: v[:50] for k, v in pursuit_demos.observations.items()}
+    before = fresh.predict(obs, deterministic=True)[0]
+    init_policy_from(fresh, tmp_path / "bc.zip")
+    after = fresh.predict(obs, deterministic=True)[0]
+    expected = load_model(tmp_path / "bc.zip").predict(obs, deterministic=True)[0]
+    np.testing.assert_allclose(after, expected, atol=1e-6)
+    assert np.abs(before - expected).max() > 1e-3  # it was a different policy before
+    # A network of another size is refused with a message, not a torch traceback.
+    params = get_hyperparams(target, ENV_ID)
+    if target == "sac-her":
+        params["buffer_size"] = 100
+    with pytest.raises(ValueError, match="does not match"):
+        init_policy_from(build_model(target, vec, params, seed=2), tmp_path / "bc.zip")
+    vec.close()
+
+
+def test_train_py_bc_from_a_demonstration_file(pursuit_demos, tmp_path):
+    # Only parked episodes are cloned: mark the demonstrations as parked for the plumbing.
+    demos = dataclasses.replace(
+        pursuit_demos, episode_success=np.ones(pursuit_demos.n_episodes, dtype=bool)
+    )
+    path = demos.save(tmp_path / "demos.npz")
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "train.py"),
+            "--algo",
+            "bc",
+            "--env",
+            ENV_ID,
+            "--demos",
+            str(path),
+            "--runs-dir",
+            str(tmp_path),
+            "--run-name",
+            "bc",
+            "--config",
+            "epochs=3",
+            "--config",
+            "policy_kwargs={'net_arch': [32, 32]}",
+            "--eval-episodes",
+            "1",
+            "--eval-max-episode-steps",
+            "30",
+            "--no-progress",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    run = tmp_path / "bc"
+    for name in ("model.zip", "bc_loss.csv", "curve.png", "eval.json", "args.json"):
+        assert (run / name).is_file(), name
+    losses = np.loadtxt(run / "bc_loss.csv", delimiter=",", skiprows=1)
+    assert losses.shape == (4, 3) and losses[-1, 1] < losses[0, 1]
+    assert type(load_model(run / "model.zip", algo="bc")).__name__ == "SAC"
