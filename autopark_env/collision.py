@@ -34,7 +34,12 @@ import numpy as np
 from autopark_env.scene import Scene
 from autopark_env.vehicle_params import VehicleParams
 
-__all__ = ["CollisionChecker", "split_long_rectangle"]
+__all__ = ["CollisionChecker", "split_long_rectangle", "CONTACT_OBSTACLE", "CONTACT_BOUNDS"]
+
+CONTACT_OBSTACLE = 1
+""":meth:`CollisionChecker.check`: the footprint touches an obstacle."""
+CONTACT_BOUNDS = 2
+""":meth:`CollisionChecker.check`: the footprint leaves the drivable bounds."""
 
 
 def split_long_rectangle(polygon: np.ndarray, max_piece_length: float) -> list[np.ndarray]:
@@ -130,6 +135,25 @@ def _collides_kernel(
     return False
 
 
+# fmt: off
+@numba.njit(cache=True, nogil=True)
+def _check_kernel(x, y, yaw, front, rear, half_width, half_length, center_offset, bounds,
+                  cx, cy, reach2, verts, nverts, normals, own_min, own_max):  # pragma: no cover
+    """0: free, 1: touches an obstacle, 2: leaves the bounds (obstacles are tested first)."""
+    if _collides_kernel(x, y, yaw, front, rear, half_width, center_offset, cx, cy, reach2,
+                        verts, nverts, normals, own_min, own_max):
+        return 1
+    c, s = math.cos(yaw), math.sin(yaw)
+    ex, ey = x + center_offset * c, y + center_offset * s
+    # Half extents of the footprint's axis-aligned bounding box (exact for a rectangle).
+    hx = abs(c) * half_length + abs(s) * half_width
+    hy = abs(s) * half_length + abs(c) * half_width
+    if ex - hx < bounds[0] or ex + hx > bounds[1] or ey - hy < bounds[2] or ey + hy > bounds[3]:
+        return 2
+    return 0
+# fmt: on
+
+
 class CollisionChecker:
     """Footprint-vs-scene collision and bounds test for one episode's scene.
 
@@ -158,6 +182,7 @@ class CollisionChecker:
         self._half_length = vehicle.length / 2.0
         self._ego_radius = math.hypot(vehicle.length / 2.0, vehicle.width / 2.0)
         self.bounds = tuple(float(b) for b in scene.bounds)
+        self._bounds_array = np.array(self.bounds)
 
         m = len(pieces)
         n_max = max((len(p) for p in pieces), default=3)
@@ -206,6 +231,15 @@ class CollisionChecker:
         dx = self._cx - ex
         dy = self._cy - ey
         return np.flatnonzero(dx * dx + dy * dy <= self._reach2)
+
+    def check(self, x: float, y: float, yaw: float) -> int:
+        """0 if free, else :data:`CONTACT_OBSTACLE` or :data:`CONTACT_BOUNDS` (one compiled call)."""
+        return _check_kernel(
+            float(x), float(y), float(yaw), self._front, self._rear, self._half_width,
+            self._half_length, self._center_offset, self._bounds_array, self._cx, self._cy,
+            self._reach2, self._verts, self._nverts, self._normals, self._own_min,
+            self._own_max,
+        )  # fmt: skip
 
     def collides(self, x: float, y: float, yaw: float) -> bool:
         """Whether the footprint at rear-axle pose (x, y, yaw) touches an obstacle."""

@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from autopark_env.collision import CollisionChecker
+from autopark_env.collision import CONTACT_BOUNDS, CONTACT_OBSTACLE, CollisionChecker
 from autopark_env.config import EnvConfig
 from autopark_env.dynamics import ACCEL_MAX, BRAKE_MAX
 from autopark_env.ego_vehicle import EgoVehicle
@@ -282,12 +282,10 @@ class ParkingEnv(gym.Env):
         for _ in range(self._substeps):
             vehicle.step(dt)
             self.time += dt
-            x, y, yaw = vehicle.x, vehicle.y, vehicle.yaw
-            if checker.collides(x, y, yaw):
-                self._collision = True
-                break
-            if checker.out_of_bounds(x, y, yaw):
-                self._out_of_bounds = True
+            contact = checker.check(vehicle.x, vehicle.y, vehicle.yaw)
+            if contact:
+                self._collision = contact == CONTACT_OBSTACLE
+                self._out_of_bounds = contact == CONTACT_BOUNDS
                 break
         self.trail.append((vehicle.x, vehicle.y))
         self._observed_pose = self._observe_pose()
@@ -320,10 +318,24 @@ class ParkingEnv(gym.Env):
             )
         # One expression for one transition and for a batch, element by element, so both
         # give bit-identical rewards (SB3's check_env and HER compare them exactly).
-        diff = np.abs(ag - dg)
+        # p = 0.5 takes a square root, correctly rounded in Python and numpy alike, so the
+        # step's fast scalar path matches the batch exactly too.
         w0, w1, w2, w3 = self._w
+        p = self._p
+        if ag.ndim == 1 and isinstance(info, dict) and p == 0.5:
+            a, d = ag.tolist(), dg.tolist()
+            dist = (
+                abs(a[0] - d[0]) * w0
+                + abs(a[1] - d[1]) * w1
+                + abs(a[2] - d[2]) * w2
+                + abs(a[3] - d[3]) * w3
+            )
+            crash = bool(info.get("collision", False) or info.get("out_of_bounds", False))
+            success = bool(info.get("is_success", False))
+            return -math.sqrt(dist) - cfg.collision_penalty * crash + cfg.success_reward * success
+        diff = np.abs(ag - dg)
         dist = diff[..., 0] * w0 + diff[..., 1] * w1 + diff[..., 2] * w2 + diff[..., 3] * w3
-        reward = -np.power(dist, self._p)
+        reward = -np.sqrt(dist) if p == 0.5 else -np.power(dist, p)
         if ag.ndim == 1:
             if not isinstance(info, dict):
                 raise ValueError(

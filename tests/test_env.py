@@ -464,3 +464,20 @@ def test_sb3_her_learns_a_few_steps_through_compute_reward():
     assert buffer.size() > 0
     samples = buffer.sample(16)
     assert np.all(np.isfinite(samples.rewards.cpu().numpy()))
+
+
+@pytest.mark.parametrize("p", [0.5, 0.7, 1.0])
+def test_batched_reward_is_bit_identical_for_any_p(p):
+    env = ParkingEnv({"reward_p": p})
+    rng = np.random.default_rng(2)
+    ag = rng.normal(size=(300, 4)).astype(np.float32)
+    dg = rng.normal(size=(300, 4)).astype(np.float32)
+    infos = [
+        {"is_success": bool(rng.integers(2)), "out_of_bounds": bool(rng.integers(2))}
+        for _ in range(300)
+    ]
+    single = [env.compute_reward(a, d, i) for a, d, i in zip(ag, dg, infos, strict=True)]
+    np.testing.assert_array_equal(env.compute_reward(ag, dg, infos), single)
+    w = np.array(env.config.reward_weights)
+    expected = -np.abs(ag[0].astype(float) - dg[0]) @ w
+    assert env.compute_reward(ag[0], dg[0], {}) == pytest.approx(-((-expected) ** p))

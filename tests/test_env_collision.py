@@ -121,3 +121,24 @@ def test_bounds():
 def test_empty_scene_never_collides():
     checker = CollisionChecker(_scene(), DEFAULT_CAR)
     assert not checker.collides(0.0, 0.0, 0.0)
+
+
+def test_check_combines_contact_and_bounds():
+    from autopark_env.collision import CONTACT_BOUNDS, CONTACT_OBSTACLE
+
+    scene = generate_scene("parallel", np.random.default_rng(4), DEFAULT_CAR)
+    checker = CollisionChecker(scene, DEFAULT_CAR)
+    rng = np.random.default_rng(5)
+    seen = set()
+    for _ in range(400):
+        pose = np.array(scene.goal) + rng.normal(0.0, [25.0, 5.0, 1.5])
+        code = checker.check(*pose)
+        if checker.collides(*pose):
+            expected = CONTACT_OBSTACLE
+        elif checker.out_of_bounds(*pose):
+            expected = CONTACT_BOUNDS
+        else:
+            expected = 0
+        assert code == expected
+        seen.add(code)
+    assert seen == {0, CONTACT_OBSTACLE, CONTACT_BOUNDS}
