@@ -106,7 +106,8 @@ class ParkingEnv(gym.Env):
 
     ``gym.make(id, config={...}, render_mode=None)``; ``config`` is a highway-env style
     dict (or an :class:`~autopark_env.config.EnvConfig`); unknown keys and out-of-range
-    values raise ``ValueError``. An explicit ``config["kind"]`` wins over the id's kind.
+    values raise ``ValueError``. An explicit ``config["kind"]`` (or an ``EnvConfig``'s kind)
+    wins over the id's kind.
 
     | key | default | meaning |
     |-----|---------|---------|

@@ -481,3 +481,30 @@ def test_batched_reward_is_bit_identical_for_any_p(p):
     w = np.array(env.config.reward_weights)
     expected = -np.abs(ag[0].astype(float) - dg[0]) @ w
     assert env.compute_reward(ag[0], dg[0], {}) == pytest.approx(-((-expected) ** p))
+
+
+def test_scan_in_the_observation_decodes_to_the_raw_scan_and_its_pose():
+    env = ParkingEnv({"expose_scan": "observation", "lidar_rate_hz": 5})
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    pose0 = env.lidar.sensor_pose(env.vehicle.rear_axle_pose)
+    dec = env.layout.decode(obs)
+    np.testing.assert_array_equal(dec.lidar_points, env._points)
+    assert len(dec.lidar_points) > 1000
+    np.testing.assert_allclose(dec.sensor_pose, pose0, atol=1e-5)
+    obs, *_ = env.step(np.array([1.0, 0.0]))  # t = 0.1 s: no scan due at 5 Hz
+    np.testing.assert_allclose(env.layout.decode(obs).sensor_pose, pose0, atol=1e-5)
+    obs, *_ = env.step(np.array([1.0, 0.0]))  # t = 0.2 s: a new scan from the new pose
+    dec = env.layout.decode(obs)
+    pose2 = env.lidar.sensor_pose(env.vehicle.rear_axle_pose)
+    np.testing.assert_allclose(dec.sensor_pose, pose2, atol=1e-5)
+    assert pose2[0] > pose0[0]
+    np.testing.assert_array_equal(dec.lidar_points, env._points)
+
+
+def test_scan_in_the_info():
+    env = ParkingEnv({"expose_scan": "info"})
+    obs, info = env.reset(seed=0)
+    assert "lidar" not in obs
+    assert info["lidar_points"].shape[1] == 4 and len(info["lidar_pose"]) == 4
+    assert info["detected_slot"] is None  # ground-truth perception detects nothing
