@@ -35,9 +35,10 @@ BOUNDS_MARGIN = 15.0
 
 
 def _parse(text: str, where: str) -> list[Decimal]:
-    tokens = [t.strip() for t in text.replace("\n", ",").replace("\r", ",").split(",")]
-    while tokens and tokens[-1] == "":
-        tokens.pop()  # trailing comma or newline
+    # Values may run over several lines; a line may end with a comma.
+    lines = [ln.strip() for ln in text.splitlines()]
+    lines = [ln[:-1] if ln.endswith(",") else ln for ln in lines if ln]
+    tokens = [t.strip() for t in ",".join(lines).split(",")] if lines else []
     values = []
     for i, tok in enumerate(tokens, start=1):
         if tok == "":

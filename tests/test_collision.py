@@ -160,3 +160,62 @@ def test_first_collisions_per_path():
     away[:, 0] = -xs
     got = checker.first_collisions(np.stack([toward, away]))
     assert got.tolist() == [checker.first_collision(toward), -1]
+
+
+def _arc_poses(pose, kappa, s):
+    """Poses (len(s), 3) after signed arc lengths ``s`` at curvature ``kappa`` from ``pose``."""
+    x, y, yaw = pose
+    if abs(kappa) < 1e-12:
+        return np.column_stack([x + s * np.cos(yaw), y + s * np.sin(yaw), np.full_like(s, yaw)])
+    q = yaw + kappa * s
+    return np.column_stack(
+        [x + (np.sin(q) - np.sin(yaw)) / kappa, y - (np.cos(q) - np.cos(yaw)) / kappa, q]
+    )
+
+
+def test_arcs_free_length_stops_just_before_contact():
+    rng = np.random.default_rng(3)
+    obstacles = [_random_polygon(rng, rng.uniform(-8, 8, 2), concave=True) for _ in range(5)]
+    checker = CollisionChecker(obstacles, DEFAULT_CAR)
+    kappas = np.array([-0.3, -0.1, 0.0, 0.1, 0.3] * 2)
+    gears = np.repeat([1.0, -1.0], 5)
+    tested = 0
+    for _ in range(30):
+        pose = np.array([rng.uniform(-10, 10), rng.uniform(-10, 10), rng.uniform(-np.pi, np.pi)])
+        if checker.collides(pose):
+            continue
+        free = checker.arcs_free_length(pose, kappas, gears, 4.0, 0.05, tol=1e-3)
+        for k in range(len(kappas)):
+            # Every sample the kernel tested short of the returned length, and that
+            # point itself, are free ...
+            grid = 4.0 * np.arange(1, 81) / 80
+            samples = np.append(grid[grid < free[k]], free[k])
+            assert not checker.path_collides(_arc_poses(pose, kappas[k], gears[k] * samples))
+            if free[k] < 4.0:
+                # ... and in contact within a sample step beyond it.
+                tested += 1
+                beyond = np.linspace(free[k], free[k] + 0.05 + 1e-3, 60)
+                assert checker.path_collides(_arc_poses(pose, kappas[k], gears[k] * beyond))
+    assert tested > 10
+
+
+def test_segments_first_collision_matches_sampled_path():
+    wall = np.array([[10.0, -5.0], [11.0, -5.0], [11.0, 5.0], [10.0, 5.0]])
+    checker = CollisionChecker([wall], DEFAULT_CAR)
+    # 2 m straight, a quarter left turn at R = 5 m, then straight: hits the wall on the way.
+    kappas, lengths = [0.0, 0.2, 0.0], [2.0, 5.0 * np.pi / 4, 3.0]
+    hit = checker.segments_first_collision((0.0, 0.0, 0.0), kappas, lengths, 0.01)
+    pose, travelled, first = np.array([0.0, 0.0, 0.0]), 0.0, None
+    for kap, d in zip(kappas, lengths, strict=True):
+        s = np.linspace(0, d, int(np.ceil(abs(d) / 0.01)) + 1)[1:]
+        arc = _arc_poses(pose, kap, s)
+        hits = checker.poses_collide(arc)
+        if first is None and hits.any():
+            first = travelled + abs(s[np.argmax(hits)])
+        pose, travelled = arc[-1], travelled + abs(d)
+    assert first is not None and hit == pytest.approx(first, abs=1e-9)
+    # Reversed gear along the same words drives away from the wall: free.
+    assert (
+        checker.segments_first_collision((0.0, 0.0, 0.0), kappas, [-d for d in lengths], 0.01)
+        == -1.0
+    )
