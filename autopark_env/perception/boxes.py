@@ -238,7 +238,7 @@ def l_shape_rectangle(
     angle_step_deg: float = 1.0,
     refine_step_deg: float = 0.1,
     d0: float = 0.01,
-    max_points: int = 600,
+    max_points: int = 300,
 ) -> np.ndarray:
     """L-shape fit (closeness criterion) of ``xy`` (N, 2) [m].
 

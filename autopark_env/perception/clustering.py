@@ -186,11 +186,14 @@ def euclidean_clustering(
     cell_of_point = np.empty(valid.shape[0], dtype=np.int64)
     cell_of_point[order] = np.repeat(np.arange(cell_keys.shape[0]), np.diff(starts))
     comp = roots[cell_of_point]
-    uniq, inverse, counts = np.unique(comp, return_inverse=True, return_counts=True)
-    # Largest first; ties keep the order of the first point (np.unique sorts roots, which
-    # follow the cell order, so the result is deterministic).
+    # Components are named by their root cell: count and group the points without a
+    # second sort of the keys (np.unique would sort again).
+    counts_all = np.bincount(comp, minlength=cell_keys.shape[0])
+    roots_used = np.flatnonzero(counts_all)
+    counts = counts_all[roots_used]
+    # Largest first; ties by root cell, which follows the cell order: deterministic.
     rank = np.argsort(-counts, kind="stable")
-    point_order = np.argsort(inverse, kind="stable")
+    point_order = np.argsort(comp, kind="stable")
     bounds = np.r_[0, np.cumsum(counts)]
     clusters: list[np.ndarray] = []
     n_small = 0
@@ -273,14 +276,16 @@ def merge_fragments(
     merge_tolerance: float = 1.2,
     max_length: float = 6.0,
     max_width: float = 2.2,
-) -> tuple[list[np.ndarray], int]:
+    return_hulls: bool = False,
+):
     """Join clusters of ``xy`` (N, 2) [m] that are fragments of one car-sized object.
 
     ``clusters``: index arrays into ``xy``. Candidate pairs are those closer than
     ``merge_tolerance`` [m] (convex hull to convex hull), taken nearest first; a pair is
     joined when one of the two is a fragment lying across the other (see
     :func:`_is_fragment_of`) and the minimum-area rectangle around both is at most
-    ``max_length`` x ``max_width`` [m]. Returns the clusters (largest first) and the number of joins.
+    ``max_length`` x ``max_width`` [m]. Returns the clusters (largest first) and the number
+    of joins, and with ``return_hulls`` also the convex hull (H, 2) of each cluster.
     """
     for where, value in (
         ("merge_tolerance", merge_tolerance),
@@ -291,9 +296,9 @@ def merge_fragments(
             raise ValueError(f"merge_fragments {where} must be a finite number >= 0, got {value!r}")
     pts = np.asarray(xy, dtype=np.float64)
     k = len(clusters)
-    if k < 2 or merge_tolerance == 0:
-        return list(clusters), 0
     hulls = [_hull_unsorted(pts[c]) for c in clusters]
+    if k < 2 or merge_tolerance == 0:
+        return (list(clusters), 0, hulls) if return_hulls else (list(clusters), 0)
     lo = np.array([h.min(axis=0) for h in hulls])
     hi = np.array([h.max(axis=0) for h in hulls])
     # Bounding boxes first: most pairs are far apart.
@@ -335,10 +340,14 @@ def merge_fragments(
             group_hull[keep] = hull
             joins += 1
     if joins == 0:
-        return list(clusters), 0
+        return (list(clusters), 0, hulls) if return_hulls else (list(clusters), 0)
     groups: dict[int, list[np.ndarray]] = {}
     for i, c in enumerate(clusters):
         groups.setdefault(find(i), []).append(c)
-    merged = [np.sort(np.concatenate(g)) if len(g) > 1 else g[0] for g in groups.values()]
-    merged.sort(key=lambda c: (-c.shape[0], int(c[0])))
-    return merged, joins
+    merged = [
+        (np.sort(np.concatenate(g)) if len(g) > 1 else g[0], group_hull[root])
+        for root, g in groups.items()
+    ]
+    merged.sort(key=lambda item: (-item[0].shape[0], int(item[0][0])))
+    out = [m for m, _ in merged]
+    return (out, joins, [h for _, h in merged]) if return_hulls else (out, joins)

@@ -20,7 +20,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from autopark_env.config_utils import check_choice, check_range
-from autopark_env.perception.boxes import BOX_METHODS, fit_rectangle, project_to_ground
+from autopark_env.perception.boxes import (
+    BOX_METHODS,
+    l_shape_rectangle,
+    min_area_rectangle,
+    project_to_ground,
+)
 from autopark_env.perception.clustering import euclidean_clustering, merge_fragments
 from autopark_env.perception.filters import height_filter
 from autopark_env.perception.roi import as_points, region_of_interest
@@ -186,22 +191,33 @@ def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> Per
     result = euclidean_clustering(
         xy, config.cluster_tolerance, config.cluster_min_size, config.cluster_max_size
     )
-    members_list, n_joined = merge_fragments(
-        xy, result.clusters, config.merge_tolerance, config.merge_max_length, config.merge_max_width
+    members_list, n_joined, hulls = merge_fragments(
+        xy,
+        result.clusters,
+        config.merge_tolerance,
+        config.merge_max_length,
+        config.merge_max_width,
+        return_hulls=True,
     )
     c, s = math.cos(syaw), math.sin(syaw)
+    # Every kept point in the world frame at once; clusters are slices of it.
+    world = np.empty((kept.shape[0], 3))
+    world[:, 0] = sx + c * kept[:, 0] - s * kept[:, 1]
+    world[:, 1] = sy + s * kept[:, 0] + c * kept[:, 1]
+    world[:, 2] = sz + kept[:, 2]
     rectangles = np.zeros((len(members_list), 5))
     clusters = []
-    options = (
-        {
-            "angle_step_deg": config.l_shape_angle_step_deg,
-            "refine_step_deg": config.l_shape_angle_step_deg / 10.0,
-        }
-        if config.box_method == "l_shape"
-        else {}
-    )
     for i, members in enumerate(members_list):
-        cx, cy, yaw, length, width = fit_rectangle(xy[members], config.box_method, **options)
+        if config.box_method == "l_shape":
+            rect = l_shape_rectangle(
+                xy[members],
+                angle_step_deg=config.l_shape_angle_step_deg,
+                refine_step_deg=config.l_shape_angle_step_deg / 10.0,
+            )
+        else:
+            # The hull is what the calipers need, and the joining step has it already.
+            rect = min_area_rectangle(hulls[i])
+        cx, cy, yaw, length, width = rect
         yaw = yaw + syaw
         rectangles[i] = (
             sx + c * cx - s * cy,
@@ -210,17 +226,7 @@ def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> Per
             length,
             width,
         )
-        local = kept[members]
-        clusters.append(
-            np.stack(
-                [
-                    sx + c * local[:, 0] - s * local[:, 1],
-                    sy + s * local[:, 0] + c * local[:, 1],
-                    sz + local[:, 2],
-                ],
-                axis=1,
-            )
-        )
+        clusters.append(world[members])
     slots = detect_slots(rectangles, (sx, sy, syaw), config.slot_min_length)
     slot = None
     if slots:
