@@ -338,3 +338,35 @@ def test_ray_missing_is_a_clear_error():
     proc = _evaluate(*SHORT, "--ray", "auto", timeout=60)
     assert proc.returncode == 2
     assert "--ray needs Ray" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_the_expert_parks_through_the_cli(tmp_path):
+    pytest.importorskip("agents.expert")
+    path = tmp_path / "expert.json"
+    proc = _evaluate(
+        "--agent",
+        "expert",
+        "--episodes",
+        "1",
+        "--start",
+        "near",
+        "--workers",
+        "2",
+        "--json",
+        str(path),
+        timeout=400,
+    )
+    assert proc.returncode == 0, proc.stderr
+    summary = _strict_json(path)["agents"]["expert"]
+    assert [e["kind"] for e in summary["episodes"]] == ["parallel", "perpendicular"]
+    for episode in summary["episodes"]:
+        assert episode["error"] is None
+        # The expert plans, so every plan-based metric is measured.
+        assert episode["series"]["plans"], "the expert exposed no planned path"
+        assert episode["max_tracking_error_m"] is not None
+        assert episode["planning_time_s"] is not None and episode["planning_time_s"] > 0
+        assert episode["series"]["desired_speed"] is not None
+        if episode["success"]:
+            assert 0 < episode["time_to_park_s"] <= episode["sim_time_s"]
+            assert episode["final_position_error_m"] <= 0.2
+    assert summary["success_rate"] > 0
