@@ -2,7 +2,8 @@
 
 Draws the lot (asphalt, sidewalk, kerb, walls, markings), the parked cars (body, cabin,
 wheels), trees and poles, the free slot and the goal footprint, the ego car with its
-steered front wheels, its trail, and the path an agent handed to ``set_display_path``.
+steered front wheels, its trail, and the path an agent handed to ``set_display_path``;
+with LiDAR perception also the perceived rectangles and the detected slot (yellow).
 World frame: x to the right, y up on the screen.
 """
 
@@ -32,6 +33,7 @@ GOAL = (120, 220, 255)
 EGO = (40, 110, 230)
 TRAIL = (255, 170, 40)
 PATH = (235, 70, 200)
+PERCEIVED = (255, 230, 0)
 TRUNK = (110, 78, 50)
 CROWN = (46, 130, 60, 150)
 POLE = (40, 40, 44)
@@ -231,6 +233,16 @@ class Renderer:
             pg.draw.lines(surf, PATH, False, pts, 2)
             for p in pts[:: max(1, len(pts) // 40)]:
                 pg.draw.circle(surf, PATH, p, 3)
+        if env.config.perception == "lidar":
+            # What the car perceives (world frame, held between scans) and the slot it found.
+            for rect in env._rects:
+                self._poly(surf, PERCEIVED, rectangle_polygon(*rect), 2)
+            if env._detected_slot is not None:
+                d = env._detected_slot
+                cx, cy, yaw = d["center"]
+                self._poly(
+                    surf, PERCEIVED, rectangle_polygon(cx, cy, yaw, d["length"], d["depth"]), 1
+                )
         veh = env.vehicle
         v = veh.params
         cx, cy = veh.position

@@ -78,3 +78,13 @@ def test_check_env_renders_without_warnings(mode):
         warnings.simplefilter("always")
         check_env(gym.make("autopark/Parking-v0", render_mode=mode).unwrapped)
     assert [str(w.message) for w in caught] == []
+
+
+def test_lidar_perception_draws_what_the_car_perceives():
+    env = ParkingEnv({"kind": "perpendicular", "perception": "lidar"}, render_mode="rgb_array")
+    env.reset(seed=0)
+    assert len(env._rects) > 0
+    assert _count(env.render(), render_module.PERCEIVED, tol=4) > 100
+    truth = ParkingEnv({"kind": "perpendicular"}, render_mode="rgb_array")
+    truth.reset(seed=0)
+    assert _count(truth.render(), render_module.PERCEIVED, tol=4) == 0
