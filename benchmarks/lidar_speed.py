@@ -10,7 +10,9 @@ Anchor, in the same run: the straightforward per-ray caster ``reference_scan`` (
 Python, every ray against every primitive). A full revolution takes it tens of seconds,
 so it is timed on every ``--ref-stride``-th azimuth column and scaled to the full count
 of columns (its cost is the same for every column: it tests every primitive). Printed:
-the speed-up of the fast caster over it. Required (issue 3): scan + perception < 20 ms
+the speed-up of the fast caster over it, in CPU time. Wall-clock medians are printed
+with the machine's load average, and CPU time (``time.thread_time``) beside them: on a
+shared machine the wall clock counts the time spent waiting for a core. Required (issue 3): scan + perception < 20 ms
 median. The process is pinned to one core where the OS allows it.
 
     python benchmarks/lidar_speed.py --seed 0 --episodes 5 --json runs/lidar_speed.json
@@ -66,26 +68,30 @@ def main() -> None:
     first_call = time.perf_counter() - t0
 
     scan_ms, perc_ms, total_ms, ref_ms, n_points, n_prims = [], [], [], [], [], []
+    scan_cpu, perc_cpu, total_cpu = [], [], []
     for kind in ("parallel", "perpendicular"):
         for i in range(args.episodes):
             scene = generate_scene(kind, np.random.default_rng(args.seed + i), DEFAULT_CAR)
             pose = lidar.sensor_pose(scene.start)
             rng = np.random.default_rng(args.seed + i)
             for _ in range(args.repeats):
-                t0 = time.perf_counter()
+                c0, t0 = time.thread_time(), time.perf_counter()
                 points = lidar.scan(scene, pose, rng)
-                t1 = time.perf_counter()
+                c1, t1 = time.thread_time(), time.perf_counter()
                 perceive(points, pose)
-                t2 = time.perf_counter()
+                c2, t2 = time.thread_time(), time.perf_counter()
                 scan_ms.append((t1 - t0) * 1e3)
                 perc_ms.append((t2 - t1) * 1e3)
                 total_ms.append((t2 - t0) * 1e3)
+                scan_cpu.append((c1 - c0) * 1e3)
+                perc_cpu.append((c2 - c1) * 1e3)
+                total_cpu.append((c2 - c0) * 1e3)
             n_points.append(points.shape[0])
             n_prims.append(len(scene.cars) * 2 + len(scene.boxes) + len(scene.cylinders))
             cols = np.arange(0, cfg.n_azimuth, args.ref_stride)
-            t0 = time.perf_counter()
+            c0 = time.thread_time()
             reference_scan(scene, pose, cfg, columns=cols)
-            ref_ms.append((time.perf_counter() - t0) * 1e3 * cfg.n_azimuth / cols.shape[0])
+            ref_ms.append((time.thread_time() - c0) * 1e3 * cfg.n_azimuth / cols.shape[0])
 
     med = {
         k: float(np.median(v))
@@ -93,7 +99,10 @@ def main() -> None:
             ("scan_ms", scan_ms),
             ("perception_ms", perc_ms),
             ("total_ms", total_ms),
-            ("reference_scan_ms", ref_ms),
+            ("reference_scan_cpu_ms", ref_ms),
+            ("scan_cpu_ms", scan_cpu),
+            ("perception_cpu_ms", perc_cpu),
+            ("total_cpu_ms", total_cpu),
         )
     }
     report = {
@@ -112,9 +121,10 @@ def main() -> None:
         "perception_min_ms": float(np.min(perc_ms)),
         "total_min_ms": float(np.min(total_ms)),
         "load_average_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
-        "speedup_vs_reference": med["reference_scan_ms"] / med["scan_ms"],
+        "speedup_vs_reference": med["reference_scan_cpu_ms"] / med["scan_cpu_ms"],
         "reference_stride": args.ref_stride,
-        "meets_20ms": med["total_ms"] < 20.0,
+        "meets_20ms_wall": med["total_ms"] < 20.0,
+        "meets_20ms_cpu": med["total_cpu_ms"] < 20.0,
     }
     print(
         f"{report['rays']} rays/revolution, median {report['points_median']:.0f} points, "
@@ -127,17 +137,25 @@ def main() -> None:
     )
     print(
         f"total       median {med['total_ms']:7.2f} ms  (p95 {report['total_p95_ms']:.2f} ms)"
-        f"  {'PASS' if report['meets_20ms'] else 'FAIL'} < 20 ms"
+        f"  {'PASS' if report['meets_20ms_wall'] else 'FAIL'} < 20 ms (wall)"
     )
     print(
-        f"(1-min load average of the machine: {report['load_average_1min']}; minima show the"
-        " cost without contention)"
+        f"(1-min load average of the machine: {report['load_average_1min']:.1f}; minima show"
+        " the cost without contention)"
     )
     print(
-        f"reference   median {med['reference_scan_ms']:9.0f} ms per revolution "
+        f"CPU time on its core: scan {med['scan_cpu_ms']:.2f} ms, perception "
+        f"{med['perception_cpu_ms']:.2f} ms, total {med['total_cpu_ms']:.2f} ms  "
+        f"{'PASS' if report['meets_20ms_cpu'] else 'FAIL'} < 20 ms (CPU)"
+    )
+    print(
+        f"reference   median {med['reference_scan_cpu_ms']:9.0f} ms CPU per revolution "
         f"(every {args.ref_stride}th column, scaled)"
     )
-    print(f"speed-up of the scan over the reference caster: {report['speedup_vs_reference']:.0f}x")
+    print(
+        "speed-up of the scan over the reference caster (CPU time): "
+        f"{report['speedup_vs_reference']:.0f}x"
+    )
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=2))
