@@ -23,6 +23,12 @@ scene, so no ray can hit it.
 :func:`reference_scan` is the straightforward caster: one 3-D ray at a time, every
 primitive tested with the textbook 3-D slab (boxes) and quadratic (cylinders) formulas. It
 is the oracle of the tests and the anchor of ``benchmarks/lidar_speed.py``.
+
+Cost (``benchmarks/lidar_speed.py --seed 0 --episodes 5``, one core): about 2.9 ms of CPU
+per revolution (69,408 rays, ~50 primitives), some 3,000 times less than the reference.
+The kernels are compiled by numba on first use and cached on disk (``cache=True``): a
+cold compile of the LiDAR and perception kernels takes about 11 s of CPU, loading them
+from the cache under 1 s.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The paper's LiDAR perception as a library (numpy and numba; no gymnasium).
 
 Each step is a function that can be tested alone, in the order the paper applies them:
-:func:`region_of_interest`, :func:`height_filter`, :func:`euclidean_clustering`,
-:func:`project_to_ground`, :func:`fit_rectangle` (``"min_area"`` or ``"l_shape"``), and
+:func:`region_of_interest`, :func:`height_filter`, :func:`euclidean_clustering` (then
+:func:`merge_fragments`), :func:`project_to_ground`, :func:`fit_rectangle` (``"min_area"`` or ``"l_shape"``), and
 :func:`detect_slots`; :func:`perceive` runs them all on one scan.
 """
 
@@ -14,7 +14,11 @@ from autopark_env.perception.boxes import (
     min_area_rectangle,
     project_to_ground,
 )
-from autopark_env.perception.clustering import ClusteringResult, euclidean_clustering
+from autopark_env.perception.clustering import (
+    ClusteringResult,
+    euclidean_clustering,
+    merge_fragments,
+)
 from autopark_env.perception.filters import height_filter
 from autopark_env.perception.pipeline import PerceptionConfig, PerceptionResult, perceive
 from autopark_env.perception.roi import region_of_interest
@@ -32,6 +36,7 @@ __all__ = [
     "fit_rectangle",
     "height_filter",
     "l_shape_rectangle",
+    "merge_fragments",
     "min_area_rectangle",
     "perceive",
     "project_to_ground",
