@@ -40,6 +40,7 @@ import shapely  # noqa: E402
 
 from autopark_env.geometry import footprint_polygons, wrap_angle  # noqa: E402
 from planners import CollisionChecker, Plan, PlanningProblem  # noqa: E402
+from planners.reeds_shepp import reeds_shepp_shortest  # noqa: E402
 from planners.tpcap import load_case_with_origin  # noqa: E402
 
 DEFAULT_CASES = os.path.normpath(os.path.join(_HERE, "..", "..", "shared", "benchmarks", "tpcap"))
@@ -54,6 +55,7 @@ TOL_YAW = math.radians(2.0)
 
 
 SWEEP_STEP = 0.01  # [m] sub-sampling of the re-check between returned poses
+MAX_SPACING = 0.15  # [m] largest pose spacing accepted (the brief: about 0.1 m)
 
 
 # ----------------------------------------------------------------------------- re-check
@@ -131,6 +133,7 @@ def recheck(plan: Plan, problem: PlanningProblem) -> dict:
         and sweep_hits == 0
         and out_of_bounds == 0
         and turning_in_place == 0
+        and (float(ds.max()) if len(ds) else 0.0) <= MAX_SPACING
         and max_kappa <= v.max_curvature * (1 + 1e-3) + 1e-6
         and start_err <= TOL_POSE
         and goal_err <= TOL_POSE
@@ -173,13 +176,20 @@ def our_planners(seed: int, time_limit: float) -> dict:
     return found
 
 
+def _xyyaw(state) -> tuple[float, float, float]:
+    # Read at once: a state handle from the bindings may not outlive the next call.
+    return float(state.getX()), float(state.getY()), float(state.getYaw())
+
+
 class OmplPlanner:
     """OMPL's Reeds-Shepp RRT or RRT* behind our exact collision checker.
 
     The state space is OMPL's ``ReedsSheppStateSpace`` at the car's minimum turning
     radius with the problem's bounds for the rear axle; a state is valid when the
-    :class:`CollisionChecker` says the footprint is free. Motions are checked every
-    ``check_step`` metres (OMPL's resolution is a fraction of the space extent).
+    :class:`CollisionChecker` says the footprint, grown by the same sweep margin as our
+    planners use, is free. Motions are checked every ``check_step`` metres (OMPL's
+    resolution is a fraction of the space extent); the goal is reached within a
+    Reeds-Shepp distance of 0.05 (m, and 0.05 / R_min rad).
     """
 
     def __init__(self, algorithm: str, time_s: float, seed: int, check_step: float = 0.02):
@@ -197,7 +207,10 @@ class OmplPlanner:
         ou.RNG.setSeed(self.seed)
         t0, c0 = time.perf_counter(), time.process_time()
         v = problem.vehicle
-        checker = CollisionChecker.from_problem(problem)
+        # The same continuous-safety margin as our planners: half the largest body-point
+        # displacement between two checked states.
+        ratio = max(1.0, v.outer_turning_radius / v.min_turning_radius)
+        checker = CollisionChecker.from_problem(problem, margin=0.5 * self.check_step * ratio)
         space = ob.ReedsSheppStateSpace(v.min_turning_radius)
         bounds = ob.RealVectorBounds(2)
         x0, x1, y0, y1 = problem.bounds
@@ -213,7 +226,7 @@ class OmplPlanner:
             st.setX(float(pose[0]))
             st.setY(float(pose[1]))
             st.setYaw(float(pose[2]))
-        ss.setStartAndGoalStates(start, goal, 0.01)
+        ss.setStartAndGoalStates(start, goal, 0.05)
         si = ss.getSpaceInformation()
         si.setStateValidityCheckingResolution(self.check_step / space.getMaximumExtent())
         planner = og.RRT(si) if self.algorithm == "RRT" else og.RRTstar(si)
@@ -224,17 +237,16 @@ class OmplPlanner:
         if not ss.haveExactSolutionPath():
             return Plan(False, planning_time_s=wall, reason=f"OMPL: {status}", stats=stats)
         path = ss.getSolutionPath()
-        path.interpolate(max(2, int(math.ceil(path.length() / 0.05)) + 1))
-        poses = np.array(
-            [
-                (s.getX(), s.getY(), s.getYaw())
-                for s in (path.getState(i) for i in range(path.getStateCount()))
-            ]
-        )
-        d = np.diff(poses[:, :2], axis=0)
-        heading = np.column_stack([np.cos(poses[:-1, 2]), np.sin(poses[:-1, 2])])
-        gear = np.where(np.sum(d * heading, axis=1) >= 0, 1, -1)
-        dirs = np.concatenate([gear[:1], gear]) if len(gear) else np.ones(1, dtype=int)
+        waypoints = np.array([_xyyaw(path.getState(i)) for i in range(path.getStateCount())])
+        # Each edge of OMPL's solution is the shortest Reeds-Shepp path between its two
+        # states; rebuilt with our sampler, it has a pose exactly at every cusp (OMPL's
+        # own uniform interpolation straddles cusps, which reads as a curvature jump).
+        pieces = []
+        for a, b in zip(waypoints[:-1], waypoints[1:], strict=True):
+            rs = reeds_shepp_shortest(a, b, v.min_turning_radius)
+            pieces.append(rs.sample(a, 0.05))
+        poses = np.concatenate([pieces[0][0]] + [pc[0][1:] for pc in pieces[1:]])
+        dirs = np.concatenate([pieces[0][1]] + [pc[1][1:] for pc in pieces[1:]])
         return Plan(True, poses=poses, directions=dirs, planning_time_s=wall, stats=stats)
 
 

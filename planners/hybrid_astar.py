@@ -1,11 +1,11 @@
 """Hybrid A* (Dolgov, Thrun, Montemerlo, Diebel 2008) for parking, with Reeds-Shepp shots.
 
 The search runs over continuous poses binned into (x, y, yaw) cells. A node expands by
-arcs at a few steering angles, forward and in reverse; each arc is sampled every
-``motion_resolution`` and checked with the exact :class:`~planners.collision.CollisionChecker`.
-An arc blocked part-way is also kept up to its last free sample ("drive until contact"):
-those short moves are what a car does in a slot shorter than its one-manoeuvre minimum,
-several back-and-forth moves that each gain a few degrees of heading.
+arcs at a few steering angles, forward and in reverse, checked every
+``check_resolution`` with the exact :class:`~planners.collision.CollisionChecker`.
+An arc blocked part-way is also kept up to its contact point, located by bisection
+("drive until contact"): those short moves are what a car does in a slot shorter than
+its one-manoeuvre minimum, several back-and-forth moves that each gain a little heading.
 
 Heuristic: the larger of two lower bounds, weighted by ``heuristic_weight``:
 
@@ -17,16 +17,25 @@ Heuristic: the larger of two lower bounds, weighted by ``heuristic_weight``:
 Analytic expansion: from expanded nodes, the Reeds-Shepp words to the target are tried,
 cheapest first; the first collision-free one ends the search.
 
-The search can run from the start to the goal, from the goal to the start (a car that
-parks in reverse is a car that drives out forwards: the path is then reversed and its
-gears flipped), or both, interleaved, the first to finish winning (``direction="both"``,
-the default): the goal side is the hard side in a tight slot, and a search from there
-meets open space, where a Reeds-Shepp shot succeeds, quickly.
+Several searches run interleaved, one expansion each in turn; the first to finish wins:
+
+* coarse, from the start to the goal;
+* coarse, from the goal to the start: a car that parks in reverse is a car that drives
+  out forwards, so the path found is reversed in time and its gears flipped;
+* fine (3 cm, 0.5 deg cells, full-lock and straight moves only), from the goal: for a
+  slot below the one-manoeuvre minimum, where the way out is a sequence of moves that
+  each gain centimetres. It starts at once when the car at the goal is boxed in, else
+  after ``fine_after_s``; if its lattice runs out, it restarts with cells halved.
+
+Searches of opposite time direction also meet: from an expanded node, Reeds-Shepp shots
+go to the nearest closed nodes of the other search, and a collision-free one joins the
+two trees into a path.
 
 Continuous safety: poses are checked with the body grown by ``sweep_margin`` = half the
-largest distance any body point moves between two samples, so the swept area between
+largest distance any body point moves between two checked samples, so the motion between
 samples is covered too (a point that moves at most d lies within d / 2 of one of the two
-sampled positions).
+sampled positions). The returned poses, ``motion_resolution`` apart, lie on the checked
+arcs; the clearance of the whole motion is at least the margin less 1e-9 m.
 """
 
 from __future__ import annotations
