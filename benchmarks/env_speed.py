@@ -1,7 +1,7 @@
 """Speed of the autopark env against highway-env's ``parking-v0``, measured in the same run.
 
 Random actions (the action space seeded), ground-truth perception, resets included in the
-wall time. Prints, per env, agent steps per wall second and simulated seconds per wall
+wall time, after a short untimed warm-up of each env (imports, compiled kernels). Prints, per env, agent steps per wall second and simulated seconds per wall
 second (the two envs step different time spans: ours 1 / policy_frequency = 0.1 s,
 parking-v0 1 / 5 s), and the ratios to parking-v0. Required: >= 20x on both.
 
@@ -48,6 +48,10 @@ def measure(env_id: str, args: Args, **make_kwargs) -> dict:
         if isinstance(base.config, dict)
         else base.config.policy_dt
     )
+    # Warm up outside the timing: imports, numba kernels loaded from their cache, pygame.
+    env.reset(seed=args.seed)
+    for _ in range(5):
+        env.step(env.action_space.sample())
     steps = 0
     t0 = time.perf_counter()
     for ep in range(args.episodes):
