@@ -508,3 +508,26 @@ def test_scan_in_the_info():
     assert "lidar" not in obs
     assert info["lidar_points"].shape[1] == 4 and len(info["lidar_pose"]) == 4
     assert info["detected_slot"] is None  # ground-truth perception detects nothing
+
+
+@pytest.mark.parametrize("mode", ["acceleration", "pedals"])
+def test_success_is_reachable_by_driving_through_the_actuators(mode):
+    """From 0.8 m ahead of the goal, in the slot, a PD controller reverses onto the goal."""
+    env = ParkingEnv({"kind": "parallel", "action_mode": mode})
+    env.reset(seed=11)
+    gx, gy, gyaw = env.scene.goal
+    env.vehicle.set_rear_axle_pose((gx + 0.8, gy, gyaw))
+    for _ in range(300):
+        v = env.vehicle
+        error = gx - v.x  # negative: the goal lies behind
+        command = max(-1.0, min(1.0, 1.2 * error - 1.5 * v.speed))
+        if mode == "acceleration":
+            action = np.array([command, 0.0])
+        elif command < 0.0 and v.speed > -0.4:  # reverse gear, some throttle
+            action = np.array([100.0 + 120.0 * min(1.0, -command), 0.0, -1.0, 0.0])
+        else:  # brake
+            action = np.array([0.0, 30.0 + 40.0 * min(1.0, abs(command) + 0.3), -1.0, 0.0])
+        *_, terminated, _, info = env.step(action)
+        if terminated:
+            break
+    assert info["is_success"] and not info["collision"], info
