@@ -46,7 +46,7 @@ class ParkingEnv(gym.Env):
     | 1     | steering target as a fraction of ``max_steer`` (+ left)  | 1    |
 
     Precisely: the commanded acceleration is ``a * max_deceleration`` when ``a`` and the
-    speed have opposite signs (braking), else ``a * max_acceleration``. Speed passes through
+    speed at the decision have opposite signs (braking), else ``a * max_acceleration``. Speed passes through
     zero (forward to reverse) and is clipped to ``[-max_reverse_speed, max_speed]``.
 
     ``action_mode="pedals"``: ``Box([0, 0, -1, -1], [220, 70, 1, 1], float32)`` =
