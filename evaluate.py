@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -234,13 +235,13 @@ def run_tasks(tasks: list, args: EvalArgs) -> list:
     """All episodes; the records come back in the order of ``tasks`` whatever ran them."""
     from tqdm import tqdm
 
-    from agents.evaluation import init_worker, run_task
+    from agents.evaluation import WORKER_THREAD_VARIABLES, run_task
 
     if args.ray is not None:
         from agents.ray_tools import ray_map
 
         # One thread per task for the numerical libraries, as in the worker processes.
-        env_vars = {v: "1" for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")}
+        env_vars = {v: os.environ.get(v, "1") for v in WORKER_THREAD_VARIABLES}
         return ray_map(
             run_task,
             [(t,) for t in tasks],
@@ -260,9 +261,13 @@ def run_tasks(tasks: list, args: EvalArgs) -> list:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        # spawn, not fork: torch and numba threads do not survive a fork cleanly.
+        # spawn, not fork: torch and numba threads do not survive a fork cleanly. The
+        # children inherit the environment, read by each library at its import there;
+        # a thread count the user set stays.
+        for var in WORKER_THREAD_VARIABLES:
+            os.environ.setdefault(var, "1")
         with ProcessPoolExecutor(
-            max_workers=args.workers, mp_context=mp.get_context("spawn"), initializer=init_worker
+            max_workers=args.workers, mp_context=mp.get_context("spawn")
         ) as pool:
             futures = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
             for fut in as_completed(futures):

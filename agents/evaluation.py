@@ -32,7 +32,7 @@ __all__ = [
     "EpisodeTask",
     "run_episode",
     "run_task",
-    "init_worker",
+    "WORKER_THREAD_VARIABLES",
     "summarize",
     "wilson_interval",
     "minimum_slot_length",
@@ -475,11 +475,15 @@ def _error_record(task: EpisodeTask, label: str, error: str) -> EpisodeRecord:
     )
 
 
-def init_worker() -> None:
-    """Initializer of an evaluation worker process: one thread per process for the
-    numerical libraries, so N workers use N cores and not N x cores threads."""
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS"):
-        os.environ[var] = "1"
+WORKER_THREAD_VARIABLES = (
+    "OMP_NUM_THREADS",
+    "MKL_NUM_THREADS",
+    "OPENBLAS_NUM_THREADS",
+    "NUMBA_NUM_THREADS",
+)
+"""Thread counts of the numerical libraries, read when each library is first imported: an
+evaluation worker (a process or a Ray task) gets these set to 1 *before* it starts, so N
+workers use N cores and not N x cores threads."""
 
 
 # ----------------------------------------------------------------------------------------
