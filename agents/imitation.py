@@ -337,8 +337,18 @@ class PursuitAgent:
 # Collection
 
 
-def _rl_obs(obs: dict[str, Any]) -> dict[str, np.ndarray]:
-    return {k: np.asarray(obs[k], dtype=np.float32).copy() for k in RL_OBS_KEYS}
+def _rl_obs(obs: dict[str, Any], layout) -> dict[str, np.ndarray]:
+    """The observation as a learned policy sees it: RL keys, no scan block in the vector.
+
+    ``layout`` is the demonstrator env's :class:`ObservationLayout`; with
+    ``expose_scan="observation"`` its vector holds the sensor-pose block between the ego
+    state and the rectangles, which an env with ``expose_scan="none"`` does not have.
+    """
+    out = {k: np.asarray(obs[k], dtype=np.float32).copy() for k in RL_OBS_KEYS}
+    if layout.has_scan:
+        vec = out["observation"]
+        out["observation"] = np.concatenate([vec[: layout.scan_offset], vec[layout.rect_offset :]])
+    return out
 
 
 def collect_demonstrations(
@@ -352,10 +362,15 @@ def collect_demonstrations(
 ) -> Demonstrations:
     """Run ``agent`` on ``reset(seed=s)`` for every seed and record its steps.
 
-    ``env_config`` is the RL training config; the agent's ``env_overrides`` (e.g. the
-    expert's ``{"action_mode": "pedals", ...}``) are merged over it for the env it drives,
-    without changing the scenes (the scene draw depends on the seed and scene config only).
-    Actions of a ``"pedals"`` env are converted with :func:`acceleration_label`.
+    ``env_config`` is the RL training config; the agent's ``env_overrides`` (the expert's
+    ``{"action_mode": "pedals", "expose_scan": "observation", "perception": "lidar"}``) are
+    merged over it for the env it drives, except ``perception``, which stays the RL
+    config's: it decides only where the observation's rectangles come from, and the
+    recorded observations must be the ones the learned policy will get (the expert itself
+    reads the scan, its pose, speed and steering, never the rectangles). The scene draw
+    depends on the seed and scene config only, so the scenes are the ones of ``env_config``.
+    The scan block is cut from the recorded vectors (:func:`_rl_obs`); actions of a
+    ``"pedals"`` env are converted with :func:`acceleration_label`.
     """
     import gymnasium as gym
 
@@ -364,6 +379,9 @@ def collect_demonstrations(
 
     overrides = dict(getattr(agent, "env_overrides", None) or {})
     config = {**env_config, **overrides}
+    config["perception"] = env_config.get("perception", EnvConfig().perception)
+    if env_config.get("expose_scan", "none") == "observation":
+        raise ValueError("learned policies do not read scans: record with expose_scan 'none'")
     typed = EnvConfig.from_dict(config)
     pedals = typed.action_mode == "pedals"
     kwargs: dict[str, Any] = {"config": config}
@@ -416,8 +434,8 @@ def collect_demonstrations(
                     )
                 else:
                     action = np.clip(raw, -1.0, 1.0).astype(np.float32)
-                buffers["obs"].append(_rl_obs(obs))
-                buffers["next_obs"].append(_rl_obs(next_obs))
+                buffers["obs"].append(_rl_obs(obs, layout))
+                buffers["next_obs"].append(_rl_obs(next_obs, layout))
                 buffers["actions"].append(action)
                 buffers["expert_actions"].append(raw)
                 buffers["rewards"].append(float(reward))

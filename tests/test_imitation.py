@@ -278,3 +278,24 @@ def test_train_py_bc_from_a_demonstration_file(pursuit_demos, tmp_path):
     losses = np.loadtxt(run / "bc_loss.csv", delimiter=",", skiprows=1)
     assert losses.shape == (4, 3) and losses[-1, 1] < losses[0, 1]
     assert type(load_model(run / "model.zip", algo="bc")).__name__ == "SAC"
+
+
+class ScanningPedalScript(PedalScript):
+    """The expert's overrides: pedals, the scan in the observation, LiDAR perception."""
+
+    env_overrides = {"action_mode": "pedals", "expose_scan": "observation", "perception": "lidar"}
+
+
+def test_recorded_observations_are_the_learned_policys_view():
+    demos = collect_demonstrations(
+        ScanningPedalScript(), ENV_ID, {"start": "near"}, seeds=[6], max_steps=12
+    )
+    assert demos.metadata["agent_env_config"]["perception"] == "ground_truth"
+    # The same pedals in an env configured as the RL agents' (no scan): same observations.
+    twin = gym.make(ENV_ID, config={"start": "near", "action_mode": "pedals"})
+    obs, _ = twin.reset(seed=6)
+    assert demos.observations["observation"].shape == (12, *obs["observation"].shape)
+    for k in range(12):
+        for key in demos.observations:
+            np.testing.assert_allclose(demos.observations[key][k], obs[key], atol=1e-6)
+        obs, *_ = twin.step(demos.expert_actions[k])
