@@ -181,7 +181,9 @@ def run(args: Args) -> dict:
                         a[key].extend(e[key])
                     a["missed"] += e["missed"]
                     a["cars"] += e["cars"]
-                    slots = detect_slots(res.rectangles, (spose[0], spose[1], spose[3]), minimum)
+                    slots = detect_slots(
+                        res.rectangles, (spose[0], spose[1], spose[3]), minimum, kerbs=res.kerbs
+                    )
                     matches = []
                     for q in slots:
                         du = (q.x - slot.x) * math.cos(slot.yaw) + (q.y - slot.y) * math.sin(

@@ -330,3 +330,52 @@ def test_pipeline_is_deterministic_and_handles_empty_and_nan_clouds():
 def test_bad_perception_config_raises_naming_the_field(kwargs, match):
     with pytest.raises(ValueError, match=match):
         PerceptionConfig(**kwargs)
+
+
+# --- kerbs ----------------------------------------------------------------------------------
+
+
+def test_kerbs_are_found_in_the_band_the_ground_margin_removes():
+    from autopark_env.perception.kerbs import detect_kerbs
+    from autopark_env.scene import INTENSITY, Box
+
+    kerb = Box(0.0, -3.15, 0.0, 30.0, 0.3, 0.15, "kerb", INTENSITY["kerb"])
+    scene = Scene(
+        "parallel",
+        (),
+        (kerb,),
+        (),
+        Slot(0, 0, 0, 1, 1, "parallel"),
+        (0, 0, 0),
+        (0, 0, 0),
+        (-50, 50, -50, 50),
+        2.0,
+        6.0,
+    )
+    lidar = HDL32E(LidarConfig())
+    pose = (0.0, 0.0, 2.0, 0.0)
+    pts = lidar.scan(scene, pose, np.random.default_rng(0))
+    res = perceive(pts, pose)
+    assert res.rectangles.shape == (0, 5)  # the ground margin removed it from the objects
+    assert res.kerbs.shape[0] >= 1
+    long = res.kerbs[np.argmax(res.kerbs[:, 3])]
+    assert long[3] > 10.0 and abs(long[1] + 3.1) < 0.15 and _yaw_diff_deg(long[2], 0.0) < 2
+    # Low points next to an object already found are the object's, not a kerb.
+    roi = region_of_interest(pts)
+    near_all = roi[:, :2]
+    rects, members = detect_kerbs(roi, -2.0, near_all)
+    assert rects.shape == (0, 5) and members == []
+    with pytest.raises(ValueError, match="low_margin"):
+        detect_kerbs(roi, -2.0, low_margin=0.3)
+
+
+def test_a_kerb_behind_the_gap_deepens_the_slot():
+    cars = np.array([[0.0, -3.0, 0.0, 4.5, 1.8], [11.5, -3.0, 0.0, 4.5, 1.8]])
+    kerb = np.array([[5.75, -4.25, 0.0, 6.0, 0.2]])  # its face 0.25 m behind the cars
+    pose = (5.0, 0.0, 0.0)
+    (plain,) = detect_slots(cars, pose, 5.0)
+    (deep,) = detect_slots(cars, pose, 5.0, kerbs=kerb)
+    assert plain.depth == pytest.approx(1.8)
+    assert deep.depth == pytest.approx(2.05) and deep.y == pytest.approx(-3.0 - 0.125)
+    far = kerb + [0.0, -2.0, 0.0, 0.0, 0.0]
+    assert detect_slots(cars, pose, 5.0, kerbs=far)[0].depth == pytest.approx(1.8)

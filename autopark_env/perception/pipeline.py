@@ -28,6 +28,7 @@ from autopark_env.perception.boxes import (
 )
 from autopark_env.perception.clustering import euclidean_clustering, merge_fragments
 from autopark_env.perception.filters import height_filter
+from autopark_env.perception.kerbs import detect_kerbs
 from autopark_env.perception.roi import as_points, region_of_interest
 from autopark_env.perception.slots import detect_slots
 from autopark_env.scene import Slot
@@ -69,6 +70,11 @@ class PerceptionConfig:
     """Largest joined object, along its long side [m]."""
     merge_max_width: float = 2.2
     """Largest joined object, across [m]."""
+    detect_kerbs: bool = True
+    """Also look for kerbs in the band the ground margin removes (see
+    :mod:`autopark_env.perception.kerbs`); they go to ``PerceptionResult.kerbs``."""
+    kerb_low_margin: float = 0.05
+    """Kerb points lie more than this above ``z_min`` (and up to ``ground_margin``) [m]."""
     box_method: str = "l_shape"
     """'l_shape' (Zhang et al. 2017) or 'min_area' (the paper's rotating calipers)."""
     l_shape_angle_step_deg: float = 1.0
@@ -107,6 +113,14 @@ class PerceptionConfig:
             raise ValueError(
                 f"perception.cluster_min_size ({self.cluster_min_size}) must be <= "
                 f"cluster_max_size ({self.cluster_max_size})"
+            )
+        if not isinstance(self.detect_kerbs, bool):
+            raise ValueError(f"perception.detect_kerbs must be a bool, got {self.detect_kerbs!r}")
+        check_range("perception.kerb_low_margin", self.kerb_low_margin, 0.0, 5.0)
+        if self.detect_kerbs and self.kerb_low_margin >= self.ground_margin:
+            raise ValueError(
+                f"perception.kerb_low_margin ({self.kerb_low_margin}) must be < ground_margin "
+                f"({self.ground_margin}) when detect_kerbs is on"
             )
         check_range("perception.merge_tolerance", self.merge_tolerance, 0.0, 10.0)
         check_range("perception.merge_max_length", self.merge_max_length, 0.0, 50.0)
@@ -154,6 +168,11 @@ class PerceptionResult:
     """Clusters larger than ``cluster_max_size`` that were cut into pieces."""
     n_joined: int
     """Joins of fragments into one object (``merge_tolerance``)."""
+    kerbs: np.ndarray
+    """Kerb pieces (low, thin; not in ``rectangles``), shape (m, 5), same layout; an
+    obstacle like the others, and what bounds a slot's depth (``detect_slots(kerbs=)``)."""
+    kerb_clusters: list[np.ndarray]
+    """The points of each kerb piece, each (n_i, 3) [m] world."""
 
 
 def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> PerceptionResult:
@@ -227,7 +246,35 @@ def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> Per
             width,
         )
         clusters.append(world[members])
-    slots = detect_slots(rectangles, (sx, sy, syaw), config.slot_min_length)
+    kerbs = np.zeros((0, 5))
+    kerb_clusters: list[np.ndarray] = []
+    if config.detect_kerbs:
+        kerb_rects, kerb_members = detect_kerbs(
+            roi, z_min, xy, low_margin=config.kerb_low_margin, ground_margin=config.ground_margin
+        )
+        kerbs = np.zeros((len(kerb_rects), 5))
+        for i, (rect, members) in enumerate(zip(kerb_rects, kerb_members, strict=True)):
+            cx, cy, yaw, length, width = rect
+            yaw = yaw + syaw
+            kerbs[i] = (
+                sx + c * cx - s * cy,
+                sy + s * cx + c * cy,
+                math.pi / 2 - (math.pi / 2 - yaw) % math.pi,
+                length,
+                width,
+            )
+            local = roi[members]
+            kerb_clusters.append(
+                np.stack(
+                    [
+                        sx + c * local[:, 0] - s * local[:, 1],
+                        sy + s * local[:, 0] + c * local[:, 1],
+                        sz + local[:, 2],
+                    ],
+                    axis=1,
+                )
+            )
+    slots = detect_slots(rectangles, (sx, sy, syaw), config.slot_min_length, kerbs=kerbs)
     slot = None
     if slots:
         slot = min(slots, key=lambda q: math.hypot(q.x - sx, q.y - sy))
@@ -241,4 +288,6 @@ def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> Per
         result.n_too_small,
         result.n_split,
         n_joined,
+        kerbs,
+        kerb_clusters,
     )

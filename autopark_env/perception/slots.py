@@ -19,11 +19,13 @@ the car. Steps:
    the row as far as the scan sees) is never a slot.
 4. A candidate is a slot when its length along the row is at least ``min_length`` of its
    kind and (when given) its depth at least ``min_depth``. Its depth is the band of its
-   two neighbours: their extent across the row.
+   two neighbours (their extent across the row), reaching back to a kerb when one of
+   ``kerbs`` (rectangles, as :mod:`autopark_env.perception.kerbs` finds them; not
+   obstacles of the row) lies at most ``kerb_reach`` behind the gap.
 
-Slot centre and depth are those of the space between the neighbours' outer and inner
-edges; the kerb is not seen (the height filter removes it), so a parallel slot's depth
-is the neighbours' width, without the gap between them and the kerb.
+Slot centre and depth are those of that space. Without a kerb in view, a parallel slot's
+depth is the neighbours' width, without the gap between them and the kerb, and a
+perpendicular one's is as much of the neighbours' length as the scan shows.
 """
 
 from __future__ import annotations
@@ -117,6 +119,8 @@ def detect_slots(
     row_tolerance: float = 1.5,
     min_band_overlap: float = 0.3,
     max_obstacle_length: float = 8.0,
+    kerbs=None,
+    kerb_reach: float = 1.0,
 ) -> list[Slot]:
     """Free slots between the rectangles of the row on the right of ``ego_pose``.
 
@@ -124,7 +128,8 @@ def detect_slots(
     (any rows with a non-finite value are ignored); ``ego_pose`` ``(x, y, yaw)``: the car
     (or its sensor) in the same frame; ``min_length`` [m]: minimum length along the row, a
     number or a dict by kind (``{'parallel': ..., 'perpendicular': ...}``); ``min_depth``:
-    likewise, or None to ignore depth. Returns the slots (``Slot.yaw`` = row direction,
+    likewise, or None to ignore depth; ``kerbs`` (m, 5): kerb pieces, which only deepen a
+    slot (see step 4). Returns the slots (``Slot.yaw`` = row direction,
     ``length`` along the row, ``depth`` across it), ordered along the row. No car-sized
     rectangle on the right: no slot.
     """
@@ -136,6 +141,7 @@ def detect_slots(
         ("row_tolerance", row_tolerance),
         ("min_band_overlap", min_band_overlap),
         ("max_obstacle_length", max_obstacle_length),
+        ("kerb_reach", kerb_reach),
     ):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
             raise ValueError(f"detect_slots {where} must be a finite number >= 0, got {value!r}")
@@ -174,6 +180,8 @@ def detect_slots(
     overlap = np.minimum(across[:, 1], band[1]) - np.maximum(across[:, 0], band[0])
     obstacle = (overlap >= min_band_overlap) & (rects[:, 3] <= max_obstacle_length)
     idx = np.flatnonzero(obstacle)
+    kerb_rects = np.zeros((0, 5)) if kerbs is None else _check_rectangles(kerbs)
+    kerb_along, kerb_across = _corners_uv(kerb_rects, (x0, y0), u, v)
     idx = idx[np.argsort(along[idx, 0], kind="stable")]
     min_len = _min_for(kind, min_length, "min_length")
     min_dep = _min_for(kind, min_depth, "min_depth")
@@ -198,6 +206,15 @@ def detect_slots(
         v0 = min(across[left, 0], across[right, 0])
         v1 = max(across[left, 1], across[right, 1])
         v0, v1 = max(v0, band[0]), min(v1, band[1])
+        # A kerb seen behind the gap (within ``kerb_reach`` behind the band, under at
+        # least 30 % of the gap) bounds the slot.
+        behind = (
+            (kerb_across[:, 1] <= v0 + 0.1)
+            & (kerb_across[:, 1] >= v0 - kerb_reach)
+            & (np.minimum(kerb_along[:, 1], a1) - np.maximum(kerb_along[:, 0], a0) >= 0.3 * length)
+        )
+        if behind.any():
+            v0 = float(kerb_across[behind, 1].max())
         depth = v1 - v0
         if length < min_len or (min_dep is not None and depth < min_dep):
             continue
