@@ -379,3 +379,14 @@ def test_a_kerb_behind_the_gap_deepens_the_slot():
     assert deep.depth == pytest.approx(2.05) and deep.y == pytest.approx(-3.0 - 0.125)
     far = kerb + [0.0, -2.0, 0.0, 0.0, 0.0]
     assert detect_slots(cars, pose, 5.0, kerbs=far)[0].depth == pytest.approx(1.8)
+
+
+def test_convex_hull_matches_qhull_on_random_clouds():
+    from scipy.spatial import ConvexHull
+
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        pts = rng.normal(0, 1, (int(rng.integers(3, 300)), 2)) * [rng.uniform(0.1, 5), 1]
+        ours = {tuple(p) for p in np.round(convex_hull(pts), 12)}
+        ref = {tuple(p) for p in np.round(pts[ConvexHull(pts).vertices], 12)}
+        assert ours == ref

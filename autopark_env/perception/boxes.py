@@ -123,6 +123,37 @@ def _monotone_chain(pts):
 @numba.njit(cache=True)
 def _hull_unsorted(xy):
     """Hull of any points (N, 2): sort by (x, y), drop duplicates, monotone chain."""
+    # Akl-Toussaint: the extreme points in 8 directions, in angular order, bound a convex
+    # polygon inside the hull; points strictly inside it cannot be hull vertices. It
+    # drops most of a car's points (roof, bonnet) before the sort.
+    m = xy.shape[0]
+    ext = np.empty(8, dtype=np.int64)
+    best = np.full(8, -np.inf)
+    for i in range(m):
+        x = xy[i, 0]
+        y = xy[i, 1]
+        vals = (x, x + y, y, y - x, -x, -x - y, -y, x - y)
+        for k in range(8):
+            if vals[k] > best[k]:
+                best[k] = vals[k]
+                ext[k] = i
+    keep = np.ones(m, dtype=np.bool_)
+    for i in range(m):
+        inside = True
+        n_edges = 0
+        for k in range(8):
+            a = ext[k]
+            b = ext[(k + 1) % 8]
+            ax, ay = xy[a, 0], xy[a, 1]
+            ex, ey = xy[b, 0] - ax, xy[b, 1] - ay
+            if ex == 0.0 and ey == 0.0:
+                continue
+            n_edges += 1
+            if ex * (xy[i, 1] - ay) - ey * (xy[i, 0] - ax) <= 1e-12:
+                inside = False
+                break
+        keep[i] = not (inside and n_edges >= 3)
+    xy = xy[keep]
     n = xy.shape[0]
     order = np.argsort(xy[:, 0], kind="mergesort")
     pts = xy[order]

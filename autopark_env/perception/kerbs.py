@@ -81,11 +81,10 @@ def detect_kerbs(
     if occupied_xy is not None and len(occupied_xy):
         occ = np.asarray(occupied_xy, dtype=np.float64)[:, :2]
         base = np.unique(_cell_keys(occ, clearance))
-        near = np.zeros(xy.shape[0], dtype=bool)
-        ij = np.floor(xy / clearance).astype(np.int64)
-        for di in (-1, 0, 1):
-            for dj in (-1, 0, 1):
-                near |= np.isin((ij[:, 0] + di) * 1_000_003 + (ij[:, 1] + dj), base)
+        # The occupied cells and their 8 neighbours, then one membership test.
+        shifts = np.array([di * 1_000_003 + dj for di in (-1, 0, 1) for dj in (-1, 0, 1)])
+        dilated = np.unique((base[:, None] + shifts[None, :]).ravel())
+        near = np.isin(_cell_keys(xy, clearance), dilated)
         low, xy = low[~near], xy[~near]
     if low.shape[0] < min_size:
         return empty
