@@ -6,7 +6,8 @@ ground and the sensor. With range noise of 1-2 cm the ground returns scatter abo
 them pass ``z > -2`` and flood the clustering with ground. We keep
 ``z_min + ground_margin < z < z_max`` instead: with the default 0.2 m margin the ground
 (1.5 cm range noise is at most 0.77 cm in z, at the steepest beam, so 0.2 m is 26 sigma) is gone,
-and so are the 0.15 m kerbs and painted markings, while car bodies (ground clearance about
+and so are the 0.15 m kerbs (found apart, by :mod:`autopark_env.perception.kerbs`) and
+painted markings, while car bodies (ground clearance about
 0.15 m, bodies up to 1.7 m), walls, trunks and poles stay. The flat ground is not fitted:
 the lot is flat in this simulator; a ground-plane fit would be the fix on sloped ground.
 """
