@@ -48,7 +48,7 @@ TINY = [
     "--eval-episodes",
     "1",
     "--eval-max-episode-steps",
-    "50",
+    "10",
     "--eval-freq",
     "32",
     "--eval-freq-episodes",
