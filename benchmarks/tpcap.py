@@ -40,7 +40,7 @@ import shapely  # noqa: E402
 
 from autopark_env.geometry import footprint_polygons, wrap_angle  # noqa: E402
 from planners import CollisionChecker, Plan, PlanningProblem  # noqa: E402
-from planners.reeds_shepp import reeds_shepp_shortest  # noqa: E402
+from planners.reeds_shepp import reeds_shepp_paths, sample_segments  # noqa: E402
 from planners.tpcap import load_case_with_origin  # noqa: E402
 
 DEFAULT_CASES = os.path.normpath(os.path.join(_HERE, "..", "..", "shared", "benchmarks", "tpcap"))
@@ -181,6 +181,20 @@ def _xyyaw(state) -> tuple[float, float, float]:
     return float(state.getX()), float(state.getY()), float(state.getYaw())
 
 
+def _mid_error(word, start, want) -> float:
+    """Distance [m + rad] of the pose halfway along ``word`` from ``want`` (3,)."""
+    half, segs = word.length / 2.0, []
+    for letter, d in word.segments:
+        take = min(abs(d), half)
+        segs.append((letter, math.copysign(take, d)))
+        half -= take
+        if half <= 0:
+            break
+    poses, _ = sample_segments(start, segs, word.radius, 1.0)
+    end = poses[-1]
+    return float(np.hypot(*(end[:2] - want[:2])) + abs(wrap_angle(end[2] - want[2])))
+
+
 class OmplPlanner:
     """OMPL's Reeds-Shepp RRT or RRT* behind our exact collision checker.
 
@@ -242,8 +256,14 @@ class OmplPlanner:
         # states; rebuilt with our sampler, it has a pose exactly at every cusp (OMPL's
         # own uniform interpolation straddles cusps, which reads as a curvature jump).
         pieces = []
-        for a, b in zip(waypoints[:-1], waypoints[1:], strict=True):
-            rs = reeds_shepp_shortest(a, b, v.min_turning_radius)
+        mid = space.allocState()
+        for i, (a, b) in enumerate(zip(waypoints[:-1], waypoints[1:], strict=True)):
+            # Words of equal length tie; OMPL's pick is the one through OMPL's midpoint.
+            space.interpolate(path.getState(i), path.getState(i + 1), 0.5, mid)
+            want = np.array(_xyyaw(mid))
+            words = reeds_shepp_paths(a, b, v.min_turning_radius)
+            ties = [w for w in words if w.length <= words[0].length + 1e-6]
+            rs = min(ties, key=lambda w: _mid_error(w, a, want))
             pieces.append(rs.sample(a, 0.05))
         poses = np.concatenate([pieces[0][0]] + [pc[0][1:] for pc in pieces[1:]])
         dirs = np.concatenate([pieces[0][1]] + [pc[1][1:] for pc in pieces[1:]])

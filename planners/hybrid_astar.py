@@ -25,7 +25,7 @@ Several searches run interleaved, one expansion each in turn; the first to finis
 * fine (3 cm, 0.5 deg cells, full-lock and straight moves only), from the goal: for a
   slot below the one-manoeuvre minimum, where the way out is a sequence of moves that
   each gain centimetres. It starts at once when the car at the goal is boxed in, else
-  after ``fine_after_s``; if its lattice runs out, it restarts with cells halved.
+  after ``fine_after`` expansions of the others; if its lattice runs out, it restarts with cells halved.
 
 Searches of opposite time direction also meet: from an expanded node, Reeds-Shepp shots
 go to the nearest closed nodes of the other search, and a collision-free one joins the
@@ -513,9 +513,10 @@ class HybridAStar:
         number of steering angles (odd).
     fine : Lattice or None
         The lattice of the fine search from the goal; None: no fine search.
-    fine_after_s : float
-        When the fine search joins [s]: at once if the car at the goal is boxed in (no
-        coarse move is free for its full length), else after this much planning time.
+    fine_after : int
+        When the fine search joins: at once if the car at the goal is boxed in (no
+        coarse move is free for its full length), else after this many expansions of
+        the coarse searches (counted, not timed, so that plans are reproducible).
     fine_share : int
         Expansions of the fine search per expansion of each other search, when the goal
         is boxed in.
@@ -569,7 +570,7 @@ class HybridAStar:
         step_length: float = 0.8,
         n_steer: int = 5,
         fine: Lattice | None = DEFAULT_FINE_LATTICE,
-        fine_after_s: float = 0.5,
+        fine_after: int = 1000,
         fine_share: int = 2,
         fine_refinements: int = 2,
         motion_resolution: float = 0.1,
@@ -595,7 +596,7 @@ class HybridAStar:
         if fine is not None and not isinstance(fine, Lattice):
             raise ValueError(f"HybridAStar.fine must be a Lattice or None, got {fine!r}")
         self.fine = fine
-        self.fine_after_s = float(fine_after_s)
+        self.fine_after = fine_after
         self.fine_share = fine_share
         if not (isinstance(fine_refinements, int) and fine_refinements >= 0):
             raise ValueError(
@@ -617,7 +618,6 @@ class HybridAStar:
             ("steer_change_cost", steer_change_cost),
             ("margin", margin),
             ("min_truncated_length", min_truncated_length),
-            ("fine_after_s", fine_after_s),
         ):
             if not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
                 raise ValueError(f"HybridAStar.{name} must be a finite number >= 0, got {val!r}")
@@ -631,6 +631,7 @@ class HybridAStar:
             ("meet_candidates", meet_candidates),
             ("meet_words", meet_words),
             ("fine_share", fine_share),
+            ("fine_after", fine_after),
         ):
             if not (isinstance(val, int) and val >= 1):
                 raise ValueError(f"HybridAStar.{name} must be an integer >= 1, got {val!r}")
@@ -769,7 +770,7 @@ class HybridAStar:
             elapsed = time.perf_counter() - t0
             if elapsed > self.time_limit_s:
                 break
-            if waiting is not None and elapsed > self.fine_after_s:
+            if waiting is not None and sum(o.expanded for o in active) >= self.fine_after:
                 active.append(waiting)
                 waiting = None
             for s in list(active):
