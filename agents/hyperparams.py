@@ -5,7 +5,8 @@ Starting point: rl-baselines3-zoo's highway-env ``parking-v0`` settings for TQC 
 ``gamma=0.95``, ``learning_rate=1e-3``, ``tau=0.05``, ``batch_size=1024``,
 ``net_arch=[512, 512, 512]``, 1e6 steps. That network needs about 8 gradient steps/s on one
 core of these machines, so a 2-hour budget would buy only ~60 k steps; ``[256, 256]`` with
-batch 256 runs ~60 steps/s, which is what we use (~400 k steps in 2 h on one core).
+batch 256 runs ~60 steps/s on a free core, which is what we use (~400 k steps in 2 h; on the
+shared development machine, with ~8 processes on 2 cores, it ran at ~15 steps/s).
 
 Changes for this env, and why:
 
@@ -13,9 +14,20 @@ Changes for this env, and why:
   effective horizon in seconds needs a larger discount: 0.95 at 5 Hz is ~4 s of lookahead,
   0.97 at 10 Hz ~3.3 s, and a near-start manoeuvre takes 10-30 s but is rewarded densely
   (the reward is the distance to the goal at every step), so a short horizon suffices.
-- ``learning_starts=1000``: one full episode of random driving before the first update, so
-  HER has complete episodes to relabel.
-- ``max_episode_length`` of HER is the env's time limit (1000 steps; read from the spec).
+- ``learning_starts=1000``: random driving before the first update, so HER has complete
+  episodes to relabel (it cannot sample before one episode has ended).
+- ``buffer_size=300_000``: more than a 2-hour run collects; ~800 B per transition with HER's
+  observation and next observation dicts (~240 MB when full).
+
+Settings of the env during training that are not algorithm hyperparameters (``train.py``
+flags, used for the shipped models, see ``models/README.md``):
+
+- ``--max-episode-steps 300`` (30 s): a near-start manoeuvre takes 10-25 s; shorter
+  episodes give more starts per hour of training than the registry's 1000 steps.
+- ``--env-config collision_penalty=20``: the env's default 5 is less than what driving on
+  costs: at the start every step costs about -0.8, so with gamma 0.97 the discounted cost of
+  living (~-27) makes crashing into the nearest car the best early policy. A penalty above
+  that removes the incentive; evaluation (success, collisions) does not depend on it.
 
 Every entry is a plain dict of constructor keyword arguments of the SB3 / sb3-contrib class;
 ``replay_buffer_kwargs`` go to :class:`stable_baselines3.HerReplayBuffer`, ``policy_kwargs`` to
@@ -109,7 +121,7 @@ DEFAULT_TIMESTEPS: dict[str, int] = {
     "tqc-her": 300_000,
     # PPO's updates are cheap; the env dominates (4 subprocesses).
     "ppo": 2_000_000,
-    # For BC the budget is the number of expert transitions is not used; see ``epochs``.
+    # BC takes no environment steps: its budget is ``epochs`` over the demonstrations.
     "bc": 0,
 }
 
