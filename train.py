@@ -72,7 +72,13 @@ def parse_args(argv: list[str] | None = None) -> TrainArgs:
         args = TrainArgs(**ns)
         check_env_id(args.env)
         get_hyperparams(args.algo, args.env, parse_overrides(args.config))
-    except (ValueError, FileNotFoundError) as exc:
+        if args.sweep:
+            from agents.ray_tools import parse_grid, require_ray
+
+            require_ray()
+            for key, values in parse_grid(args.sweep_grid).items():
+                get_hyperparams(args.algo, args.env, {key: values[0]})
+    except (ValueError, FileNotFoundError, ImportError) as exc:
         parser.error(str(exc))
     return args
 

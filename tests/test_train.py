@@ -241,3 +241,17 @@ def test_hyperparameter_overrides_and_grid_parsing():
     }
     with pytest.raises(ValueError, match="KEY=V1,V2"):
         parse_grid(["gamma"])
+
+
+def test_sweep_without_ray_is_a_clear_usage_error(monkeypatch, capsys):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("train_script", ROOT / "train.py")
+    train = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train)
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # "import ray" now raises ImportError
+    with pytest.raises(SystemExit) as exit_info:
+        train.parse_args(["--sweep", "--sweep-seeds", "0", "1"])
+    assert exit_info.value.code == 2
+    assert 'pip install -e ".[ray]"' in capsys.readouterr().err
