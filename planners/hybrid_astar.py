@@ -22,10 +22,12 @@ Several searches run interleaved, one expansion each in turn; the first to finis
 * coarse, from the start to the goal;
 * coarse, from the goal to the start: a car that parks in reverse is a car that drives
   out forwards, so the path found is reversed in time and its gears flipped;
-* fine (3 cm, 0.5 deg cells, full-lock and straight moves only), from the goal: for a
-  slot below the one-manoeuvre minimum, where the way out is a sequence of moves that
-  each gain centimetres. It starts at once when the car at the goal is boxed in, else
-  after ``fine_after`` expansions of the others; if its lattice runs out, it restarts with cells halved.
+* fine (3 cm, 0.5 deg cells, full-lock and straight moves only), one from each end
+  that needs it: for a slot below the one-manoeuvre minimum, where the way out is a
+  sequence of moves that each gain centimetres. A fine search joins at once when the
+  car at its end is boxed in, when the coarse search from that end runs out of cells,
+  or (goal end) after ``fine_after`` coarse expansions; if its own lattice runs out, it
+  restarts with cells halved.
 
 Searches of opposite time direction also meet: from an expanded node, Reeds-Shepp shots
 go to the nearest closed nodes of the other search, and a collision-free one joins the
@@ -502,9 +504,10 @@ class HybridAStar:
     """Hybrid A* with Reeds-Shepp analytic expansion; ``plan(problem) -> Plan``.
 
     Several searches run interleaved, one expansion each in turn, and the first to reach
-    its target wins: from the start and from the goal on a coarse lattice, and (unless
-    ``fine=None``) from the goal on a fine one, for slots below the one-manoeuvre
-    minimum, where the car gains position centimetre by centimetre.
+    its target (or to meet a search of the other time direction) wins: from the start
+    and from the goal on a coarse lattice, and (unless ``fine=None``) fine searches from
+    the ends that need them, for slots below the one-manoeuvre minimum, where the car
+    gains position centimetre by centimetre. See the module docstring.
 
     Parameters
     ----------
@@ -512,14 +515,15 @@ class HybridAStar:
         The coarse lattice: cell size [m], heading bin [rad], primitive arc length [m],
         number of steering angles (odd).
     fine : Lattice or None
-        The lattice of the fine search from the goal; None: no fine search.
+        The lattice of the fine searches; None: none.
     fine_after : int
-        When the fine search joins: at once if the car at the goal is boxed in (no
-        coarse move is free for its full length), else after this many expansions of
-        the coarse searches (counted, not timed, so that plans are reproducible).
+        The goal-end fine search joins after this many coarse expansions (counted, not
+        timed, so that plans are reproducible), if not earlier because the car at the
+        goal is boxed in (no coarse move free for its full length) or the coarse search
+        from the goal ran out of cells. The start-end one joins only for those reasons.
     fine_share : int
-        Expansions of the fine search per expansion of each other search, when the goal
-        is boxed in.
+        Expansions of a fine search per expansion of each other search, when it is the
+        only way out of its end (boxed in, or the coarse search from there ran out).
     fine_refinements : int
         How many times an exhausted fine search restarts with cells and heading bins
         halved.
@@ -552,7 +556,8 @@ class HybridAStar:
     min_truncated_length : float
         A blocked move is kept up to contact only if at least this much of it is free [m].
     directions : tuple of {"forward", "reverse"}
-        Which coarse searches run: from the start, from the goal (path reversed).
+        Which coarse searches run: from the start, from the goal (path reversed). A
+        missing one is replaced by the fine search of that end.
     margin : float
         Clearance added around the body [m], on top of the sweep margin.
     sweep_safe : bool
@@ -743,64 +748,88 @@ class HybridAStar:
                     "coarse-reverse",
                 )  # fmt: skip
             )
-        fine_search = None
-        boxed_in = False
+        # Fine searches, one per end, join when that end needs them: at once if the car
+        # is boxed in there, when the coarse search from that end runs out of cells, or
+        # (the goal end only) after ``fine_after`` coarse expansions.
+        ends = {
+            "reverse": (problem.goal, problem.start, to_start, True),
+            "forward": (problem.start, problem.goal, to_goal, False),
+        }
+        coarse = {s.name.split("-")[1]: s for s in searches}
+        fine_state: dict[str, dict] = {}
         if self.fine is not None:
-            fine_search = _Search(self, self.fine, problem, checker, to_start, problem.goal,
-                                  problem.start, True, "fine-reverse")  # fmt: skip
-            searches.append(fine_search)
-            prims = searches[0].prims if searches else fine_search.prims
-            free = checker.arcs_free_length(
-                problem.goal, prims.curvatures, prims.gears, self.coarse.step_length,
-                self.check_resolution,
-            )  # fmt: skip
-            boxed_in = bool(np.all(free < self.coarse.step_length))
-            stats["goal_boxed_in"] = boxed_in
-        for s in searches:
-            s.opposite = [o for o in searches if o.flip != s.flip]
-        active = [s for s in searches if not s.exhausted and s is not fine_search]
-        waiting = fine_search if fine_search is not None and not fine_search.exhausted else None
-        if waiting is not None and (boxed_in or not active):
-            active.append(waiting)
-            waiting = None
+            prims = _Primitives.build(self.coarse, vehicle, self.motion_resolution)
+            for end, (source, _, _, _) in ends.items():
+                free = checker.arcs_free_length(
+                    source, prims.curvatures, prims.gears, self.coarse.step_length,
+                    self.check_resolution,
+                )  # fmt: skip
+                boxed = bool(np.all(free < self.coarse.step_length))
+                fine_state[end] = {"boxed": boxed, "search": None, "refinements": 0}
+            stats["goal_boxed_in"] = fine_state["reverse"]["boxed"]
+            stats["start_boxed_in"] = fine_state["forward"]["boxed"]
+
+        def link() -> None:
+            live = [x for x in searches if not x.exhausted]
+            for x in searches:
+                x.opposite = [o for o in live if o.flip != x.flip]
+
+        def start_fine(end: str, lattice: Lattice, tag: str) -> None:
+            source, target, holo, flip = ends[end]
+            search = _Search(self, lattice, problem, checker, holo, source, target, flip,
+                             f"fine-{end}{tag}")  # fmt: skip
+            fine_state[end]["search"] = search
+            searches.append(search)
+            if not search.exhausted:
+                active.append(search)
+            link()
+
+        def fine_due(end: str) -> bool:
+            st = fine_state.get(end)
+            if st is None or st["search"] is not None:
+                return False
+            sibling = coarse.get(end)
+            return (
+                st["boxed"]
+                or sibling is None
+                or sibling.exhausted
+                or (
+                    end == "reverse" and sum(c.expanded for c in coarse.values()) >= self.fine_after
+                )
+            )
+
+        active = [s for s in searches if not s.exhausted]
+        link()
         winner = None
-        refinements = 0
-        retired: list[_Search] = []
-        while active and winner is None:
-            elapsed = time.perf_counter() - t0
-            if elapsed > self.time_limit_s:
+        while winner is None:
+            for end in fine_state:
+                if fine_due(end):
+                    start_fine(end, self.fine, "")
+            if not active or time.perf_counter() - t0 > self.time_limit_s:
                 break
-            if waiting is not None and sum(o.expanded for o in active) >= self.fine_after:
-                active.append(waiting)
-                waiting = None
             for s in list(active):
-                # A boxed-in goal is the fine search's job: give it the larger share.
-                turns = self.fine_share if (s is fine_search and boxed_in) else 1
-                if any(s.step() for _ in range(turns)):
+                end = "reverse" if s.flip else "forward"
+                st = fine_state.get(end)
+                # A fine search that is the only way out of its end gets the larger share.
+                alone = (st is not None and s is st["search"]
+                         and (st["boxed"] or end not in coarse or coarse[end].exhausted))  # fmt: skip
+                if any(s.step() for _ in range(self.fine_share if alone else 1)):
                     if s.result is not None:
                         winner = s
                         break
                     active.remove(s)
-                    if s is fine_search and refinements < self.fine_refinements:
+                    link()
+                    if (
+                        st is not None
+                        and s is st["search"]
+                        and st["refinements"] < self.fine_refinements
+                    ):
                         # Exhausted: the lattice pruned the way out. Halve its cells.
-                        refinements += 1
-                        lat = fine_search.lattice
+                        st["refinements"] += 1
+                        lat = s.lattice
                         finer = Lattice(lat.xy_resolution / 2, lat.yaw_resolution / 2,
                                         lat.step_length, lat.n_steer)  # fmt: skip
-                        retired.append(fine_search)
-                        fine_search = _Search(self, finer, problem, checker, to_start,
-                                              problem.goal, problem.start, True,
-                                              f"fine-reverse/{2 ** refinements}")  # fmt: skip
-                        fine_search.opposite = [o for o in searches if not o.flip]
-                        for o in searches:
-                            if not o.flip:
-                                o.opposite = [fine_search]
-                        searches.append(fine_search)
-                        active.append(fine_search)
-                        continue
-                    if not active and waiting is not None:
-                        active.append(waiting)
-                        waiting = None
+                        start_fine(end, finer, f"/{2 ** st['refinements']}")
         stats["nodes_expanded"] = sum(s.expanded for s in searches)
         stats["nodes_by_search"] = {s.name: s.expanded for s in searches}
         stats["collision_checks"] = checker.checks
