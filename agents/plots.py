@@ -216,8 +216,8 @@ def plot_success_vs_tightness(
                 low, high = wilson_interval(k, n)
                 xs.append(float(x[sel].mean()))
                 ys.append(k / n)
-                yerr[0].append(k / n - low)
-                yerr[1].append(high - k / n)
+                yerr[0].append(max(0.0, k / n - low))
+                yerr[1].append(max(0.0, high - k / n))
             # A small horizontal shift per agent keeps overlapping error bars readable.
             shift = (offset - (len(by_agent) - 1) / 2) * 0.004
             ax.errorbar(np.array(xs) + shift, ys, yerr=yerr, marker="o", capsize=3, label=agent)

@@ -215,6 +215,15 @@ def test_wilson_interval_on_known_numbers(k, n, low, high):
     assert hi == pytest.approx(high, abs=1e-4)
 
 
+def test_wilson_interval_contains_the_rate_exactly():
+    # At 0 and n successes rounding once put the bound a hair beyond the rate, which made
+    # matplotlib's error bars negative.
+    for n in range(1, 300):
+        for k in (0, 1, n - 1, n):
+            low, high = wilson_interval(k, n)
+            assert 0.0 <= low <= k / n <= high <= 1.0
+
+
 def test_wilson_interval_rejects_impossible_counts():
     with pytest.raises(ValueError, match="successes <= trials"):
         wilson_interval(5, 4)
