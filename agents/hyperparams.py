@@ -103,12 +103,15 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
         # with the actor of ``target``'s policy, so the weights can seed that algorithm.
         "default": {
             "target": "sac-her",
-            "epochs": 50,
+            "epochs": 100,
             "batch_size": 256,
             "learning_rate": 1e-3,
             "weight_decay": 0.0,
             "validation_fraction": 0.1,
             "demo_episodes": 50,
+            # DART: steering noise on the executed demonstrations (fraction of max_steer,
+            # held 0.5 s), so the clone sees the expert recover (agents/imitation.py).
+            "steering_noise": 0.1,
             "policy_kwargs": {"net_arch": [256, 256]},
         },
     },

@@ -359,8 +359,18 @@ def collect_demonstrations(
     agent_name: str = "agent",
     max_steps: int | None = None,
     progress: bool = False,
+    steering_noise: float = 0.0,
+    noise_hold_steps: int = 5,
+    noise_seed: int = 0,
 ) -> Demonstrations:
     """Run ``agent`` on ``reset(seed=s)`` for every seed and record its steps.
+
+    ``steering_noise`` (DART, Laskey et al. 2017): the executed steering target is the
+    agent's plus a noise of this standard deviation (a fraction of ``max_steer``), drawn anew
+    every ``noise_hold_steps`` steps, while the recorded label keeps the agent's own
+    steering. The demonstrator then shows how it recovers from the small deviations a clone
+    will make, where noise-free demonstrations only show its own perfect path. Speed is not
+    perturbed, so the longitudinal label (from the realised speed) is the agent's too.
 
     ``env_config`` is the RL training config; the agent's ``env_overrides`` (the expert's
     ``{"action_mode": "pedals", "expose_scan": "observation", "perception": "lidar"}``) are
@@ -389,6 +399,10 @@ def collect_demonstrations(
         kwargs["max_episode_steps"] = int(max_steps)
     env = gym.make(env_id, **kwargs)
     layout = env.unwrapped.layout  # decodes speed and acceleration for the conversion
+    steer_index = 3 if pedals else 1
+    if steering_noise < 0.0 or noise_hold_steps < 1:
+        raise ValueError("steering_noise must be >= 0 and noise_hold_steps >= 1")
+    noise_rng = np.random.default_rng(noise_seed)
     buffers: dict[str, list] = {
         name: []
         for name in (
@@ -415,12 +429,19 @@ def collect_demonstrations(
             if hasattr(agent, "reset"):
                 agent.reset(int(seed))
             obs, info = env.reset(seed=int(seed))
-            done = False
+            done, step, noise = False, 0, 0.0
             while not done:
                 raw, _ = agent.predict(obs, deterministic=True)
                 raw = np.asarray(raw, dtype=np.float32)
                 before = layout.decode(obs) if pedals else None
-                next_obs, reward, terminated, truncated, info = env.step(raw)
+                executed = raw
+                if steering_noise > 0.0:
+                    if step % noise_hold_steps == 0:
+                        noise = float(noise_rng.normal(0.0, steering_noise))
+                    executed = raw.copy()
+                    executed[steer_index] = np.clip(raw[steer_index] + noise, -1.0, 1.0)
+                step += 1
+                next_obs, reward, terminated, truncated, info = env.step(executed)
                 if pedals:
                     action = acceleration_label(
                         before.speed,
@@ -467,6 +488,8 @@ def collect_demonstrations(
             else "none (agent acts in acceleration mode)"
         ),
         "observation_keys": list(RL_OBS_KEYS),
+        "steering_noise": steering_noise,
+        "noise_hold_steps": noise_hold_steps,
         "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     return Demonstrations(
@@ -650,7 +673,14 @@ def train_bc_run(args, hyperparams: dict[str, Any], env_config: dict[str, Any], 
         n = int(hyperparams["demo_episodes"])
         seeds = [DEMO_SEED_BASE + 10_000 * args.seed + k for k in range(n)]
         demos = collect_demonstrations(
-            agent, args.env, env_config, seeds, agent_name=args.expert, progress=args.progress
+            agent,
+            args.env,
+            env_config,
+            seeds,
+            agent_name=args.expert,
+            progress=args.progress,
+            steering_noise=float(hyperparams["steering_noise"]),
+            noise_seed=args.seed,
         )
         demos.save(run_dir / "demos.npz")
     clean = demos.successful_only()
