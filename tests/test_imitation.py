@@ -299,3 +299,27 @@ def test_recorded_observations_are_the_learned_policys_view():
         for key in demos.observations:
             np.testing.assert_allclose(demos.observations[key][k], obs[key], atol=1e-6)
         obs, *_ = twin.step(demos.expert_actions[k])
+
+
+def test_dart_noise_perturbs_the_drive_but_not_the_labels():
+    clean = collect_demonstrations(
+        PedalScript(), ENV_ID, {"start": "near"}, seeds=[2], max_steps=40
+    )
+    noisy = collect_demonstrations(
+        PedalScript(),
+        ENV_ID,
+        {"start": "near"},
+        seeds=[2],
+        max_steps=40,
+        steering_noise=0.3,
+        noise_seed=1,
+    )
+    # The labels keep the demonstrator's steering, the recorded actions are its own.
+    np.testing.assert_array_equal(noisy.actions[:, 1], noisy.expert_actions[:, 3])
+    np.testing.assert_array_equal(noisy.expert_actions, clean.expert_actions)
+    assert noisy.metadata["steering_noise"] == 0.3
+    # The car drove elsewhere (the executed steering was perturbed) ...
+    drift = np.abs(noisy.observations["achieved_goal"] - clean.observations["achieved_goal"])
+    assert drift.max() > 0.01
+    # ... at the same speeds (speed is not perturbed, so the longitudinal labels agree).
+    np.testing.assert_allclose(noisy.actions[:, 0], clean.actions[:, 0], atol=1e-4)
