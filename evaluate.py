@@ -79,6 +79,18 @@ class EvalArgs:
     progress: bool = True
     """Show a progress bar (--no-progress to hide it)."""
 
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError(f"--episodes must be >= 1, got {self.episodes}")
+        if self.workers < 1:
+            raise ValueError(f"--workers must be >= 1, got {self.workers}")
+        if self.video_episodes < 0:
+            raise ValueError(f"--video-episodes must be >= 0, got {self.video_episodes}")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise ValueError(f"--max-steps must be >= 1, got {self.max_steps}")
+        if self.ray is not None and self.workers != 1:
+            raise ValueError("--ray and --workers exclude each other (Ray schedules the episodes)")
+
 
 def build_parser() -> argparse.ArgumentParser:
     from agents.training import field_docs
@@ -116,7 +128,10 @@ def parse_args(argv: Sequence[str] | None = None) -> tuple[EvalArgs, argparse.Ar
     ns = parser.parse_args(argv)
     # Unset options are None here, so the dataclass's defaults apply.
     values = {k: v for k, v in vars(ns).items() if v is not None}
-    return EvalArgs(**values), parser
+    try:
+        return EvalArgs(**values), parser
+    except ValueError as exc:
+        parser.error(str(exc))
 
 
 def env_config_of(args: EvalArgs) -> dict[str, Any]:
@@ -165,21 +180,11 @@ def validate(args: EvalArgs, parser: argparse.ArgumentParser) -> dict[str, Any]:
     for env_id in args.env:
         if env_id not in gym.registry:
             parser.error(f"unknown env {env_id!r}; registered autopark envs: {known_envs}")
-    if args.episodes < 1:
-        parser.error(f"--episodes must be >= 1, got {args.episodes}")
-    if args.workers < 1:
-        parser.error(f"--workers must be >= 1, got {args.workers}")
-    if args.video_episodes < 0:
-        parser.error(f"--video-episodes must be >= 0, got {args.video_episodes}")
-    if args.max_steps is not None and args.max_steps < 1:
-        parser.error(f"--max-steps must be >= 1, got {args.max_steps}")
     if args.ray is not None:
         try:
             import ray  # noqa: F401
         except ImportError:
             parser.error("--ray needs Ray, an optional extra: pip install -e '.[ray]'")
-        if args.workers != 1:
-            parser.error("--ray and --workers exclude each other (Ray schedules the episodes)")
     try:
         config = env_config_of(args)
         EnvConfig.from_dict(config)
