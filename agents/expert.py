@@ -88,6 +88,8 @@ class ExpertConfig:
     start_lateral_extra: float = 0.3
     """Extra lateral offset of the start point away from the row, over the paper's [m]
     (the paper's E leaves only l_s to the parked cars beside it)."""
+    start_lateral_window: float = 0.6
+    """The start point may lie up to this much further out [m], where the car already is."""
     obstacle_inflation: float = 0.05
     """Growth of every detected rectangle on each side before planning [m]."""
     kerb_depth: float = 0.5
@@ -110,6 +112,18 @@ class ExpertConfig:
     """Weight of one localisation fix against odometry in :class:`PoseFilter` (with noise)."""
     max_search_time_s: float = 80.0
     """Give up searching after this much simulated time [s]."""
+    min_last_move: float = 0.4
+    """A plan whose last move (after its last cusp) is shorter than this [m] is drawn
+    again (improved RRT), up to ``redraws`` times."""
+    redraws: int = 4
+    """Extra planner draws for a failed plan or one with a too short last move."""
+    approach_speed: float = 0.2
+    """Crawl speed of the tracker toward a cusp or the end of the path [m/s]."""
+    stop_delay_s: float = 0.12
+    """Latency from the decision to stop to full braking, for the tracker's stopping
+    distance [s] (half a control period plus the pedal lag's effective delay)."""
+    stop_deceleration: float = 2.5
+    """Deceleration of the full brake in the tracker's stopping distance [m/s^2]."""
 
     def __post_init__(self) -> None:
         positive = (
@@ -126,10 +140,16 @@ class ExpertConfig:
         )
         for name in positive:
             check_range(f"ExpertConfig.{name}", getattr(self, name), 0.0, low_inclusive=False)
-        for name in ("search_gap", "safety", "start_lateral_extra", "obstacle_inflation"):
+        for name in (
+            "search_gap",
+            "safety",
+            "start_lateral_extra",
+            "start_lateral_window",
+            "obstacle_inflation",
+        ):
             check_range(f"ExpertConfig.{name}", getattr(self, name), 0.0, 5.0)
         check_range("ExpertConfig.pose_gain", self.pose_gain, 0.0, 1.0, low_inclusive=False)
-        for name in ("detect_every", "confirmations", "plan_attempts", "corrections"):
+        for name in ("detect_every", "confirmations", "plan_attempts", "corrections", "redraws"):
             value = getattr(self, name)
             if (
                 isinstance(value, bool)
@@ -158,7 +178,8 @@ class PoseFilter:
     angle over the bicycle model (exact arcs), then moves the prediction ``gain`` of the way
     toward the localisation fix. With white fix noise of standard deviation sigma the
     estimate's noise is ``sigma * sqrt(gain / (2 - gain))`` (0.28 sigma at 0.15); gain 1
-    passes the fix through (no noise to filter).
+    passes the fix through (no noise to filter). The n-th fix gets at least weight 1 / n, so
+    the first ones are averaged instead of trusting the first alone.
     """
 
     def __init__(self, wheelbase: float, gain: float, heading_gain: float) -> None:
@@ -168,13 +189,16 @@ class PoseFilter:
         self.pose: np.ndarray | None = None
         self._speed = 0.0
         self._steer = 0.0
+        self._n = 0
 
     def reset(self) -> None:
         self.pose = None
+        self._n = 0
 
     def update(self, fix: np.ndarray, speed: float, steer: float, dt: float) -> np.ndarray:
         """Fuse one fix ``(x, y, yaw)``; ``speed`` [m/s] and ``steer`` [rad] measured now."""
         fix = np.asarray(fix, dtype=float)
+        self._n += 1
         if self.pose is None:
             self.pose = fix.copy()
         else:
@@ -184,12 +208,27 @@ class PoseFilter:
             delta = 0.5 * (self._steer + steer)
             x, y, yaw = integrate_rear_axle(*self.pose, v, delta, self.wheelbase, dt)
             pred = np.array([x, y, yaw])
-            k, kh = self.gain, self.heading_gain
+            # The first fixes are averaged (gain 1/n, a Kalman filter's start from no
+            # prior) until the constant gain takes over.
+            k = max(self.gain, 1.0 / self._n)
+            kh = max(self.heading_gain, 1.0 / self._n)
             pred[:2] += k * (fix[:2] - pred[:2])
             pred[2] = wrap_angle(pred[2] + kh * wrap_angle(fix[2] - pred[2]))
             self.pose = pred
         self._speed, self._steer = float(speed), float(steer)
         return self.pose.copy()
+
+
+def _last_move_length(plan) -> float:
+    """Length [m] of a plan's last cusp-free move (the whole path without cusps)."""
+    dirs = np.asarray(plan.directions)
+    poses = np.asarray(plan.poses)
+    if len(poses) < 2:
+        return 0.0
+    change = np.flatnonzero(np.diff(dirs) != 0)
+    start = int(change[-1]) + 1 if len(change) else 0
+    seg = poses[max(start - 1, 0) :, :2]
+    return float(np.sum(np.hypot(*np.diff(seg, axis=0).T)))
 
 
 def _quintic_lane_change(start: np.ndarray, target: np.ndarray, step: float = 0.05):
@@ -453,13 +492,14 @@ class ExpertAgent:
 
         if self._row is None or self.steps % 10 == 0:
             yaw_hint = self._search_line[2]
-            pts = self.map.kerb_points()
+            pts, counts = self.map.kerb_points()
             if len(pts):
                 # Only kerb cells on the right of the search line.
                 line = RowFrame(*self._search_line)
                 v = line.to_row(pts)[:, 1]
-                pts = pts[(v < -0.5) & (v > -12.0)]
-            line_fit = fit_kerb_line(pts, yaw_hint, rng=np.random.default_rng(self.steps))
+                keep = (v < -0.5) & (v > -12.0)
+                pts, counts = pts[keep], counts[keep]
+            line_fit = fit_kerb_line(pts, yaw_hint, counts, rng=np.random.default_rng(self.steps))
             if line_fit is not None and abs(wrap_angle(line_fit[2] - yaw_hint)) < math.radians(
                 15.0
             ):
@@ -570,27 +610,43 @@ class ExpertAgent:
 
     # ------------------------------------------------------------------ approach
     def _start_pose(self, estimate: SlotEstimate) -> np.ndarray:
+        """The paper's start point (E plus its run of L) for the estimated slot.
+
+        Parallel: the paper's parking point S sits at the rear of the slot (eq 10), the
+        env's goal at its centre. When the slot is long enough for the two-arc drive-out to
+        start from the goal itself (its front edge at least the one-manoeuvre minimum ahead
+        of the shifted S), the start point moves forward with S onto the goal, so that one
+        reverse move ends there; otherwise the car reverses to S and pulls forward to the
+        goal, a last move of at least ``min_last_move``. Perpendicular: S and the goal lie
+        on the same line out of the bay, so the start point serves both.
+        """
         from planners.slot_geometry import parallel_parking_poses, perpendicular_parking_poses
 
         slot = estimate.slot
+        yaw = slot.yaw
+        ux, uy = math.cos(yaw), math.sin(yaw)
         if slot.kind == "parallel":
-            start, _ = parallel_parking_poses(slot, self.vehicle, self.config.safety)
+            start, park = parallel_parking_poses(slot, self.vehicle, self.config.safety)
+            shift = float((estimate.goal[0] - park[0]) * ux + (estimate.goal[1] - park[1]) * uy)
+            room = slot.length - self.min_slot_length["parallel"] - 0.15
+            if 0.0 < shift <= room:
+                start = start + np.array([shift * ux, shift * uy, 0.0])
         else:
             start, _ = perpendicular_parking_poses(slot, self.vehicle, self.config.safety)
         extra = self.config.start_lateral_extra
-        yaw = slot.yaw
-        return np.array(
-            [
-                start[0] - math.sin(yaw) * extra,
-                start[1] + math.cos(yaw) * extra,
-                wrap_angle(start[2]),
-            ]
-        )
+        return np.array([start[0] - uy * extra, start[1] + ux * extra, wrap_angle(start[2])])
 
     def _start_approach(self) -> None:
         start = self._start_pose(self.estimate)
-        self._approach_target = start
         pose = self.pose
+        # Where the car already drives a little further out than the start point, the
+        # start point moves out to it (up to start_lateral_window): no lane change for it.
+        yaw = self.estimate.slot.yaw
+        nx, ny = -math.sin(yaw), math.cos(yaw)
+        out = float((pose[0] - start[0]) * nx + (pose[1] - start[1]) * ny)
+        out = min(max(out, 0.0), self.config.start_lateral_window)
+        start = start + np.array([out * nx, out * ny, 0.0])
+        self._approach_target = start
         if math.hypot(*(start[:2] - pose[:2])) < 0.3 and abs(wrap_angle(start[2] - pose[2])) < 0.05:
             self.phase = "plan"
             return
@@ -637,17 +693,43 @@ class ExpertAgent:
         return bool(checker.path_collides(np.asarray(poses, dtype=float)))
 
     # ------------------------------------------------------------------ plan
-    def _make_planner(self, attempt: int):
+    def _make_planner(self, attempt: int, one_move: bool = False):
         if self.planner_name == "hybrid_astar":
             from planners.hybrid_astar import HybridAStar
 
             return HybridAStar(time_limit_s=self.config.planner_time_s)
         from planners.rrt import ImprovedRRT
 
+        extra = {"reverse_probability": 0.0} if one_move else {}
         return ImprovedRRT(
             seed=self._episode_seed * 100 + self.seed * 10 + attempt,
             max_time_s=self.config.planner_time_s,
+            **extra,
         )
+
+    def _draw_plan(self, problem):
+        """One planner answer; for the improved RRT the best of a few draws.
+
+        The first draw grows the drive-out forward only (the paper's one-manoeuvre parking);
+        when it fails, or its last move (after the last cusp) is shorter than
+        ``min_last_move`` (such a cusp already counts as parked, a few cm short), further
+        draws allow reversing and the plan with the longest last move is kept.
+        """
+        cfg = self.config
+        if self.planner_name != "improved_rrt":
+            return self._make_planner(self._attempts).plan(problem)
+        best = self._make_planner(self._attempts, one_move=True).plan(problem)
+        draws = 0
+        while (not best.success or _last_move_length(best) < cfg.min_last_move) and (
+            draws < cfg.redraws
+        ):
+            draws += 1
+            other = self._make_planner(self._attempts + 100 * draws).plan(problem)
+            if other.success and (
+                not best.success or _last_move_length(other) > _last_move_length(best)
+            ):
+                best = other
+        return best
 
     def _plan(self) -> np.ndarray:
         from planners.problem import PlanningProblem
@@ -675,9 +757,8 @@ class ExpertAgent:
         problem = PlanningProblem(
             start=self.pose, goal=goal, obstacles=obstacles, vehicle=self.vehicle
         )
-        planner = self._make_planner(self._attempts)
         t0 = time.perf_counter()
-        plan = planner.plan(problem)
+        plan = self._draw_plan(problem)
         self.planning_time_s += time.perf_counter() - t0
         self._attempts += 1
         if plan.success and len(plan.poses) >= 2:
@@ -722,7 +803,17 @@ class ExpertAgent:
         from controllers import PathTracker
 
         if self._tracker is None:
-            self._tracker = PathTracker(self.vehicle)
+            from controllers.tracking import TrackerConfig
+
+            cfg = self.config
+            self._tracker = PathTracker(
+                self.vehicle,
+                TrackerConfig(
+                    approach_speed=cfg.approach_speed,
+                    stop_delay_s=cfg.stop_delay_s,
+                    stop_deceleration=cfg.stop_deceleration,
+                ),
+            )
         self._tracker.set_path(poses, directions, initial_steer=self._steer)
         self.planned_path = np.asarray(poses, dtype=float).copy()
         self._path_kind = kind
@@ -747,7 +838,14 @@ class ExpertAgent:
             self.phase = "plan" if self._path_kind != "approach" else "plan"
             return self._hold()
         self.desired_speed = float(cmd.desired_speed)
-        return self._pedal_action(self._speed, cmd.desired_speed, cmd.gear, cmd.steer, self._accel)
+        action = self._pedal_action(
+            self._speed, cmd.desired_speed, cmd.gear, cmd.steer, self._accel
+        )
+        if cmd.desired_speed == 0.0 and abs(self._speed) > 0.0:
+            # Stopping at a cusp or at the end: the full brake (Table 2's B), so that the car
+            # stands where the tracker's stopping distance says, not a few cm further on.
+            action[0], action[1] = 0.0, BRAKE_MAX
+        return action
 
     def _parked(self) -> np.ndarray:
         cfg = self.config

@@ -124,15 +124,48 @@ class RowFrame:
         )
 
 
-def _keys(xy: np.ndarray, resolution: float) -> np.ndarray:
+def _keys(xy: np.ndarray, resolution: float):
+    """Sorted unique cell keys of ``xy`` (n, 2), the points in each, and their coordinate sums."""
     ij = np.floor(xy / resolution).astype(np.int64) + _OFFSET
-    return np.unique(ij[:, 0] * _SHIFT + ij[:, 1])
+    keys, inverse, counts = np.unique(
+        ij[:, 0] * _SHIFT + ij[:, 1], return_inverse=True, return_counts=True
+    )
+    sums = np.stack(
+        [np.bincount(inverse, weights=xy[:, 0]), np.bincount(inverse, weights=xy[:, 1])], axis=1
+    )
+    return keys, counts, sums
 
 
-def _centres(keys: np.ndarray, resolution: float) -> np.ndarray:
-    i = keys // _SHIFT - _OFFSET
-    j = keys % _SHIFT - _OFFSET
-    return (np.stack([i, j], axis=1).astype(float) + 0.5) * resolution
+class _Layer:
+    """Cells of one layer: sorted keys, the number of returns in each, their coordinate sums.
+
+    A cell's point is the mean of its returns, not its centre, so that a surface on a cell
+    boundary is not moved by half a cell.
+    """
+
+    def __init__(self) -> None:
+        self.keys = np.zeros(0, dtype=np.int64)
+        self.counts = np.zeros(0)
+        self.sums = np.zeros((0, 2))
+
+    def add(self, xy: np.ndarray, resolution: float) -> None:
+        if len(xy) == 0:
+            return
+        keys, counts, sums = _keys(xy, resolution)
+        idx = np.searchsorted(self.keys, keys)
+        found = idx < len(self.keys)
+        found[found] = self.keys[idx[found]] == keys[found]
+        self.counts[idx[found]] += counts[found]
+        self.sums[idx[found]] += sums[found]
+        new = ~found
+        if np.any(new):
+            self.keys = np.insert(self.keys, idx[new], keys[new])
+            self.counts = np.insert(self.counts, idx[new], counts[new].astype(float))
+            self.sums = np.insert(self.sums, idx[new], sums[new], axis=0)
+
+    def points(self) -> np.ndarray:
+        """Mean position of the returns of each cell, shape (m, 2) [m]."""
+        return self.sums / self.counts[:, None] if len(self.keys) else np.zeros((0, 2))
 
 
 class LidarMap:
@@ -146,10 +179,10 @@ class LidarMap:
     def __init__(self, config: MapConfig | None = None) -> None:
         self.config = config or MapConfig()
         self.scans = 0
-        self._obstacle = np.zeros(0, dtype=np.int64)
-        self._faces = np.zeros(0, dtype=np.int64)
-        self._kerb = np.zeros(0, dtype=np.int64)
-        self._marking = np.zeros(0, dtype=np.int64)
+        self._obstacle = _Layer()
+        self._faces = _Layer()
+        self._kerb = _Layer()
+        self._marking = _Layer()
         self._cache: dict = {}
 
     # Input ----------------------------------------------------------------------------
@@ -187,56 +220,57 @@ class LidarMap:
             [sx + c * pts[:, 0] - s * pts[:, 1], sy + s * pts[:, 0] + c * pts[:, 1]], axis=1
         )
         res = cfg.resolution
-        if np.any(obstacle):
-            self._obstacle = np.union1d(self._obstacle, _keys(world[obstacle], res))
-        if np.any(faces):
-            self._faces = np.union1d(self._faces, _keys(world[faces], res))
-        if np.any(kerb):
-            self._kerb = np.union1d(self._kerb, _keys(world[kerb], res))
-        if np.any(marking):
-            self._marking = np.union1d(self._marking, _keys(world[marking], res))
+        self._obstacle.add(world[obstacle], res)
+        self._faces.add(world[faces], res)
+        self._kerb.add(world[kerb], res)
+        self._marking.add(world[marking], res)
         self.scans += 1
         self._cache.clear()
 
     # Layers ---------------------------------------------------------------------------
     def obstacle_points(self) -> np.ndarray:
-        """Centres of the obstacle cells, shape (m, 2) [m], world frame."""
-        return _centres(self._obstacle, self.config.resolution)
+        """Points of the obstacle cells (their returns' mean), shape (m, 2) [m], world frame."""
+        return self._obstacle.points()
 
-    def marking_points(self) -> np.ndarray:
-        """Centres of the paint cells, shape (m, 2) [m], world frame."""
-        return _centres(self._marking, self.config.resolution)
+    def marking_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """Points of the paint cells (m, 2) [m], world frame, and their return counts (m,)."""
+        return self._marking.points(), self._marking.counts
 
-    def kerb_points(self, clearance: float = 0.15) -> np.ndarray:
-        """Centres of the kerb cells farther than ``clearance`` from any obstacle cell (m, 2).
+    def kerb_points(self, clearance: float = 0.15) -> tuple[np.ndarray, np.ndarray]:
+        """Kerb cells farther than ``clearance`` from any obstacle cell: centres (m, 2), counts (m,).
 
         The lower edge of car bodies and the feet of walls and posts fall in the kerb's
         height band too; dropping cells next to an obstacle cell leaves the kerb itself.
         """
         key = ("kerb", clearance)
         if key not in self._cache:
-            kerb = _centres(self._kerb, self.config.resolution)
+            kerb = self._kerb.points()
+            counts = self._kerb.counts
             obstacles = self.obstacle_points()
             if len(kerb) and len(obstacles):
                 from scipy.spatial import cKDTree
 
                 d, _ = cKDTree(obstacles).query(kerb, distance_upper_bound=clearance)
-                kerb = kerb[~np.isfinite(d)]
-            self._cache[key] = kerb
+                keep = ~np.isfinite(d)
+                kerb, counts = kerb[keep], counts[keep]
+            self._cache[key] = (kerb, counts)
         return self._cache[key]
 
-    def clusters(self) -> list[np.ndarray]:
-        """Obstacle cells grouped into objects: a list of (m_i, 2) arrays [m], world frame.
+    def clusters(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Obstacle cells grouped into objects.
 
-        The perception library's Euclidean clustering, run on the accumulated cell centres
-        instead of one scan's points (``cluster_tolerance`` link length).
+        Each item is ``(cells (m, 2), face cells (f, 2), face counts (f,))`` [m], world
+        frame: the object's cell centres, and those of its cells on vertical faces (the
+        face band) with their return counts. The perception library's Euclidean clustering,
+        run on the accumulated cell centres instead of one scan's points
+        (``cluster_tolerance`` link length).
         """
         if "clusters" not in self._cache:
             from autopark_env.perception import euclidean_clustering
 
             cfg = self.config
             pts = self.obstacle_points()
-            out: list[np.ndarray] = []
+            out = []
             if len(pts) >= cfg.min_cluster_cells:
                 result = euclidean_clustering(
                     pts,
@@ -244,59 +278,84 @@ class LidarMap:
                     min_size=cfg.min_cluster_cells,
                     max_size=max(len(pts), cfg.min_cluster_cells),
                 )
-                face = np.isin(self._obstacle, self._faces)
-                out = [pts[idx] for idx in result.clusters]
-                self._cache["cluster_faces"] = [pts[idx[face[idx]]] for idx in result.clusters]
-            else:
-                self._cache["cluster_faces"] = []
+                keys = self._obstacle.keys
+                faces = self._faces
+                pos = np.searchsorted(faces.keys, keys)
+                pos = np.minimum(pos, max(len(faces.keys) - 1, 0))
+                is_face = faces.keys[pos] == keys if len(faces.keys) else np.zeros(len(keys), bool)
+                face_count = np.where(is_face, faces.counts[pos] if len(faces.keys) else 0.0, 0.0)
+                for idx in result.clusters:
+                    f = idx[is_face[idx]]
+                    out.append((pts[idx], pts[f], face_count[f]))
             self._cache["clusters"] = out
         return self._cache["clusters"]
 
     def rectangles(self, method: str = "l_shape") -> np.ndarray:
         """One rectangle per cluster, shape (k, 5) ``[cx, cy, yaw, length, width]`` [m, rad].
 
-        Fitted by the perception library (``method`` 'l_shape' or 'min_area') to the cell
-        centres, then each side moved onto its face (:func:`refine_rectangle`).
+        Fitted by the perception library (``method`` 'l_shape' or 'min_area') to the face
+        cells (all cells when fewer than 30 lie on faces), then each side moved onto its
+        face (:func:`refine_rectangle`).
         """
         key = ("rectangles", method)
         if key not in self._cache:
             from autopark_env.perception import fit_rectangle
 
-            clusters = self.clusters()
-            faces = self._cache["cluster_faces"]
-            rects = [
-                refine_rectangle(c, fit_rectangle(c, method=method), f)
-                for c, f in zip(clusters, faces, strict=True)
-            ]
+            rects = []
+            for cells, faces, counts in self.clusters():
+                # The heading from the outline (face cells) when there is one: bonnets and
+                # roofs fill a car's footprint, which blunts the L-shape criterion.
+                basis = faces if len(faces) >= 30 else cells
+                rects.append(
+                    refine_rectangle(cells, fit_rectangle(basis, method=method), faces, counts)
+                )
             self._cache[key] = np.array(rects, dtype=float).reshape(-1, 5)
         return self._cache[key]
 
 
-def face_position(offsets: np.ndarray, depth: float = 0.08) -> float:
+def _weighted_quantile(values: np.ndarray, weights: np.ndarray, q: float) -> float:
+    order = np.argsort(values, kind="stable")
+    v, w = values[order], weights[order]
+    cum = np.cumsum(w)
+    return float(v[min(int(np.searchsorted(cum, q * cum[-1])), len(v) - 1)])
+
+
+def face_position(
+    offsets: np.ndarray, weights: np.ndarray | None = None, depth: float = 0.08
+) -> float:
     """Position of a surface seen edge-on, from the offsets (n,) [m] of its returns.
 
     The returns of a flat face scatter symmetrically about it (range and pose noise), so
-    their extreme overshoots the face by a few noise widths; the median of the returns
-    within ``depth`` of the (98th percentile) extreme does not.
+    their extreme overshoots the face by a few noise widths; the (count-weighted) median of
+    the returns within ``depth`` of the weighted 98th percentile does not. Weights are the
+    returns per cell: cells hit once by a stray return count little, the face's cells a lot.
     """
     offsets = np.asarray(offsets, dtype=float)
     if len(offsets) == 0:
         raise ValueError("face_position needs at least one offset")
-    top = float(np.percentile(offsets, 98.0))
-    near = offsets[(offsets > top - depth) & (offsets <= top + depth)]
-    return float(np.median(near)) if len(near) else top
+    w = np.ones(len(offsets)) if weights is None else np.asarray(weights, dtype=float)
+    top = _weighted_quantile(offsets, w, 0.98)
+    near = (offsets > top - depth) & (offsets <= top + depth)
+    if not np.any(near):
+        return top
+    return _weighted_quantile(offsets[near], w[near], 0.5)
 
 
 def refine_rectangle(
-    points: np.ndarray, rectangle: np.ndarray, faces: np.ndarray | None = None
+    points: np.ndarray,
+    rectangle: np.ndarray,
+    faces: np.ndarray | None = None,
+    face_counts: np.ndarray | None = None,
 ) -> np.ndarray:
     """The rectangle (5,) with each side moved onto its face.
 
-    ``points`` (n, 2) are the cluster the rectangle bounds; ``faces`` (m, 2) the part of it
-    on vertical faces (below the bonnet line). Where at least 5 face returns lie within
-    0.1 m of a side, the side goes to :func:`face_position` of them; elsewhere to the 99th
-    percentile of all the cluster's returns. The heading is kept. A box that bounds every
-    return is as large as the noisiest return; this one is not.
+    ``points`` (n, 2) are the cluster the rectangle bounds; ``faces`` (m, 2) the cells of it
+    on vertical faces (below the bonnet line), ``face_counts`` (m,) their returns. Where
+    face cells with at least 5 returns lie within 0.1 m of a side and spread over more than
+    0.3 m along it (the face was seen), the side goes to :func:`face_position` of them;
+    elsewhere to the 99.8th percentile of the cluster's cells.
+    The heading is kept. A box that bounds every return is as large as the noisiest
+    return; this one is not.
     """
     pts = np.asarray(points, dtype=float)
     cx, cy, yaw, _, _ = (float(v) for v in rectangle)
@@ -309,21 +368,24 @@ def refine_rectangle(
         return c * dx + s * dy, -s * dx + c * dy
 
     a, b = local(pts)
-    fa, fb = (
-        local(np.asarray(faces, dtype=float).reshape(-1, 2))
-        if faces is not None
-        else (np.zeros(0), np.zeros(0))
-    )
+    if faces is not None and len(faces):
+        fa, fb = local(np.asarray(faces, dtype=float).reshape(-1, 2))
+        fw = np.ones(len(fa)) if face_counts is None else np.asarray(face_counts, dtype=float)
+    else:
+        fa = fb = fw = np.zeros(0)
 
-    def side(all_offsets, face_offsets):
-        extreme = float(np.percentile(all_offsets, 99.0))
-        near = face_offsets[face_offsets > extreme - 0.1]
-        if len(near) >= 5:
-            return face_position(near)
+    def side(all_offsets, face_offsets, across):
+        extreme = float(np.percentile(all_offsets, 99.8))
+        near = face_offsets > extreme - 0.1
+        # A face seen edge-on spreads along the side; the end of the perpendicular face
+        # (the side itself unseen) is a short clump at the corner, and its extreme is the
+        # corner.
+        if np.sum(fw[near]) >= 5 and np.ptp(across[near]) > 0.3:
+            return face_position(face_offsets[near], fw[near])
         return extreme
 
-    a1, a0 = side(a, fa), -side(-a, -fa)
-    b1, b0 = side(b, fb), -side(-b, -fb)
+    a1, a0 = side(a, fa, fb), -side(-a, -fa, fb)
+    b1, b0 = side(b, fb, fa), -side(-b, -fb, fa)
     am, bm = (a0 + a1) / 2, (b0 + b1) / 2
     return np.array([cx + c * am - s * bm, cy + s * am + c * bm, yaw, a1 - a0, b1 - b0])
 
@@ -331,6 +393,7 @@ def refine_rectangle(
 def fit_kerb_line(
     points: np.ndarray,
     yaw_hint: float,
+    weights: np.ndarray | None = None,
     rng: np.random.Generator | None = None,
     iterations: int = 200,
     inlier_distance: float = 0.2,
@@ -341,13 +404,15 @@ def fit_kerb_line(
     RANSAC over point pairs, restricted to directions within 20 deg of ``yaw_hint`` (the
     row's rough direction), then a total-least-squares refit of the inliers. The face (the
     side toward the aisle, on the left of ``yaw_hint``) is found by :func:`face_position`
-    on the inliers' offsets, because the kerb's top shows as a 0.3 m wide band behind it.
+    on the inliers' offsets weighted by their return counts (``weights``), because the
+    kerb's top shows as a 0.3 m wide band behind it.
 
     Returns None with fewer than ``min_inliers`` supporting cells.
     """
     pts = np.asarray(points, dtype=float)
     if len(pts) < min_inliers:
         return None
+    w = np.ones(len(pts)) if weights is None else np.asarray(weights, dtype=float)
     rng = rng or np.random.default_rng(0)
     best = None
     best_count = 0
@@ -370,7 +435,8 @@ def fit_kerb_line(
     if best is None or best_count < min_inliers:
         return None
     p0, normal = best
-    inliers = pts[np.abs((pts - p0) @ normal) < inlier_distance]
+    keep = np.abs((pts - p0) @ normal) < inlier_distance
+    inliers, wi = pts[keep], w[keep]
     centre = inliers.mean(axis=0)
     _, _, vt = np.linalg.svd(inliers - centre, full_matrices=False)
     direction = vt[0]
@@ -379,7 +445,7 @@ def fit_kerb_line(
     yaw = math.atan2(direction[1], direction[0])
     left = np.array([-direction[1], direction[0]])
     offsets = (inliers - centre) @ left
-    face = face_position(offsets)
+    face = face_position(offsets, wi)
     origin = centre + face * left
     return float(origin[0]), float(origin[1]), yaw
 
@@ -416,15 +482,39 @@ def _uv_extents(rects: np.ndarray, row: RowFrame) -> tuple[np.ndarray, np.ndarra
     return np.stack([u.min(axis=1), u.max(axis=1)], 1), np.stack([v.min(axis=1), v.max(axis=1)], 1)
 
 
+def line_end(values: np.ndarray, weights: np.ndarray, bin_size: float = 0.01) -> float:
+    """Far end [m] of a painted line from its returns' positions along it (n,) and counts.
+
+    A line is a filled strip: its returns are spread evenly along it and blurred at the end
+    by the noise, so the end is where the return density falls to half of the line's
+    (median over the inner part), found on ``bin_size`` bins smoothed over 5 cm.
+    """
+    values = np.asarray(values, dtype=float)
+    weights = np.asarray(weights, dtype=float)
+    lo, hi = float(values.min()), float(values.max())
+    n = max(int(math.ceil((hi - lo) / bin_size)) + 1, 2)
+    hist = np.bincount(((values - lo) / bin_size).astype(int), weights=weights, minlength=n)
+    kernel = np.ones(5) / 5.0
+    smooth = np.convolve(hist, kernel, mode="same")
+    inner = smooth[: max(int(0.7 * len(smooth)), 1)]
+    level = 0.5 * float(np.median(inner[inner > 0])) if np.any(inner > 0) else 0.0
+    above = np.flatnonzero(smooth >= level)
+    return lo + (float(above[-1]) + 0.5) * bin_size if len(above) else hi
+
+
 def bay_depth_from_markings(
-    points: np.ndarray, row: RowFrame, u_range: tuple[float, float], v_max: float
+    points: np.ndarray,
+    counts: np.ndarray,
+    row: RowFrame,
+    u_range: tuple[float, float],
+    v_max: float,
 ) -> float | None:
     """Depth of perpendicular bays from their painted lines [m], or None.
 
-    Bay lines run across the row from the kerb; the aisle end of each line (its largest
-    ``v``) is the bay's depth. Lines are told apart along ``u`` (clustering with a 0.15 m
-    link); a cluster counts as a bay line when it is narrow along the row (< 0.4 m) and
-    at least 0.8 m long across it. The median of their ends is returned.
+    Bay lines run across the row from the kerb; the aisle end of each line (:func:`line_end`
+    of its returns along ``v``) is the bay's depth. Lines are told apart along ``u``
+    (clustering with a 0.15 m link); a cluster counts as a bay line when it is narrow along
+    the row (< 0.4 m) and at least 0.8 m long across it. The median of their ends is returned.
     """
     if len(points) == 0:
         return None
@@ -432,7 +522,7 @@ def bay_depth_from_markings(
 
     uv = row.to_row(points)
     keep = (uv[:, 0] > u_range[0]) & (uv[:, 0] < u_range[1]) & (uv[:, 1] > 0.3) & (uv[:, 1] < v_max)
-    uv = uv[keep]
+    uv, w = uv[keep], np.asarray(counts, dtype=float)[keep]
     if len(uv) < 5:
         return None
     result = euclidean_clustering(uv[:, :1], tolerance=0.15, min_size=5, max_size=len(uv))
@@ -440,7 +530,7 @@ def bay_depth_from_markings(
     for idx in result.clusters:
         line = uv[idx]
         if np.ptp(line[:, 0]) < 0.4 and np.ptp(line[:, 1]) > 0.8:
-            ends.append(float(line[:, 1].max()))
+            ends.append(line_end(line[:, 1], w[idx]))
     return float(np.median(ends)) if ends else None
 
 
@@ -472,12 +562,12 @@ def estimate_slot(
     c, s = math.cos(detected.yaw), math.sin(detected.yaw)
     far_edge = np.array([detected.x + s * detected.depth / 2, detected.y - c * detected.depth / 2])
     guess = RowFrame(float(far_edge[0]), float(far_edge[1]), float(detected.yaw))
-    kerb_pts = lidar_map.kerb_points()
+    kerb_pts, kerb_counts = lidar_map.kerb_points()
     kerb = None
     if len(kerb_pts):
         uv = guess.to_row(kerb_pts)
         near = (np.abs(uv[:, 0]) < 25.0) & (uv[:, 1] > -3.0) & (uv[:, 1] < 1.0)
-        kerb = fit_kerb_line(kerb_pts[near], detected.yaw, rng=rng)
+        kerb = fit_kerb_line(kerb_pts[near], detected.yaw, kerb_counts[near], rng=rng)
     if kerb is not None and abs(wrap_angle(kerb[2] - detected.yaw)) < math.radians(8.0):
         row = RowFrame(*kerb)
         kerb_seen = True
@@ -512,7 +602,7 @@ def estimate_slot(
         near_row = in_row & (np.abs(centre_u - u_slot) < 20.0)
         depth = float(ve[near_row, 1].max()) if np.any(near_row) else float(max(ve[b, 1], ve[a, 1]))
         bay = bay_depth_from_markings(
-            lidar_map.marking_points(), row, (u_slot - 20.0, u_slot + 20.0), depth + 1.0
+            *lidar_map.marking_points(), row, (u_slot - 20.0, u_slot + 20.0), depth + 1.0
         )
         if bay is not None:
             depth = max(depth, bay)
