@@ -38,7 +38,8 @@ class SceneConfig:
 
     parallel_slot_length: tuple[float, float] = (1.5, 1.9)
     """Free length of a parallel slot, in multiples of the ego car's length. The paper's
-    one-manoeuvre minimum (eq 3, l_s = 0.2 m) is about 1.45 for the default car."""
+    one-manoeuvre minimum (eq 3, l_s = 0.2 m) is 6.02 m = 1.41 car lengths for the
+    default car."""
     perpendicular_slot_width: tuple[float, float] = (1.4, 1.75)
     """Free width of a perpendicular slot, in multiples of the ego car's width."""
     parallel_aisle_width: tuple[float, float] = (5.0, 7.0)
