@@ -196,16 +196,20 @@ def test_saved_model_reloads_and_gives_the_same_actions(tmp_path):
     assert np.ptp(np.array(after), axis=0).max() > 0
 
 
+def _load_train_script():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("train_script", ROOT / "train.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
         (["--algo", "dqn"], "invalid choice: 'dqn'"),
         (["--env", "autopark/NoSuchParking-v0"], "unknown env 'autopark/NoSuchParking-v0'"),
-        (["--init-from", "no/such/model.zip"], "no such model file"),
-        (["--config", "learning_rat=1e-3"], "unknown hyperparameter 'learning_rat'"),
-        (["--config", "oops"], "KEY=VALUE"),
-        (["--perception", "radar"], "invalid choice: 'radar'"),
-        (["--total-timesteps", "0"], "total_timesteps must be >= 1"),
     ],
 )
 def test_bad_arguments_exit_with_a_clear_message(argv, message, tmp_path):
@@ -214,6 +218,26 @@ def test_bad_arguments_exit_with_a_clear_message(argv, message, tmp_path):
     assert message in proc.stderr
     assert "Traceback" not in proc.stderr
     assert not any(tmp_path.iterdir())  # nothing was started
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--init-from", "no/such/model.zip"], "no such model file"),
+        (["--algo", "bc", "--init-from", "x.zip"], "init_from applies to sac-her"),
+        (["--config", "learning_rat=1e-3"], "unknown hyperparameter 'learning_rat'"),
+        (["--config", "oops"], "KEY=VALUE"),
+        (["--perception", "radar"], "invalid choice: 'radar'"),
+        (["--total-timesteps", "0"], "total_timesteps must be >= 1"),
+        (["--sweep", "--sweep-grid", "gamm=0.9,0.95"], "unknown hyperparameter 'gamm'"),
+    ],
+)
+def test_more_bad_arguments_are_usage_errors(argv, message, capsys):
+    """The same parser in-process (a subprocess each would cost a Python start-up)."""
+    with pytest.raises(SystemExit) as exit_info:
+        _load_train_script().parse_args(argv)
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
 
 
 def test_hyperparameter_overrides_and_grid_parsing():
@@ -244,12 +268,7 @@ def test_hyperparameter_overrides_and_grid_parsing():
 
 
 def test_sweep_without_ray_is_a_clear_usage_error(monkeypatch, capsys):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("train_script", ROOT / "train.py")
-    train = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(train)
-
+    train = _load_train_script()
     monkeypatch.setitem(sys.modules, "ray", None)  # "import ray" now raises ImportError
     with pytest.raises(SystemExit) as exit_info:
         train.parse_args(["--sweep", "--sweep-seeds", "0", "1"])
