@@ -92,10 +92,18 @@ class ExpertConfig:
     """The start point may lie up to this much further out [m], where the car already is."""
     obstacle_inflation: float = 0.05
     """Growth of every detected rectangle on each side before planning [m]."""
+    plan_half_length: float = 12.0
+    """The planners' area reaches this far along the row either side of the slot [m]."""
+    default_aisle: float = 8.0
+    """Aisle width assumed where nothing is seen across it [m]."""
+    planner_margin: float = 0.05
+    """Clearance the planners keep around the car's body, on top of the inflation [m]."""
     kerb_depth: float = 0.5
     """Depth of the kerb obstacle behind its face line [m]."""
     planner_time_s: float = 3.0
     """Time cap of one planner call [s]."""
+    one_move_time_s: float = 0.5
+    """Time cap of the first, forward-only drive-out draw of the improved RRT [s]."""
     plan_attempts: int = 4
     """Planner calls for one parking manoeuvre before giving up."""
     nudge_distance: float = 0.8
@@ -115,8 +123,17 @@ class ExpertConfig:
     min_last_move: float = 0.4
     """A plan whose last move (after its last cusp) is shorter than this [m] is drawn
     again (improved RRT), up to ``redraws`` times."""
+    cusp_clearance: float = 0.3
+    """A plan that stops to change gear closer than this to the goal [m] (and within 5 deg)
+    is drawn again: the env would take that stop for parked."""
     redraws: int = 4
     """Extra planner draws for a failed plan or one with a too short last move."""
+    tracking_method: str = "rear_wheel_feedback"
+    """Steering law of the path tracker (see :mod:`controllers.tracking`; rear-wheel feedback
+    ended parked 0.7 deg off against pure pursuit's 2.2 deg, median of 6 near-start parallel
+    episodes, ``benchmarks/expert.py``)."""
+    lookahead_min: float = 0.9
+    """Pure pursuit: look-ahead distance at standstill [m]."""
     approach_speed: float = 0.2
     """Crawl speed of the tracker toward a cusp or the end of the path [m/s]."""
     stop_delay_s: float = 0.12
@@ -127,6 +144,11 @@ class ExpertConfig:
 
     def __post_init__(self) -> None:
         positive = (
+            "plan_half_length",
+            "one_move_time_s",
+            "cusp_clearance",
+            "default_aisle",
+            "lookahead_min",
             "search_speed",
             "confirm_distance",
             "end_of_row",
@@ -146,8 +168,14 @@ class ExpertConfig:
             "start_lateral_extra",
             "start_lateral_window",
             "obstacle_inflation",
+            "planner_margin",
         ):
             check_range(f"ExpertConfig.{name}", getattr(self, name), 0.0, 5.0)
+        check_choice(
+            "ExpertConfig.tracking_method",
+            self.tracking_method,
+            ("pure_pursuit", "rear_wheel_feedback"),
+        )
         check_range("ExpertConfig.pose_gain", self.pose_gain, 0.0, 1.0, low_inclusive=False)
         for name in ("detect_every", "confirmations", "plan_attempts", "corrections", "redraws"):
             value = getattr(self, name)
@@ -229,6 +257,33 @@ def _last_move_length(plan) -> float:
     start = int(change[-1]) + 1 if len(change) else 0
     seg = poses[max(start - 1, 0) :, :2]
     return float(np.sum(np.hypot(*np.diff(seg, axis=0).T)))
+
+
+def _cusp_near(plan, goal: np.ndarray, radius: float, heading: float = math.radians(5.0)) -> bool:
+    """Whether the plan stops to change gear within ``radius`` [m] and ``heading`` of ``goal``."""
+    dirs = np.asarray(plan.directions)
+    poses = np.asarray(plan.poses)
+    for i in np.flatnonzero(np.diff(dirs) != 0):
+        for p in poses[i : i + 2]:
+            if np.hypot(*(p[:2] - goal[:2])) < radius and abs(wrap_angle(p[2] - goal[2])) < heading:
+                return True
+    return False
+
+
+def _with_tail(plan, tail: np.ndarray):
+    """The plan followed by ``tail`` (M, 3), driven forward, as a new :class:`planners.Plan`."""
+    from planners.problem import Plan
+
+    poses = np.concatenate([plan.poses, tail[1:]], axis=0)
+    directions = np.concatenate([plan.directions, np.ones(len(tail) - 1, dtype=int)])
+    return Plan(
+        success=True,
+        poses=poses,
+        directions=directions,
+        planning_time_s=plan.planning_time_s,
+        reason=plan.reason,
+        stats=dict(plan.stats),
+    )
 
 
 def _quintic_lane_change(start: np.ndarray, target: np.ndarray, step: float = 0.05):
@@ -609,32 +664,64 @@ class ExpertAgent:
         self._start_approach()
 
     # ------------------------------------------------------------------ approach
+    def _parallel_park(self, estimate: SlotEstimate) -> tuple[np.ndarray, np.ndarray, bool]:
+        """Start point, the paper's parking point S, and whether S may move onto the goal.
+
+        The paper's S sits at the rear of the slot (eq 10), the env's goal at its centre.
+        When the slot is long enough for the two-arc drive-out to start from the goal itself
+        (its front edge at least the one-manoeuvre minimum ahead of the shifted S, with the
+        planners' inflation and margin), S and the start point move forward onto the goal;
+        otherwise the car parks at S and pulls forward to the goal.
+        """
+        from planners.slot_geometry import parallel_parking_poses
+
+        slot = estimate.slot
+        ux, uy = math.cos(slot.yaw), math.sin(slot.yaw)
+        start, park = parallel_parking_poses(slot, self.vehicle, self.config.safety)
+        shift = float((estimate.goal[0] - park[0]) * ux + (estimate.goal[1] - park[1]) * uy)
+        grow = 2.0 * (self.config.obstacle_inflation + self.config.planner_margin)
+        room = slot.length - self.min_slot_length["parallel"] - grow - 0.1
+        if 0.0 < shift <= room:
+            return start + np.array([shift * ux, shift * uy, 0.0]), estimate.goal.copy(), True
+        return start, park, False
+
     def _start_pose(self, estimate: SlotEstimate) -> np.ndarray:
         """The paper's start point (E plus its run of L) for the estimated slot.
 
-        Parallel: the paper's parking point S sits at the rear of the slot (eq 10), the
-        env's goal at its centre. When the slot is long enough for the two-arc drive-out to
-        start from the goal itself (its front edge at least the one-manoeuvre minimum ahead
-        of the shifted S), the start point moves forward with S onto the goal, so that one
-        reverse move ends there; otherwise the car reverses to S and pulls forward to the
-        goal, a last move of at least ``min_last_move``. Perpendicular: S and the goal lie
-        on the same line out of the bay, so the start point serves both.
+        Parallel: see :meth:`_parallel_park`. Perpendicular: S and the goal lie on the same
+        line out of the bay, so the start point serves both.
         """
-        from planners.slot_geometry import parallel_parking_poses, perpendicular_parking_poses
+        from planners.slot_geometry import perpendicular_parking_poses
 
         slot = estimate.slot
-        yaw = slot.yaw
-        ux, uy = math.cos(yaw), math.sin(yaw)
+        ux, uy = math.cos(slot.yaw), math.sin(slot.yaw)
         if slot.kind == "parallel":
-            start, park = parallel_parking_poses(slot, self.vehicle, self.config.safety)
-            shift = float((estimate.goal[0] - park[0]) * ux + (estimate.goal[1] - park[1]) * uy)
-            room = slot.length - self.min_slot_length["parallel"] - 0.15
-            if 0.0 < shift <= room:
-                start = start + np.array([shift * ux, shift * uy, 0.0])
+            start, _, _ = self._parallel_park(estimate)
         else:
             start, _ = perpendicular_parking_poses(slot, self.vehicle, self.config.safety)
         extra = self.config.start_lateral_extra
         return np.array([start[0] - uy * extra, start[1] + ux * extra, wrap_angle(start[2])])
+
+    def _planner_target(self, estimate: SlotEstimate) -> tuple[np.ndarray, np.ndarray | None]:
+        """Where the planner aims, and the straight pull-forward (M, 3) from there to the goal.
+
+        Parallel, slot too short for S to sit on the goal: the planner parks at S (the
+        paper's one manoeuvre) and the car then pulls forward along the slot's centreline
+        to the goal, a last move of at least ``min_last_move`` (a cusp near the goal would
+        already count as parked, centimetres short). Otherwise the goal itself.
+        """
+        goal = estimate.goal
+        if estimate.slot.kind != "parallel" or self._corrections > 0:
+            return goal, None
+        _, park, on_goal = self._parallel_park(estimate)
+        length = float(np.hypot(*(goal[:2] - park[:2])))
+        if on_goal or length < self.config.min_last_move:
+            return goal, None
+        n = int(math.ceil(length / 0.05)) + 1
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        tail = park[None, :] + t * (goal - park)[None, :]
+        tail[:, 2] = goal[2]
+        return park, tail
 
     def _start_approach(self) -> None:
         start = self._start_pose(self.estimate)
@@ -681,6 +768,42 @@ class ExpertAgent:
             polys.append(rectangle_polygon(centre[0], centre[1], row.yaw, 80.0, cfg.kerb_depth))
         return polys
 
+    def _planning_bounds(self, estimate: SlotEstimate) -> tuple[float, float, float, float]:
+        """The part of the lot seen: ``plan_half_length`` along the row either side of the
+        slot, from behind the kerb to the near face of whatever stands across the aisle.
+
+        The planners get it as their bounds, so that no path leaves the aisle for space the
+        LiDAR never saw (axis-aligned box around that row-frame rectangle).
+        """
+        cfg = self.config
+        row = estimate.row
+        u0 = float(row.to_row(np.array([estimate.slot.x, estimate.slot.y]))[0])
+        top = estimate.slot.depth
+        rects = self.map.rectangles()
+        far = top + cfg.default_aisle
+        if len(rects):
+            corners = row.to_row(np.array([rectangle_polygon(*r) for r in rects]))
+            u, v = corners[..., 0], corners[..., 1]
+            across = (
+                (u.max(axis=1) > u0 - cfg.plan_half_length)
+                & (u.min(axis=1) < u0 + cfg.plan_half_length)
+                & (v.min(axis=1) > top + 2.5)
+            )
+            if np.any(across):
+                far = min(far, float(v.min(axis=1)[across].min()))
+        h = cfg.plan_half_length
+        box = row.to_world(
+            np.array(
+                [[u0 - h, -cfg.kerb_depth], [u0 + h, -cfg.kerb_depth], [u0 - h, far], [u0 + h, far]]
+            )
+        )
+        return (
+            float(box[:, 0].min()),
+            float(box[:, 0].max()),
+            float(box[:, 1].min()),
+            float(box[:, 1].max()),
+        )
+
     def _collides(self, poses: np.ndarray) -> bool:
         from planners.collision import CollisionChecker
 
@@ -693,41 +816,55 @@ class ExpertAgent:
         return bool(checker.path_collides(np.asarray(poses, dtype=float)))
 
     # ------------------------------------------------------------------ plan
-    def _make_planner(self, attempt: int, one_move: bool = False):
+    def _make_planner(self, attempt: int, one_move: bool = False, time_s: float | None = None):
         if self.planner_name == "hybrid_astar":
             from planners.hybrid_astar import HybridAStar
 
-            return HybridAStar(time_limit_s=self.config.planner_time_s)
+            return HybridAStar(
+                time_limit_s=self.config.planner_time_s, margin=self.config.planner_margin
+            )
         from planners.rrt import ImprovedRRT
 
         extra = {"reverse_probability": 0.0} if one_move else {}
         return ImprovedRRT(
             seed=self._episode_seed * 100 + self.seed * 10 + attempt,
-            max_time_s=self.config.planner_time_s,
+            max_time_s=self.config.planner_time_s if time_s is None else time_s,
+            margin=self.config.planner_margin,
             **extra,
         )
 
-    def _draw_plan(self, problem):
-        """One planner answer; for the improved RRT the best of a few draws.
+    def _draw_plan(self, problem, goal: np.ndarray, tail: np.ndarray | None):
+        """One planner answer with the pull-forward ``tail`` appended; for the improved RRT
+        the best of a few draws.
 
-        The first draw grows the drive-out forward only (the paper's one-manoeuvre parking);
-        when it fails, or its last move (after the last cusp) is shorter than
-        ``min_last_move`` (such a cusp already counts as parked, a few cm short), further
-        draws allow reversing and the plan with the longest last move is kept.
+        The first draw grows the drive-out forward only (the paper's one-manoeuvre parking,
+        with a short time cap); when it fails, or the path stops at a cusp within
+        ``cusp_clearance`` of the goal (the env would count that stop as parked, short of
+        the goal), further draws allow reversing, and the best plan is kept: no cusp near
+        the goal first, then the longest last move.
         """
         cfg = self.config
+
+        def finish(plan):
+            return _with_tail(plan, tail) if plan.success and tail is not None else plan
+
+        def good(plan):
+            return plan.success and not _cusp_near(plan, goal, cfg.cusp_clearance)
+
+        def score(plan):
+            if not plan.success:
+                return (0, 0.0)
+            return (2 if good(plan) else 1, _last_move_length(plan))
+
         if self.planner_name != "improved_rrt":
-            return self._make_planner(self._attempts).plan(problem)
-        best = self._make_planner(self._attempts, one_move=True).plan(problem)
+            return finish(self._make_planner(self._attempts).plan(problem))
+        first = self._make_planner(self._attempts, one_move=True, time_s=cfg.one_move_time_s)
+        best = finish(first.plan(problem))
         draws = 0
-        while (not best.success or _last_move_length(best) < cfg.min_last_move) and (
-            draws < cfg.redraws
-        ):
+        while not good(best) and draws < cfg.redraws:
             draws += 1
-            other = self._make_planner(self._attempts + 100 * draws).plan(problem)
-            if other.success and (
-                not best.success or _last_move_length(other) > _last_move_length(best)
-            ):
+            other = finish(self._make_planner(self._attempts + 100 * draws).plan(problem))
+            if score(other) > score(best):
                 best = other
         return best
 
@@ -753,18 +890,23 @@ class ExpertAgent:
             except ValueError as exc:
                 self._event(f"re-measuring the slot failed ({exc}); keeping the first estimate")
         goal = self.estimate.goal
+        target, tail = self._planner_target(self.estimate)
         obstacles = self._planning_obstacles(self.estimate)
         problem = PlanningProblem(
-            start=self.pose, goal=goal, obstacles=obstacles, vehicle=self.vehicle
+            start=self.pose,
+            goal=target,
+            obstacles=obstacles,
+            vehicle=self.vehicle,
+            bounds=self._planning_bounds(self.estimate),
         )
         t0 = time.perf_counter()
-        plan = self._draw_plan(problem)
+        plan = self._draw_plan(problem, goal, tail)
         self.planning_time_s += time.perf_counter() - t0
         self._attempts += 1
         if plan.success and len(plan.poses) >= 2:
             self._event(
-                f"planned {plan.path_length:.1f} m, {plan.gear_shifts} gear shifts in "
-                f"{plan.planning_time_s:.2f} s"
+                f"planned {plan.path_length:.1f} m, {plan.gear_shifts} gear shifts "
+                f"(last move {_last_move_length(plan):.2f} m) in {plan.planning_time_s:.2f} s"
             )
             self._set_path(plan.poses, plan.directions, "park")
             self.phase = "park"
@@ -809,6 +951,10 @@ class ExpertAgent:
             self._tracker = PathTracker(
                 self.vehicle,
                 TrackerConfig(
+                    method=cfg.tracking_method,
+                    # The expert hands over its own filtered pose (PoseFilter).
+                    pose_filter_gain=1.0,
+                    lookahead_min=cfg.lookahead_min,
                     approach_speed=cfg.approach_speed,
                     stop_delay_s=cfg.stop_delay_s,
                     stop_deceleration=cfg.stop_deceleration,

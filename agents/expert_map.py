@@ -67,7 +67,7 @@ class MapConfig:
     """Smallest intensity of paint."""
     roi_front: float = 16.0
     """Region of interest ahead of the sensor [m] (the paper's 16 m)."""
-    roi_back: float = 15.0
+    roi_back: float = 20.0
     """Behind the sensor [m] (the paper's 8 m is one frame's; the map keeps more, so that a
     car starting beside the slot sees the neighbour behind it)."""
     roi_left: float = 8.0
@@ -601,6 +601,14 @@ def estimate_slot(
     else:
         near_row = in_row & (np.abs(centre_u - u_slot) < 20.0)
         depth = float(ve[near_row, 1].max()) if np.any(near_row) else float(max(ve[b, 1], ve[a, 1]))
+        # Parts of cars (seen from afar or cut by the view) reach the row's front too.
+        part = (
+            (np.abs(centre_u - u_slot) < 20.0)
+            & (np.minimum(ve[:, 1], depth) - np.maximum(ve[:, 0], 0.5) > 0.5)
+            & (ve[:, 1] < depth + 1.0)
+        )
+        if np.any(part):
+            depth = max(depth, float(ve[part, 1].max()))
         bay = bay_depth_from_markings(
             *lidar_map.marking_points(), row, (u_slot - 20.0, u_slot + 20.0), depth + 1.0
         )

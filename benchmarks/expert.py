@@ -14,12 +14,21 @@ pedal lag 0.2 s, localisation noise 0.03 m.
 from __future__ import annotations
 
 import argparse
+import ast
 import json
 import math
+import os
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-import numpy as np
+# Run as a file, this script's folder comes first on sys.path, where benchmarks/planners.py
+# would shadow the ``planners`` package: put the repository root there instead.
+_HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
+sys.path.insert(0, os.path.dirname(_HERE))
+
+import numpy as np  # noqa: E402
 
 ENV_IDS = {
     "parallel": "autopark/ParallelParking-v0",
@@ -27,7 +36,9 @@ ENV_IDS = {
 }
 
 
-def run(kind: str, seed: int, start: str, planner: str, noise: float) -> dict:
+def run(
+    kind: str, seed: int, start: str, planner: str, noise: float, expert_config: dict | None = None
+) -> dict:
     import gymnasium as gym
 
     import autopark_env  # noqa: F401
@@ -40,7 +51,7 @@ def run(kind: str, seed: int, start: str, planner: str, noise: float) -> dict:
         "pedal_lag_s": 0.2,
         "localization_noise_m": noise,
     }
-    agent = ExpertAgent(config, planner=planner)
+    agent = ExpertAgent(config, planner=planner, config=expert_config)
     env = gym.make(ENV_IDS[kind], config={**config, **agent.env_overrides})
     obs, info = env.reset(seed=seed)
     agent.reset(seed)
@@ -112,10 +123,23 @@ def main() -> None:
     )
     parser.add_argument("--noise", type=float, default=0.03, help="localisation noise [m]")
     parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument(
+        "--expert-config",
+        action="append",
+        default=[],
+        help="ExpertConfig KEY=VALUE (repeatable; Python literals)",
+    )
     args = parser.parse_args()
     kinds = ("parallel", "perpendicular") if args.kind == "both" else (args.kind,)
+    expert_config = {}
+    for item in args.expert_config:
+        key, _, value = item.partition("=")
+        try:
+            expert_config[key] = ast.literal_eval(value)
+        except (ValueError, SyntaxError):
+            expert_config[key] = value
     jobs = [
-        (k, args.seed + i, args.start, args.planner, args.noise)
+        (k, args.seed + i, args.start, args.planner, args.noise, expert_config)
         for k in kinds
         for i in range(args.episodes)
     ]
