@@ -14,8 +14,10 @@ A state machine, as the paper's car (section 5):
     (:class:`agents.expert_map.LidarMap`). Every ``detect_every`` steps the map's rectangles
     go to :func:`autopark_env.perception.detect_slots` with the planners' minimum slot sizes
     (:mod:`planners.slot_geometry`), which also decides parallel / perpendicular from the
-    parked cars' posture. A slot found ``confirmations`` times in a row at the same place
-    (within ``confirm_distance``) is taken. No slot and the row has ended: ``stopped``.
+    parked cars' posture. A slot is measured (:func:`agents.expert_map.estimate_slot`) and
+    taken once ``confirmations`` measurements in a row agree on its goal (within
+    ``confirm_distance``), with a kerb line, a length of at least the minimum and the depth
+    of a car. No slot and the row has ended: ``stopped``.
 ``approach``
     Drive to the paper's start point (E plus its run of one car length, eq 12-13 / 16-18, from
     :func:`planners.slot_geometry.parallel_parking_poses` /
@@ -58,7 +60,6 @@ from autopark_env.config import EnvConfig
 from autopark_env.config_utils import check_choice, check_range
 from autopark_env.dynamics import BRAKE_MAX, integrate_rear_axle
 from autopark_env.geometry import rectangle_polygon, wrap_angle
-from autopark_env.scene import Slot
 from autopark_env.vehicle_params import VehicleParams
 
 __all__ = ["ExpertConfig", "ExpertAgent", "PoseFilter", "PLANNERS", "PHASES"]
@@ -77,10 +78,10 @@ class ExpertConfig:
     """Least lateral gap between the car's right flank and the parked row while searching [m]."""
     detect_every: int = 3
     """Steps between two slot detections on the map while searching."""
-    confirmations: int = 2
-    """Consecutive detections of a slot at the same place before it is taken."""
-    confirm_distance: float = 0.3
-    """Two detections within this distance [m] are the same slot."""
+    confirmations: int = 3
+    """Consecutive agreeing measurements of a slot before it is taken."""
+    confirm_distance: float = 0.1
+    """Two measurements of a slot whose goals lie within this distance [m] agree."""
     end_of_row: float = 5.0
     """Stop searching when the front bumper is this far past the last object of the row [m]."""
     safety: float = 0.2
@@ -425,7 +426,7 @@ class ExpertAgent:
         self._row: RowFrame | None = None
         self._search_line: tuple[float, float, float] | None = None  # x, y, yaw of the line
         self._search_v: float | None = None
-        self._candidate: Slot | None = None
+        self._candidate: SlotEstimate | None = None
         self._candidate_count = 0
         self._last_sensor: np.ndarray | None = None
         self._speed_prev = 0.0
@@ -627,13 +628,19 @@ class ExpertAgent:
         return self._hold()
 
     def _detect(self, rects: np.ndarray) -> None:
-        """Look for a slot on the map; take it after ``confirmations`` sightings."""
+        """Look for a slot on the map; take it once its measurement has settled.
+
+        A slot found by :func:`detect_slots` ahead of the car (or at most 8 m behind: a
+        car starting beside it) is measured (:func:`estimate_slot`); it is taken when
+        ``confirmations`` measurements in a row put the goal within ``confirm_distance``
+        and 2 deg of each other, so that a slot first seen from afar, through a few
+        returns, is not acted upon before the car has come close enough to see it well.
+        """
         from autopark_env.perception import detect_slots
 
         cfg = self.config
         pose = self.pose
         slots = detect_slots(rects, pose, self.min_slot_length)
-        # Slots on the right that the car has not passed yet (its start point lies ahead).
         row = self._row_frame()
         ego_u = row.to_row(pose[None, :2])[0, 0]
         ahead = [s for s in slots if row.to_row(np.array([s.x, s.y]))[0] > ego_u - 8.0]
@@ -641,27 +648,55 @@ class ExpertAgent:
             self._candidate, self._candidate_count = None, 0
             return
         slot = min(ahead, key=lambda s: row.to_row(np.array([s.x, s.y]))[0])
+        try:
+            estimate = estimate_slot(
+                self.map, rects, slot, self.vehicle, rng=np.random.default_rng(self.steps)
+            )
+        except ValueError as exc:
+            self._note_once(f"slot not measurable yet ({exc}); still looking")
+            self._candidate, self._candidate_count = None, 0
+            return
+        problem = self._implausible(estimate)
+        if problem:
+            # Seen from afar a row shows only its cars' ends: keep driving and looking.
+            self._note_once(f"slot {problem}; still looking")
+            self._candidate, self._candidate_count = None, 0
+            return
+        last = self._candidate
         if (
-            self._candidate is not None
-            and math.hypot(slot.x - self._candidate.x, slot.y - self._candidate.y)
-            < cfg.confirm_distance
-            and slot.kind == self._candidate.kind
+            last is not None
+            and last.slot.kind == estimate.slot.kind
+            and math.hypot(*(estimate.goal[:2] - last.goal[:2])) < cfg.confirm_distance
+            and abs(wrap_angle(estimate.goal[2] - last.goal[2])) < math.radians(2.0)
         ):
             self._candidate_count += 1
         else:
             self._candidate_count = 1
-        self._candidate = slot
+        self._candidate = estimate
         if self._candidate_count < cfg.confirmations:
             return
-        estimate = estimate_slot(
-            self.map, rects, slot, self.vehicle, rng=np.random.default_rng(self.steps)
-        )
         self.estimate = estimate
         self._event(
             f"slot: {slot.kind}, {estimate.slot.length:.2f} x {estimate.slot.depth:.2f} m, "
             f"kerb {'seen' if estimate.kerb_seen else 'not seen'}"
         )
         self._start_approach()
+
+    def _implausible(self, estimate: SlotEstimate) -> str:
+        """Why a measured slot cannot be the real thing yet ('' when it can)."""
+        v, slot = self.vehicle, estimate.slot
+        if not estimate.kerb_seen:
+            return "without a kerb line"
+        if slot.length < self.min_slot_length[slot.kind]:
+            return f"{slot.length:.2f} m long, under the minimum"
+        need = v.length + 0.2 if slot.kind == "perpendicular" else v.width + 0.2
+        if slot.depth < need:
+            return f"{slot.depth:.2f} m deep, too shallow for the car"
+        return ""
+
+    def _note_once(self, text: str) -> None:
+        if not self.events or self.events[-1][1] != text:
+            self._event(text)
 
     # ------------------------------------------------------------------ approach
     def _parallel_park(self, estimate: SlotEstimate) -> tuple[np.ndarray, np.ndarray, bool]:
