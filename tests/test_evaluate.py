@@ -337,16 +337,15 @@ def test_ray_gives_the_same_records_as_a_local_run(one_worker, tmp_path):
     assert _without_timing(got) == _without_timing(one_worker["agents"]["random"]["episodes"])
 
 
-def test_ray_missing_is_a_clear_error():
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        pass
-    else:
-        pytest.skip("Ray is installed")
-    proc = _evaluate(*SHORT, "--ray", "auto", timeout=60)
-    assert proc.returncode == 2
-    assert "--ray needs Ray" in proc.stderr and "Traceback" not in proc.stderr
+def test_ray_missing_is_a_clear_error(monkeypatch, capsys):
+    # A None entry in sys.modules makes `import ray` raise ImportError, as on a machine
+    # without the extra, whether or not Ray is installed here.
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(SystemExit) as exc:
+        _load_evaluate().main([*SHORT, "--no-progress", "--ray", "auto"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--ray needs Ray" in err and "Traceback" not in err
 
 
 def test_the_expert_parks_through_the_cli(tmp_path):
