@@ -28,15 +28,7 @@ from agents.training import init_policy_from, load_model, make_vec_env
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_torch_thread():
-    """Small networks on a shared 2-core machine: one intra-op thread avoids oversubscription."""
-    import torch
-
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 ENV_ID = "autopark/ParallelParking-v0"
