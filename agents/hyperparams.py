@@ -51,7 +51,7 @@ __all__ = [
     "default_timesteps",
 ]
 
-ALGOS: tuple[str, ...] = ("sac-her", "tqc-her", "ppo", "bc")
+ALGOS: tuple[str, ...] = ("sac-her", "tqc-her", "ppo", "bc", "dagger")
 """Algorithm names accepted by ``train.py --algo`` (and by ``agents.registry`` for loading)."""
 
 _HER = {"goal_selection_strategy": "future", "n_sampled_goal": 4}
@@ -115,6 +115,22 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             "policy_kwargs": {"net_arch": [256, 256]},
         },
     },
+    "dagger": {
+        # DAgger with the expert as the oracle (agents/dagger.py): round 0 is the expert
+        # driving (with DART steering noise), then the clone drives a growing share of the
+        # steps (beta halves per round, 0 from the fifth round on) and the expert labels
+        # every state; the policy is refitted on everything after each round.
+        "default": {
+            "rounds": 10,
+            "episodes_per_round": 40,
+            "epochs": 30,
+            "batch_size": 256,
+            "learning_rate": 1e-3,
+            "beta_decay": 0.5,
+            "steering_noise": 0.1,
+            "policy_kwargs": {"net_arch": [256, 256]},
+        },
+    },
 }
 """``HYPERPARAMS[algo][env_id or "default"]``: an env-specific entry replaces keys of the default."""
 
@@ -126,6 +142,8 @@ DEFAULT_TIMESTEPS: dict[str, int] = {
     "ppo": 2_000_000,
     # BC takes no environment steps: its budget is ``epochs`` over the demonstrations.
     "bc": 0,
+    # DAgger's budget is its rounds x episodes per round (agents/dagger.py).
+    "dagger": 0,
 }
 
 
@@ -158,6 +176,7 @@ _EXTRA_KEYS: dict[str, tuple[str, ...]] = {
     "tqc-her": ("ent_coef", "target_entropy", "use_sde", "target_update_interval"),
     "ppo": ("vf_coef", "max_grad_norm", "use_sde", "normalize_advantage", "target_kl"),
     "bc": (),
+    "dagger": (),
 }
 
 

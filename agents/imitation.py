@@ -78,6 +78,7 @@ __all__ = [
     "acceleration_label",
     "collect_demonstrations",
     "build_bc_model",
+    "fit_policy",
     "train_bc",
     "train_bc_run",
 ]
@@ -568,23 +569,66 @@ def train_bc(
     Returns ``{"train_loss": [...], "val_loss": [...]}``; the first entry of each is the
     loss before any update.
     """
-    import torch
-
     if len(demos) == 0:
         raise ValueError("no demonstration steps to clone")
+    return fit_policy(
+        model,
+        demos.observations,
+        demos.actions,
+        demos.episode_ids,
+        epochs=epochs,
+        batch_size=batch_size,
+        learning_rate=learning_rate,
+        weight_decay=weight_decay,
+        validation_fraction=validation_fraction,
+        seed=seed,
+        progress=progress,
+    )
+
+
+def fit_policy(
+    model,
+    observations: dict[str, np.ndarray],
+    targets: np.ndarray,
+    episode_ids: np.ndarray,
+    epochs: int = 50,
+    batch_size: int = 256,
+    learning_rate: float = 1e-3,
+    weight_decay: float = 0.0,
+    validation_fraction: float = 0.1,
+    seed: int = 0,
+    progress: bool = False,
+) -> dict[str, list[float]]:
+    """Regress ``model``'s deterministic policy output on ``targets`` (N, A) by MSE.
+
+    ``targets`` are in the policy's own output units: [-1, 1] per action dimension for
+    SAC/TQC (SB3 rescales to the action box afterwards), the Gaussian mean for PPO.
+    ``episode_ids`` (N,) group the rows into episodes for the validation split (see
+    :func:`train_bc`). Used by BC and by DAgger (:mod:`agents.dagger`).
+    """
+    import torch
+
+    targets = np.asarray(targets, dtype=np.float32)
+    episode_ids = np.asarray(episode_ids)
+    if len(targets) == 0:
+        raise ValueError("no steps to fit")
     if epochs < 1 or batch_size < 1:
         raise ValueError(f"epochs and batch_size must be >= 1, got {epochs}, {batch_size}")
+    if len(episode_ids) != len(targets):
+        raise ValueError(f"episode_ids has {len(episode_ids)} rows, targets {len(targets)}")
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
-    n_val_eps = int(math.floor(validation_fraction * demos.n_episodes))
-    if validation_fraction > 0 and demos.n_episodes >= 2:
+    episodes = np.unique(episode_ids)
+    n_val_eps = int(math.floor(validation_fraction * len(episodes)))
+    if validation_fraction > 0 and len(episodes) >= 2:
         n_val_eps = max(1, n_val_eps)
-    val_mask = demos.episode_ids >= demos.n_episodes - n_val_eps
+    held_out = episodes[len(episodes) - n_val_eps :] if n_val_eps else episodes[:0]
+    val_mask = np.isin(episode_ids, held_out)
     train_idx = np.flatnonzero(~val_mask)
     val_idx = np.flatnonzero(val_mask)
     policy = model.policy
-    obs_t, _ = policy.obs_to_tensor({k: v for k, v in demos.observations.items()})
-    target = torch.as_tensor(demos.actions, dtype=torch.float32, device=policy.device)
+    obs_t, _ = policy.obs_to_tensor({k: v for k, v in observations.items()})
+    target = torch.as_tensor(targets, dtype=torch.float32, device=policy.device)
     if getattr(model, "actor", None) is not None:
         target = target.clamp(-_SQUASH_LIMIT, _SQUASH_LIMIT)
         params = list(model.actor.parameters())

@@ -46,11 +46,11 @@ _ALGO_BY_POLICY_MODULE = {
     "stable_baselines3.ppo": ("stable_baselines3", "PPO"),
     "stable_baselines3.common.policies": ("stable_baselines3", "PPO"),
 }
-"""For ``bc``: the module of the zip's saved policy class names the algorithm that saved it.
+"""For ``bc`` and ``dagger``: the module of the zip's saved policy class names the algorithm that saved it.
 ``ActorCriticPolicy`` (module ``common.policies``) is shared by PPO and A2C; PPO's
 ``load`` reads either's policy for prediction."""
 
-LEARNED_AGENTS = ("sac-her", "tqc-her", "ppo", "bc")
+LEARNED_AGENTS = ("sac-her", "tqc-her", "ppo", "bc", "dagger")
 """Agents that need ``model=PATH`` (``--model`` on the command line), in this order."""
 
 AGENT_NAMES = ("expert", "expert-hybrid-astar", "random", *LEARNED_AGENTS)
@@ -128,7 +128,7 @@ def make_agent(
 
         return RandomAgent(action_space, seed=seed)
     path = check_model_file(name, model)
-    package, algo = _SB3_ALGOS[name] if name != "bc" else _algo_of_zip(path)
+    package, algo = _SB3_ALGOS[name] if name in _SB3_ALGOS else _algo_of_zip(path)
     loaded = _load_sb3(package, algo, str(path.resolve()), path.stat().st_mtime_ns)
     return SB3Agent(
         loaded, name=name, observation_space=observation_space, action_space=action_space
@@ -151,8 +151,16 @@ class SB3Agent:
     observation_space: Any = None
     action_space: Any = None
 
-    env_overrides = {"action_mode": "acceleration"}
-    """The baselines act through normalised acceleration and steering (``train.py``)."""
+    @property
+    def env_overrides(self) -> dict[str, str]:
+        """The action mode the model was trained in, read from its action space.
+
+        RL baselines act through normalised acceleration and steering (2 numbers);
+        DAgger clones of the expert act through its pedals (4: accelerator, brake, gear,
+        steering; :mod:`agents.dagger`).
+        """
+        shape = getattr(getattr(self.model, "action_space", None), "shape", None)
+        return {"action_mode": "pedals" if shape == (4,) else "acceleration"}
 
     def __post_init__(self) -> None:
         if self.observation_space is not None or self.action_space is not None:

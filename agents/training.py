@@ -68,7 +68,7 @@ class TrainArgs:
     """Arguments of one training run (``train.py`` parses them from the command line)."""
 
     algo: str = "sac-her"
-    """Algorithm: sac-her, tqc-her (goal-conditioned, HER 'future' relabelling), ppo, bc."""
+    """Algorithm: sac-her, tqc-her (goal-conditioned, HER 'future' relabelling), ppo, bc, dagger."""
     env: str = "autopark/ParallelParking-v0"
     """Registered Gymnasium id of the environment."""
     seed: int = 0
@@ -94,7 +94,7 @@ class TrainArgs:
     demos: str | None = None
     """BC: an expert demonstration file (.npz, see agents/imitation.py); collected if absent."""
     expert: str = "expert"
-    """BC: registry name of the demonstrating agent when demonstrations are collected."""
+    """BC and DAgger: registry name of the demonstrating (labelling) agent."""
     eval_episodes: int = 20
     """Episodes of the final deterministic evaluation on held-out seeds."""
     eval_seed: int = EVAL_SEED_BASE
@@ -156,8 +156,10 @@ class TrainArgs:
         if self.threads < 1:
             raise ValueError(f"threads must be >= 1, got {self.threads}")
         if self.init_from is not None:
-            if self.algo == "bc":
-                raise ValueError("init_from applies to sac-her, tqc-her and ppo, not to bc")
+            if self.algo in ("bc", "dagger"):
+                raise ValueError(
+                    f"init_from applies to sac-her, tqc-her and ppo, not to {self.algo}"
+                )
             if not Path(self.init_from).is_file():
                 raise ValueError(f"init_from: no such model file {self.init_from!r}")
         if self.demos is not None and self.algo != "bc":
@@ -379,7 +381,7 @@ def load_model(path: str | os.PathLike, algo: str | None = None, env=None, devic
     """
     if not Path(path).is_file():
         raise FileNotFoundError(f"no such model file: {path}")
-    if algo in (None, "bc"):
+    if algo in (None, "bc", "dagger"):
         algo = detect_algo(path)
     kwargs: dict[str, Any] = {}
     if env is None and algo in ("sac-her", "tqc-her"):
@@ -684,6 +686,10 @@ def train(args: TrainArgs) -> TrainResult:
         from agents.imitation import train_bc_run
 
         model, model_path, timesteps = train_bc_run(args, hyperparams, env_config, run_dir)
+    elif args.algo == "dagger":
+        from agents.dagger import train_dagger_run
+
+        model, model_path, timesteps = train_dagger_run(args, hyperparams, env_config, run_dir)
     else:
         model, model_path, timesteps = _train_rl(args, hyperparams, env_config, run_dir)
     wall = time.monotonic() - t0
@@ -695,7 +701,7 @@ def train(args: TrainArgs) -> TrainResult:
     evaluation["training_wall_time_s"] = round(wall, 1)
     evaluation["timesteps"] = timesteps
     (run_dir / "eval.json").write_text(json.dumps(_jsonable(evaluation), indent=2) + "\n")
-    if args.algo != "bc":  # BC plots its loss curve itself
+    if args.algo not in ("bc", "dagger"):  # these plot their own curves
         try:
             plot_training_curve(run_dir, run_dir / "curve.png")
         except ValueError as exc:  # no episode finished in a tiny run: no curve

@@ -1,0 +1,395 @@
+"""DAgger (Ross, Gordon & Bagnell 2011): behaviour cloning on the states the clone visits.
+
+Why. Plain BC (:mod:`agents.imitation`) learns from the expert's own states only; a clone
+that drifts a few cm at the switching point of a parallel manoeuvre meets states it never
+saw and compounds the error (``models/README.md``: the BC clones collide in 95-100 %).
+DAgger lets the clone drive and asks the expert, at every state the clone reaches, what
+it would do there; the aggregated data set is re-fitted after every round.
+
+The expert as the oracle. :class:`agents.expert.ExpertAgent` is a closed-loop system
+(LiDAR map, slot detection, planner, path tracker): it reads every observation and
+decides from the pose it sees, whoever drove the car there. So it runs *in the shadow*:
+it gets every observation, its action is recorded as the label, and the executed action
+is the expert's with probability ``beta`` (per step) and the clone's otherwise. When the
+clone pulls the car more than ``max_deviation`` off its path the expert stops and plans
+again from where the car is, which is exactly the label DAgger wants (how to recover from
+here). Round 0 has ``beta = 1`` (plain BC data, with DART steering noise so that the first
+clone has seen recoveries); ``beta`` then halves each round down to 0.
+
+The learned agent acts in ``action_mode="pedals"``, the expert's own action space
+(accelerator, brake, gear, steering): labels need no conversion, and the pedal car's
+brakes hold it at rest, which the strict "stopped" test of success needs (an
+acceleration-mode car must cancel its own residual speed). Its policy reads the ego-frame
+observation standardised (:class:`agents.features.EgoFrameFeatures`), the statistics fitted
+on round 0's data and kept. The model is an ordinary SB3 SAC zip (the actor does the
+driving; ``evaluate.py --agent dagger --model PATH`` loads it, ``train.py --init-from`` can
+start SAC from it).
+
+Files a run writes (``train.py --algo dagger``): ``dagger.csv`` (one row per round),
+``curve.png`` (clone success and loss per round), ``data.npz`` (the aggregated states and
+labels), ``model.zip`` (the last round's fit), ``round_<k>.zip``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.imitation import DEMO_SEED_BASE, _rl_obs, fit_policy
+from agents.training import RL_OBS_KEYS
+
+__all__ = [
+    "DaggerData",
+    "RoundStats",
+    "action_targets",
+    "beta_schedule",
+    "dagger_rollout",
+    "dagger_env_config",
+    "train_dagger",
+    "train_dagger_run",
+]
+
+
+def dagger_env_config(env_config: dict[str, Any]) -> dict[str, Any]:
+    """The env a DAgger round drives: the RL config, pedals, and the scan for the expert.
+
+    ``perception`` stays the RL config's (it decides where the clone's rectangles come
+    from); the expert reads the LiDAR scan in the observation whatever it is.
+    """
+    return {**env_config, "action_mode": "pedals", "expose_scan": "observation"}
+
+
+def action_targets(actions: np.ndarray, space) -> np.ndarray:
+    """Pedal actions (N, 4) in the env's units -> the policy's [-1, 1] outputs (SB3's scaling)."""
+    low = np.asarray(space.low, dtype=np.float64)
+    high = np.asarray(space.high, dtype=np.float64)
+    a = np.asarray(actions, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != low.shape[0]:
+        raise ValueError(f"actions must have shape (N, {low.shape[0]}), got {a.shape}")
+    return np.clip(2.0 * (a - low) / (high - low) - 1.0, -1.0, 1.0).astype(np.float32)
+
+
+def beta_schedule(rounds: int, decay: float = 0.5, floor: float = 0.0) -> list[float]:
+    """``beta`` of each round: 1 for round 0, then ``decay**k``; rounds after the first two
+    whose beta falls below 0.1 drive with the clone alone (beta = ``floor``)."""
+    if rounds < 1:
+        raise ValueError(f"rounds must be >= 1, got {rounds}")
+    if not 0.0 <= decay < 1.0:
+        raise ValueError(f"decay must lie in [0, 1), got {decay}")
+    out = []
+    for k in range(rounds):
+        b = decay**k
+        out.append(b if b >= 0.1 else floor)
+    return out
+
+
+@dataclass
+class DaggerData:
+    """Aggregated DAgger rows: the clone's observation and the expert's label."""
+
+    observations: dict[str, list[np.ndarray]] = field(
+        default_factory=lambda: {k: [] for k in RL_OBS_KEYS}
+    )
+    labels: list[np.ndarray] = field(default_factory=list)
+    episode_ids: list[int] = field(default_factory=list)
+    rounds: list[int] = field(default_factory=list)
+    n_episodes: int = 0
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def arrays(self) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+        obs = {k: np.stack(v).astype(np.float32) for k, v in self.observations.items()}
+        return obs, np.stack(self.labels).astype(np.float32), np.array(self.episode_ids)
+
+    def save(self, path: Path) -> Path:
+        obs, labels, ids = self.arrays()
+        np.savez_compressed(
+            path,
+            **{f"observations/{k}": v for k, v in obs.items()},
+            labels=labels,
+            episode_ids=ids,
+            rounds=np.array(self.rounds, dtype=np.int64),
+        )
+        return path
+
+
+@dataclass
+class RoundStats:
+    """One DAgger round: who drove, how the episodes ended, the fit."""
+
+    round: int
+    beta: float
+    episodes: int
+    steps: int
+    clone_step_fraction: float
+    success_rate: float
+    collision_rate: float
+    median_final_error_m: float
+    dataset_steps: int
+    train_loss: float
+    val_loss: float
+    wall_time_s: float
+
+
+def dagger_rollout(
+    env,
+    expert,
+    policy,
+    seed: int,
+    beta: float,
+    rng: np.random.Generator,
+    data: DaggerData,
+    round_index: int,
+    steering_noise: float = 0.0,
+    noise_hold_steps: int = 5,
+) -> dict[str, Any]:
+    """One episode on ``reset(seed)``: the expert labels every step, the mixture drives.
+
+    ``policy``: an SB3 model (or None in round 0, when ``beta`` must be 1). Per step the
+    expert's action is executed with probability ``beta``, else the clone's; DART steering
+    noise (fraction of full lock, held ``noise_hold_steps``) is added to the expert's
+    executed steering only. Every step appends (clone observation, expert label) to
+    ``data``. Returns the episode's outcome.
+    """
+    if policy is None and beta < 1.0:
+        raise ValueError("a round without a clone must have beta = 1")
+    layout = env.unwrapped.layout
+    space = env.action_space
+    expert.reset(int(seed))
+    obs, info = env.reset(seed=int(seed))
+    episode = data.n_episodes
+    data.n_episodes += 1
+    done, steps, clone_steps, noise = False, 0, 0, 0.0
+    while not done:
+        label, _ = expert.predict(obs, deterministic=True)
+        label = np.asarray(label, dtype=np.float32)
+        rl = _rl_obs(obs, layout)
+        if policy is not None and rng.random() >= beta:
+            action, _ = policy.predict(rl, deterministic=True)
+            action = np.asarray(action, dtype=np.float32)
+            clone_steps += 1
+        else:
+            action = label.copy()
+            if steering_noise > 0.0:
+                if steps % noise_hold_steps == 0:
+                    noise = float(rng.normal(0.0, steering_noise))
+                action[3] = np.clip(action[3] + noise, -1.0, 1.0)
+        for k in RL_OBS_KEYS:
+            data.observations[k].append(rl[k])
+        data.labels.append(action_targets(label[None], space)[0])
+        data.episode_ids.append(episode)
+        data.rounds.append(round_index)
+        obs, _, terminated, truncated, info = env.step(action)
+        steps += 1
+        done = terminated or truncated
+    return {
+        "seed": int(seed),
+        "steps": steps,
+        "clone_steps": clone_steps,
+        "success": bool(info.get("is_success", False)),
+        "collision": bool(info.get("collision", False)),
+        "final_position_error_m": float(info.get("position_error_m", math.nan)),
+    }
+
+
+def train_dagger(
+    model,
+    expert,
+    env,
+    rounds: int,
+    episodes_per_round: int,
+    seeds: Sequence[int],
+    epochs: int,
+    batch_size: int = 256,
+    learning_rate: float = 1e-3,
+    beta_decay: float = 0.5,
+    steering_noise: float = 0.1,
+    seed: int = 0,
+    max_minutes: float | None = None,
+    on_round=None,
+) -> tuple[DaggerData, list[RoundStats]]:
+    """Run the DAgger rounds on ``env`` (a :func:`dagger_env_config` env); fit ``model``.
+
+    ``seeds``: at least ``rounds * episodes_per_round`` episode seeds, used in order.
+    ``on_round(k, model, stats)`` is called after each round's fit (checkpoints). Stops
+    early, after a complete round, once ``max_minutes`` of wall clock have passed.
+    """
+    from agents.features import set_feature_statistics
+
+    if episodes_per_round < 1 or epochs < 1:
+        raise ValueError("episodes_per_round and epochs must be >= 1")
+    seeds = list(seeds)
+    if len(seeds) < rounds * episodes_per_round:
+        raise ValueError(f"need {rounds * episodes_per_round} seeds, got {len(seeds)}")
+    betas = beta_schedule(rounds, beta_decay)
+    rng = np.random.default_rng(seed)
+    data = DaggerData()
+    history: list[RoundStats] = []
+    t0 = time.monotonic()
+    for k, beta in enumerate(betas):
+        t_round = time.monotonic()
+        policy = model if k > 0 else None
+        outcomes = [
+            dagger_rollout(
+                env,
+                expert,
+                policy,
+                s,
+                beta,
+                rng,
+                data,
+                k,
+                steering_noise=steering_noise if beta > 0 else 0.0,
+            )
+            for s in seeds[k * episodes_per_round : (k + 1) * episodes_per_round]
+        ]
+        obs, labels, ids = data.arrays()
+        if k == 0:
+            set_feature_statistics(model, obs["observation"])
+        fit = fit_policy(
+            model,
+            obs,
+            labels,
+            ids,
+            epochs=epochs,
+            batch_size=batch_size,
+            learning_rate=learning_rate,
+            validation_fraction=0.1,
+            seed=seed + k,
+        )
+        steps = sum(o["steps"] for o in outcomes)
+        stats = RoundStats(
+            round=k,
+            beta=beta,
+            episodes=len(outcomes),
+            steps=steps,
+            clone_step_fraction=sum(o["clone_steps"] for o in outcomes) / max(steps, 1),
+            success_rate=float(np.mean([o["success"] for o in outcomes])),
+            collision_rate=float(np.mean([o["collision"] for o in outcomes])),
+            median_final_error_m=float(
+                np.nanmedian([o["final_position_error_m"] for o in outcomes])
+            ),
+            dataset_steps=len(data),
+            train_loss=float(fit["train_loss"][-1]),
+            val_loss=float(fit["val_loss"][-1]),
+            wall_time_s=round(time.monotonic() - t_round, 1),
+        )
+        history.append(stats)
+        if on_round is not None:
+            on_round(k, model, stats)
+        if max_minutes is not None and time.monotonic() - t0 > 60.0 * max_minutes:
+            break
+    return data, history
+
+
+def _plot_rounds(history: list[RoundStats], out_png: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    k = [h.round for h in history]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.5))
+    ax1.plot(k, [h.success_rate for h in history], "o-", label="success")
+    ax1.plot(k, [h.collision_rate for h in history], "s-", label="collision")
+    ax1.plot(k, [h.clone_step_fraction for h in history], "^--", label="clone's share of steps")
+    ax1.set_xlabel("round")
+    ax1.set_ylabel("fraction of the round's episodes")
+    ax1.set_ylim(-0.05, 1.05)
+    ax1.grid(alpha=0.3)
+    ax1.legend(fontsize=8)
+    ax2.plot(k, [h.train_loss for h in history], "o-", label="train")
+    ax2.plot(k, [h.val_loss for h in history], "s-", label="validation")
+    ax2.set_yscale("log")
+    ax2.set_xlabel("round")
+    ax2.set_ylabel("action MSE after the round's fit")
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=8)
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out_png, dpi=100)
+    plt.close(fig)
+
+
+def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, Any], run_dir: Path):
+    """``train.py --algo dagger``: the rounds, the files of the module docstring.
+
+    Returns ``(model, model_path, n_transitions)``.
+    """
+    import dataclasses
+
+    import gymnasium as gym
+
+    from agents.features import EgoFrameFeatures
+    from agents.imitation import build_bc_model
+    from agents.registry import make_agent
+    from agents.training import make_vec_env
+
+    config = dagger_env_config(env_config)
+    kwargs: dict[str, Any] = {"config": config}
+    if args.max_episode_steps is not None:
+        kwargs["max_episode_steps"] = int(args.max_episode_steps)
+    env = gym.make(args.env, **kwargs)
+    policy_env = make_vec_env(args.env, {**env_config, "action_mode": "pedals"}, 1, args.seed, None)
+    rounds = int(hyperparams["rounds"])
+    per_round = int(hyperparams["episodes_per_round"])
+    seeds = [DEMO_SEED_BASE + 10_000 * args.seed + i for i in range(rounds * per_round)]
+    log_path = run_dir / "dagger.csv"
+    names = [f.name for f in dataclasses.fields(RoundStats)]
+    with log_path.open("w", newline="") as fh:
+        csv.writer(fh).writerow(names)
+
+    def on_round(k: int, model, stats: RoundStats) -> None:
+        model.save(run_dir / f"round_{k}.zip")
+        with log_path.open("a", newline="") as fh:
+            csv.writer(fh).writerow([getattr(stats, n) for n in names])
+        if args.progress:
+            print(
+                f"round {k}: beta {stats.beta:.2f}, clone share {stats.clone_step_fraction:.2f}, "
+                f"success {stats.success_rate:.2f}, collisions {stats.collision_rate:.2f}, "
+                f"data {stats.dataset_steps}, val MSE {stats.val_loss:.4f}, "
+                f"{stats.wall_time_s:.0f} s",
+                flush=True,
+            )
+
+    try:
+        policy_kwargs = dict(hyperparams.get("policy_kwargs") or {})
+        policy_kwargs.setdefault("features_extractor_class", EgoFrameFeatures)
+        model = build_bc_model(
+            "sac-her", policy_env, policy_kwargs, seed=args.seed, device=args.device
+        )
+        expert = make_agent(args.expert, env_config=env_config, seed=args.seed)
+        data, history = train_dagger(
+            model,
+            expert,
+            env,
+            rounds=rounds,
+            episodes_per_round=per_round,
+            seeds=seeds,
+            epochs=int(hyperparams["epochs"]),
+            batch_size=int(hyperparams["batch_size"]),
+            learning_rate=float(hyperparams["learning_rate"]),
+            beta_decay=float(hyperparams["beta_decay"]),
+            steering_noise=float(hyperparams["steering_noise"]),
+            seed=args.seed,
+            max_minutes=args.max_minutes,
+            on_round=on_round,
+        )
+    finally:
+        env.close()
+        policy_env.close()
+    data.save(run_dir / "data.npz")
+    _plot_rounds(
+        history, run_dir / "curve.png", f"DAgger on {args.env} ({len(data)} labelled steps)"
+    )
+    model_path = run_dir / "model.zip"
+    model.save(model_path)
+    return model, model_path, len(data)

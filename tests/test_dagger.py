@@ -1,0 +1,221 @@
+"""agents/dagger.py and agents/features.py: labels, mixing, the ego-frame input, train.py."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import autopark_env  # noqa: F401
+from agents.dagger import (
+    DaggerData,
+    action_targets,
+    beta_schedule,
+    dagger_env_config,
+    train_dagger,
+)
+from agents.features import EGO_FRAME_START, EgoFrameFeatures, set_feature_statistics
+from agents.imitation import _rl_obs, build_bc_model
+from agents.training import load_model, make_vec_env
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV_ID = "autopark/ParallelParking-v0"
+BASE = {"start": "near", "perception": "ground_truth"}
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
+
+
+class CountingOracle:
+    """A pedal oracle whose k-th answer of an episode is known: creep with steering k/100."""
+
+    env_overrides = {"action_mode": "pedals"}
+
+    def __init__(self):
+        self.k = 0
+        self.resets = 0
+
+    def reset(self, seed=None):
+        self.k = 0
+        self.resets += 1
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        assert "lidar" in observation  # the oracle sees the scan (the expert needs it)
+        action = np.array([0.0, 0.0, 1.0, min(self.k / 100.0, 1.0)], dtype=np.float32)
+        self.k += 1
+        return action, state
+
+
+def _pedal_model(seed=0):
+    vec = make_vec_env(ENV_ID, {**BASE, "action_mode": "pedals"}, 1, seed, None)
+    model = build_bc_model(
+        "sac-her",
+        vec,
+        {"net_arch": [32, 32], "features_extractor_class": EgoFrameFeatures},
+        seed=seed,
+    )
+    return model, vec
+
+
+def test_action_targets_and_the_beta_schedule():
+    space = gym.spaces.Box(
+        np.array([0, 0, -1, -1], np.float32), np.array([220, 70, 1, 1], np.float32)
+    )
+    t = action_targets(np.array([[0, 70, -1, 1], [110, 35, 0, 0], [500, -5, 1, -1]]), space)
+    np.testing.assert_allclose(t, [[-1, 1, -1, 1], [0, 0, 0, 0], [1, -1, 1, -1]], atol=1e-6)
+    with pytest.raises(ValueError, match=r"shape \(N, 4\)"):
+        action_targets(np.zeros((3, 2)), space)
+    assert beta_schedule(6) == [1.0, 0.5, 0.25, 0.125, 0.0, 0.0]
+    assert beta_schedule(3, decay=0.0) == [1.0, 0.0, 0.0]
+    with pytest.raises(ValueError, match="rounds must be >= 1"):
+        beta_schedule(0)
+
+
+def test_ego_frame_features_ignore_the_world_frame_and_survive_a_reload(tmp_path):
+    model, vec = _pedal_model()
+    env = gym.make(ENV_ID, config={**BASE, "action_mode": "pedals"})
+    obs, _ = env.reset(seed=4)
+    rows = []
+    for _ in range(30):
+        rows.append(obs["observation"])
+        obs, *_ = env.step(env.action_space.sample())
+    assert set_feature_statistics(model, np.stack(rows)) == 3  # actor + 2 critics' copies
+    extractor = model.actor.features_extractor
+    assert float(extractor.std.min()) >= 0.0099 and float(extractor.mean.abs().sum()) > 0
+    # Moving the whole scene (world-frame pose and goals) changes nothing the policy sees.
+    moved = {k: v.copy() for k, v in obs.items()}
+    moved["observation"][:2] += 3.0
+    moved["achieved_goal"][:2] += 3.0
+    moved["desired_goal"][:2] += 3.0
+    a, _ = model.predict(obs, deterministic=True)
+    b, _ = model.predict(moved, deterministic=True)
+    np.testing.assert_array_equal(a, b)
+    # ... and an ego-frame entry does change it.
+    nudged = {k: v.copy() for k, v in obs.items()}
+    nudged["observation"][EGO_FRAME_START + 4] += 0.5  # goal dx in the ego frame
+    c, _ = model.predict(nudged, deterministic=True)
+    assert not np.allclose(a, c)
+    model.save(tmp_path / "m.zip")
+    again = load_model(tmp_path / "m.zip")
+    np.testing.assert_allclose(again.actor.features_extractor.mean, extractor.mean)
+    np.testing.assert_allclose(again.predict(obs, deterministic=True)[0], a, atol=1e-6)
+    env.close()
+    vec.close()
+    with pytest.raises(ValueError, match="shape"):
+        set_feature_statistics(model, np.zeros(5))
+
+
+def test_dagger_rounds_record_the_oracles_label_at_every_state_the_mixture_reaches():
+    model, vec = _pedal_model(seed=1)
+    env = gym.make(ENV_ID, config=dagger_env_config(BASE), max_episode_steps=40)
+    oracle = CountingOracle()
+    data, history = train_dagger(
+        model,
+        oracle,
+        env,
+        rounds=3,
+        episodes_per_round=2,
+        seeds=range(100, 106),
+        epochs=2,
+        steering_noise=0.0,
+        seed=0,
+    )
+    env.close()
+    vec.close()
+    assert oracle.resets == 6 and data.n_episodes == 6
+    assert [h.beta for h in history] == [1.0, 0.5, 0.25]
+    assert history[0].clone_step_fraction == 0.0
+    # Per-step mixing: about half, then about three quarters, of the steps are the clone's.
+    assert 0.3 < history[1].clone_step_fraction < 0.7
+    assert 0.55 < history[2].clone_step_fraction < 0.95
+    assert history[-1].dataset_steps == len(data) == sum(h.steps for h in history)
+    _, labels, ids = data.arrays()
+    for episode in range(6):
+        rows = labels[ids == episode]
+        k = np.arange(len(rows))
+        # The k-th step of every episode carries the oracle's k-th answer, whoever drove.
+        np.testing.assert_allclose(rows[:, 3], np.minimum(k / 100.0, 1.0), atol=1e-6)
+        np.testing.assert_allclose(rows[:, :3], [[-1.0, -1.0, 1.0]] * len(rows), atol=1e-6)
+    assert np.isfinite([h.val_loss for h in history]).all()
+
+
+def test_a_round_without_a_clone_must_be_the_oracles():
+    from agents.dagger import dagger_rollout
+
+    env = gym.make(ENV_ID, config=dagger_env_config(BASE), max_episode_steps=5)
+    with pytest.raises(ValueError, match="beta = 1"):
+        dagger_rollout(
+            env, CountingOracle(), None, 0, 0.5, np.random.default_rng(0), DaggerData(), 0
+        )
+    env.close()
+
+
+def test_train_py_dagger_with_the_expert_writes_a_pedal_model(tmp_path):
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "train.py"),
+            "--algo",
+            "dagger",
+            "--env",
+            ENV_ID,
+            "--runs-dir",
+            str(tmp_path),
+            "--run-name",
+            "run",
+            "--config",
+            "rounds=2",
+            "--config",
+            "episodes_per_round=1",
+            "--config",
+            "epochs=1",
+            "--config",
+            "policy_kwargs={'net_arch': [16]}",
+            "--max-episode-steps",
+            "15",
+            "--eval-episodes",
+            "1",
+            "--eval-max-episode-steps",
+            "10",
+            "--no-progress",
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    run = tmp_path / "run"
+    for name in ("model.zip", "round_0.zip", "round_1.zip", "dagger.csv", "data.npz", "eval.json"):
+        assert (run / name).is_file(), name
+    rows = (run / "dagger.csv").read_text().strip().splitlines()
+    assert len(rows) == 3 and rows[0].startswith("round,beta")
+    from agents.registry import make_agent
+
+    env = gym.make(ENV_ID, config={**BASE, "action_mode": "pedals"})
+    agent = make_agent(
+        "dagger",
+        action_space=env.action_space,
+        observation_space=env.observation_space,
+        model=run / "model.zip",
+    )
+    assert agent.env_overrides == {"action_mode": "pedals"}
+    obs, _ = env.reset(seed=3)
+    action, _ = agent.predict(obs, deterministic=True)
+    assert env.action_space.contains(np.asarray(action, dtype=np.float32))
+    env.close()
+
+
+def test_recorded_observations_drop_the_scan_block():
+    env = gym.make(ENV_ID, config=dagger_env_config(BASE))
+    plain = gym.make(ENV_ID, config={**BASE, "action_mode": "pedals"})
+    obs, _ = env.reset(seed=9)
+    ref, _ = plain.reset(seed=9)
+    rl = _rl_obs(obs, env.unwrapped.layout)
+    assert set(rl) == {"observation", "achieved_goal", "desired_goal"}
+    np.testing.assert_allclose(rl["observation"], ref["observation"], atol=1e-6)
+    env.close()
+    plain.close()
