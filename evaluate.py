@@ -43,7 +43,8 @@ class EvalArgs:
     """Arguments of ``evaluate.py`` (every field is a command-line option)."""
 
     agent: list[str] = field(default_factory=lambda: ["expert"])
-    """Agent to evaluate (repeatable): expert, expert-hybrid-astar, random, sac-her, tqc-her, ppo, bc."""
+    """Agent to evaluate (repeatable): expert, expert-hybrid-astar, random, sac-her, tqc-her, ppo,
+    bc, dagger."""
     model: list[str] = field(default_factory=list)
     """Model file of each learned agent (repeatable, in the order the learned agents appear in --agent)."""
     env: list[str] = field(default_factory=lambda: list(DEFAULT_ENV_IDS))

@@ -16,14 +16,23 @@ again from where the car is, which is exactly the label DAgger wants (how to rec
 here). Round 0 has ``beta = 1`` (plain BC data, with DART steering noise so that the first
 clone has seen recoveries); ``beta`` then halves each round down to 0.
 
-The learned agent acts in ``action_mode="pedals"``, the expert's own action space
-(accelerator, brake, gear, steering): labels need no conversion, and the pedal car's
-brakes hold it at rest, which the strict "stopped" test of success needs (an
-acceleration-mode car must cancel its own residual speed). Its policy reads the ego-frame
-observation standardised (:class:`agents.features.EgoFrameFeatures`), the statistics fitted
-on round 0's data and kept. The model is an ordinary SB3 SAC zip (the actor does the
-driving; ``evaluate.py --agent dagger --model PATH`` loads it, ``train.py --init-from`` can
-start SAC from it).
+The clone acts in ``action_mode="acceleration"`` (normalised acceleration, steering) like
+the RL baselines. The expert drives pedals; a pedal action has dead zones (no throttle
+below 100 of 220, no brake below 30 of 70) and is bimodal where the expert waits or goes
+(brake 70 or accelerator 150 at a standstill), and a regression that averages the two
+lands in the dead zones with a little brake on: the first pedal-mode clone stood still at
+every cusp. So each label is converted, at the state the clone reached, to the
+acceleration command that gives the speed the expert's pedals would give from there:
+:class:`PedalShadow` steps a copy of the pedal plant (:class:`autopark_env.dynamics.
+PedalPowertrain`, its engaged gear tracked along the episode) from the observed speed and
+lagged acceleration, and :func:`agents.imitation.acceleration_label` solves for the
+command. When the expert drives (round 0, and its share of later rounds), the env executes
+that label, so the acceleration car follows the pedal car's speeds.
+
+The policy reads the ego-frame observation standardised
+(:class:`agents.features.EgoFrameFeatures`), the statistics fitted on round 0's data and
+kept. The model is an ordinary SB3 SAC zip (the actor does the driving; ``evaluate.py
+--agent dagger --model PATH`` loads it, ``train.py --init-from`` can start SAC from it).
 
 Files a run writes (``train.py --algo dagger``): ``dagger.csv`` (one row per round),
 ``curve.png`` (clone success and loss per round), ``data.npz`` (the aggregated states and
@@ -48,7 +57,7 @@ from agents.training import RL_OBS_KEYS
 __all__ = [
     "DaggerData",
     "RoundStats",
-    "action_targets",
+    "PedalShadow",
     "beta_schedule",
     "dagger_rollout",
     "dagger_env_config",
@@ -58,22 +67,63 @@ __all__ = [
 
 
 def dagger_env_config(env_config: dict[str, Any]) -> dict[str, Any]:
-    """The env a DAgger round drives: the RL config, pedals, and the scan for the expert.
+    """The env a DAgger round drives: the RL config, acceleration mode, the scan for the expert.
 
     ``perception`` stays the RL config's (it decides where the clone's rectangles come
     from); the expert reads the LiDAR scan in the observation whatever it is.
     """
-    return {**env_config, "action_mode": "pedals", "expose_scan": "observation"}
+    return {**env_config, "action_mode": "acceleration", "expose_scan": "observation"}
 
 
-def action_targets(actions: np.ndarray, space) -> np.ndarray:
-    """Pedal actions (N, 4) in the env's units -> the policy's [-1, 1] outputs (SB3's scaling)."""
-    low = np.asarray(space.low, dtype=np.float64)
-    high = np.asarray(space.high, dtype=np.float64)
-    a = np.asarray(actions, dtype=np.float64)
-    if a.ndim != 2 or a.shape[1] != low.shape[0]:
-        raise ValueError(f"actions must have shape (N, {low.shape[0]}), got {a.shape}")
-    return np.clip(2.0 * (a - low) / (high - low) - 1.0, -1.0, 1.0).astype(np.float32)
+class PedalShadow:
+    """What the expert's pedals would do from the state the car is in, as an acceleration.
+
+    Holds a :class:`~autopark_env.dynamics.PedalPowertrain` whose engaged gear follows the
+    expert's gear requests along the episode (a change is accepted at a standstill only,
+    as in the pedal car). :meth:`label` sets its lagged acceleration to the observed one,
+    steps it ``substeps`` times with the pedals from the observed speed, and returns the
+    ``"acceleration"`` action reaching the same speed (:func:`acceleration_label`).
+    """
+
+    def __init__(self, env_config) -> None:
+        from autopark_env.config import EnvConfig
+
+        cfg = env_config if isinstance(env_config, EnvConfig) else EnvConfig.from_dict(env_config)
+        self.cfg = cfg
+        self.reset()
+
+    def reset(self) -> None:
+        from autopark_env.dynamics import PedalPowertrain
+
+        v = self.cfg.vehicle
+        self.plant = PedalPowertrain(
+            v.max_acceleration,
+            v.max_deceleration,
+            v.max_speed,
+            v.max_reverse_speed,
+            lag_s=self.cfg.pedal_lag_s,
+        )
+
+    def label(self, speed: float, acceleration: float, pedals: np.ndarray) -> np.ndarray:
+        """(2,) float32 acceleration-mode action for the pedal action ``pedals`` (4,)."""
+        from agents.imitation import acceleration_label
+
+        cfg = self.cfg
+        accelerator, brake, gear, steer = (float(x) for x in pedals)
+        self.plant.acceleration = float(acceleration)
+        v = float(speed)
+        for _ in range(cfg.substeps):
+            v = self.plant.step(v, accelerator, brake, 1 if gear >= 0.0 else -1, cfg.simulation_dt)
+        return acceleration_label(
+            speed,
+            acceleration,
+            v,
+            steer,
+            cfg.vehicle,
+            cfg.substeps,
+            cfg.simulation_dt,
+            cfg.pedal_lag_s,
+        )
 
 
 def beta_schedule(rounds: int, decay: float = 0.5, floor: float = 0.0) -> list[float]:
@@ -153,24 +203,27 @@ def dagger_rollout(
 ) -> dict[str, Any]:
     """One episode on ``reset(seed)``: the expert labels every step, the mixture drives.
 
-    ``policy``: an SB3 model (or None in round 0, when ``beta`` must be 1). Per step the
-    expert's action is executed with probability ``beta``, else the clone's; DART steering
-    noise (fraction of full lock, held ``noise_hold_steps``) is added to the expert's
-    executed steering only. Every step appends (clone observation, expert label) to
+    ``env``: a :func:`dagger_env_config` env. ``expert``: a pedal-mode agent (reads the
+    full observation, scan included). ``policy``: an SB3 model (or None in round 0, when
+    ``beta`` must be 1). Per step the expert's label (its pedals as an acceleration, see
+    :class:`PedalShadow`) is executed with probability ``beta``, else the clone's action;
+    DART steering noise (fraction of full lock, held ``noise_hold_steps``) is added to the
+    expert's executed steering only. Every step appends (clone observation, label) to
     ``data``. Returns the episode's outcome.
     """
     if policy is None and beta < 1.0:
         raise ValueError("a round without a clone must have beta = 1")
     layout = env.unwrapped.layout
-    space = env.action_space
+    shadow = PedalShadow(env.unwrapped.config)
     expert.reset(int(seed))
     obs, info = env.reset(seed=int(seed))
     episode = data.n_episodes
     data.n_episodes += 1
     done, steps, clone_steps, noise = False, 0, 0, 0.0
     while not done:
-        label, _ = expert.predict(obs, deterministic=True)
-        label = np.asarray(label, dtype=np.float32)
+        pedals, _ = expert.predict(obs, deterministic=True)
+        dec = layout.decode(obs)
+        label = shadow.label(dec.speed, dec.acceleration, np.asarray(pedals, dtype=np.float32))
         rl = _rl_obs(obs, layout)
         if policy is not None and rng.random() >= beta:
             action, _ = policy.predict(rl, deterministic=True)
@@ -181,10 +234,10 @@ def dagger_rollout(
             if steering_noise > 0.0:
                 if steps % noise_hold_steps == 0:
                     noise = float(rng.normal(0.0, steering_noise))
-                action[3] = np.clip(action[3] + noise, -1.0, 1.0)
+                action[1] = np.clip(action[1] + noise, -1.0, 1.0)
         for k in RL_OBS_KEYS:
             data.observations[k].append(rl[k])
-        data.labels.append(action_targets(label[None], space)[0])
+        data.labels.append(label)
         data.episode_ids.append(episode)
         data.rounds.append(round_index)
         obs, _, terminated, truncated, info = env.step(action)
@@ -338,7 +391,7 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
     if args.max_episode_steps is not None:
         kwargs["max_episode_steps"] = int(args.max_episode_steps)
     env = gym.make(args.env, **kwargs)
-    policy_env = make_vec_env(args.env, {**env_config, "action_mode": "pedals"}, 1, args.seed, None)
+    policy_env = make_vec_env(args.env, env_config, 1, args.seed, None)
     rounds = int(hyperparams["rounds"])
     per_round = int(hyperparams["episodes_per_round"])
     seeds = [DEMO_SEED_BASE + 10_000 * args.seed + i for i in range(rounds * per_round)]

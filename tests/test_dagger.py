@@ -13,7 +13,7 @@ import pytest
 import autopark_env  # noqa: F401
 from agents.dagger import (
     DaggerData,
-    action_targets,
+    PedalShadow,
     beta_schedule,
     dagger_env_config,
     train_dagger,
@@ -49,8 +49,8 @@ class CountingOracle:
         return action, state
 
 
-def _pedal_model(seed=0):
-    vec = make_vec_env(ENV_ID, {**BASE, "action_mode": "pedals"}, 1, seed, None)
+def _clone_model(seed=0):
+    vec = make_vec_env(ENV_ID, BASE, 1, seed, None)
     model = build_bc_model(
         "sac-her",
         vec,
@@ -60,23 +60,58 @@ def _pedal_model(seed=0):
     return model, vec
 
 
-def test_action_targets_and_the_beta_schedule():
-    space = gym.spaces.Box(
-        np.array([0, 0, -1, -1], np.float32), np.array([220, 70, 1, 1], np.float32)
-    )
-    t = action_targets(np.array([[0, 70, -1, 1], [110, 35, 0, 0], [500, -5, 1, -1]]), space)
-    np.testing.assert_allclose(t, [[-1, 1, -1, 1], [0, 0, 0, 0], [1, -1, 1, -1]], atol=1e-6)
-    with pytest.raises(ValueError, match=r"shape \(N, 4\)"):
-        action_targets(np.zeros((3, 2)), space)
+def test_beta_schedule():
     assert beta_schedule(6) == [1.0, 0.5, 0.25, 0.125, 0.0, 0.0]
     assert beta_schedule(3, decay=0.0) == [1.0, 0.0, 0.0]
     with pytest.raises(ValueError, match="rounds must be >= 1"):
         beta_schedule(0)
+    with pytest.raises(ValueError, match="decay"):
+        beta_schedule(3, decay=1.0)
+
+
+def test_pedal_shadow_labels_make_an_acceleration_car_follow_the_pedal_car():
+    """Drive a pedal car and an acceleration car side by side from the same state: the
+    acceleration car, acting on the shadow's labels computed from its own state, keeps the
+    pedal car's speed through creep, throttle, braking to a stop, a gear change, reverse."""
+    sequence = (
+        [[0, 0, 1, 0.3]] * 10
+        + [[170, 0, 1, 0.3]] * 10
+        + [[0, 45, 1, -0.2]] * 8
+        + [[0, 70, 1, 0]] * 10
+        + [[0, 0, -1, -0.5]] * 15
+        + [[150, 0, -1, 0.5]] * 5
+        + [[0, 60, -1, 0]] * 10
+    )
+    pedal_env = gym.make(ENV_ID, config={**BASE, "action_mode": "pedals"})
+    accel_env = gym.make(ENV_ID, config=BASE)
+    shadow = PedalShadow(accel_env.unwrapped.config)
+    layout = accel_env.unwrapped.layout
+    pedal_env.reset(seed=5)
+    obs, _ = accel_env.reset(seed=5)
+    gaps, speeds = [], []
+    for pedals in sequence:
+        dec = layout.decode(obs)
+        label = shadow.label(dec.speed, dec.acceleration, np.array(pedals, np.float32))
+        assert label.shape == (2,) and accel_env.action_space.contains(label)
+        assert label[1] == pytest.approx(pedals[3])  # steering is copied
+        _, _, _, _, info_p = pedal_env.step(np.array(pedals, np.float32))
+        obs, _, _, _, info_a = accel_env.step(label)
+        gaps.append(abs(info_p["speed"] - info_a["speed"]))
+        speeds.append(info_p["speed"])
+    assert max(speeds) > 1.0 and min(speeds) < -0.3  # it did drive both ways
+    # Within a few mm/s while driving; the acceleration car cannot stand dead still with
+    # a lagged acceleration to cancel (module docstring of agents/imitation.py), so right
+    # after the stop it wobbles by a few cm/s, under the 0.05 m/s of "stopped".
+    assert np.median(gaps) < 0.02, np.median(gaps)
+    assert max(gaps) < 0.1, max(gaps)
+    assert max(gaps[31:38]) < 0.05  # the pedal car holds still here
+    pedal_env.close()
+    accel_env.close()
 
 
 def test_ego_frame_features_ignore_the_world_frame_and_survive_a_reload(tmp_path):
-    model, vec = _pedal_model()
-    env = gym.make(ENV_ID, config={**BASE, "action_mode": "pedals"})
+    model, vec = _clone_model()
+    env = gym.make(ENV_ID, config=BASE)
     obs, _ = env.reset(seed=4)
     rows = []
     for _ in range(30):
@@ -109,7 +144,7 @@ def test_ego_frame_features_ignore_the_world_frame_and_survive_a_reload(tmp_path
 
 
 def test_dagger_rounds_record_the_oracles_label_at_every_state_the_mixture_reaches():
-    model, vec = _pedal_model(seed=1)
+    model, vec = _clone_model(seed=1)
     env = gym.make(ENV_ID, config=dagger_env_config(BASE), max_episode_steps=40)
     oracle = CountingOracle()
     data, history = train_dagger(
@@ -136,9 +171,10 @@ def test_dagger_rounds_record_the_oracles_label_at_every_state_the_mixture_reach
     for episode in range(6):
         rows = labels[ids == episode]
         k = np.arange(len(rows))
-        # The k-th step of every episode carries the oracle's k-th answer, whoever drove.
-        np.testing.assert_allclose(rows[:, 3], np.minimum(k / 100.0, 1.0), atol=1e-6)
-        np.testing.assert_allclose(rows[:, :3], [[-1.0, -1.0, 1.0]] * len(rows), atol=1e-6)
+        # The k-th step of every episode carries the oracle's k-th answer, whoever drove:
+        # its steering, and a creep from rest (positive, forward) as the acceleration.
+        np.testing.assert_allclose(rows[:, 1], np.minimum(k / 100.0, 1.0), atol=1e-6)
+        assert rows[0, 0] > 0.0
     assert np.isfinite([h.val_loss for h in history]).all()
 
 
@@ -153,7 +189,7 @@ def test_a_round_without_a_clone_must_be_the_oracles():
     env.close()
 
 
-def test_train_py_dagger_with_the_expert_writes_a_pedal_model(tmp_path):
+def test_train_py_dagger_with_the_expert_writes_a_clone_model(tmp_path):
     proc = subprocess.run(
         [
             sys.executable,
@@ -195,14 +231,14 @@ def test_train_py_dagger_with_the_expert_writes_a_pedal_model(tmp_path):
     assert len(rows) == 3 and rows[0].startswith("round,beta")
     from agents.registry import make_agent
 
-    env = gym.make(ENV_ID, config={**BASE, "action_mode": "pedals"})
+    env = gym.make(ENV_ID, config=BASE)
     agent = make_agent(
         "dagger",
         action_space=env.action_space,
         observation_space=env.observation_space,
         model=run / "model.zip",
     )
-    assert agent.env_overrides == {"action_mode": "pedals"}
+    assert agent.env_overrides == {"action_mode": "acceleration"}
     obs, _ = env.reset(seed=3)
     action, _ = agent.predict(obs, deterministic=True)
     assert env.action_space.contains(np.asarray(action, dtype=np.float32))
@@ -211,7 +247,7 @@ def test_train_py_dagger_with_the_expert_writes_a_pedal_model(tmp_path):
 
 def test_recorded_observations_drop_the_scan_block():
     env = gym.make(ENV_ID, config=dagger_env_config(BASE))
-    plain = gym.make(ENV_ID, config={**BASE, "action_mode": "pedals"})
+    plain = gym.make(ENV_ID, config=BASE)
     obs, _ = env.reset(seed=9)
     ref, _ = plain.reset(seed=9)
     rl = _rl_obs(obs, env.unwrapped.layout)
