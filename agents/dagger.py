@@ -268,11 +268,13 @@ def train_dagger(
     seed: int = 0,
     max_minutes: float | None = None,
     on_round=None,
+    first_round_episodes: int | None = None,
 ) -> tuple[DaggerData, list[RoundStats]]:
     """Run the DAgger rounds on ``env`` (a :func:`dagger_env_config` env); fit ``model``.
 
-    ``seeds``: at least ``rounds * episodes_per_round`` episode seeds, used in order.
-    ``on_round(k, model, stats)`` is called after each round's fit (checkpoints). Stops
+    ``seeds``: enough episode seeds for every round, used in order; round 0 (the expert
+    alone) runs ``first_round_episodes`` (default ``episodes_per_round``).
+    ``on_round(k, model, stats, data)`` is called after each round's fit (checkpoints). Stops
     early, after a complete round, once ``max_minutes`` of wall clock have passed.
     """
     from agents.features import set_feature_statistics
@@ -280,8 +282,13 @@ def train_dagger(
     if episodes_per_round < 1 or epochs < 1:
         raise ValueError("episodes_per_round and epochs must be >= 1")
     seeds = list(seeds)
-    if len(seeds) < rounds * episodes_per_round:
-        raise ValueError(f"need {rounds * episodes_per_round} seeds, got {len(seeds)}")
+    first = episodes_per_round if first_round_episodes is None else int(first_round_episodes)
+    if first < 1:
+        raise ValueError(f"first_round_episodes must be >= 1, got {first}")
+    counts = [first] + [episodes_per_round] * (rounds - 1)
+    if len(seeds) < sum(counts):
+        raise ValueError(f"need {sum(counts)} seeds, got {len(seeds)}")
+    bounds = np.concatenate([[0], np.cumsum(counts)])
     betas = beta_schedule(rounds, beta_decay)
     rng = np.random.default_rng(seed)
     data = DaggerData()
@@ -302,7 +309,7 @@ def train_dagger(
                 k,
                 steering_noise=steering_noise if beta > 0 else 0.0,
             )
-            for s in seeds[k * episodes_per_round : (k + 1) * episodes_per_round]
+            for s in seeds[bounds[k] : bounds[k + 1]]
         ]
         obs, labels, ids = data.arrays()
         if k == 0:
@@ -337,7 +344,7 @@ def train_dagger(
         )
         history.append(stats)
         if on_round is not None:
-            on_round(k, model, stats)
+            on_round(k, model, stats, data)
         if max_minutes is not None and time.monotonic() - t0 > 60.0 * max_minutes:
             break
     return data, history
@@ -394,14 +401,16 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
     policy_env = make_vec_env(args.env, env_config, 1, args.seed, None)
     rounds = int(hyperparams["rounds"])
     per_round = int(hyperparams["episodes_per_round"])
-    seeds = [DEMO_SEED_BASE + 10_000 * args.seed + i for i in range(rounds * per_round)]
+    first = int(hyperparams["first_round_episodes"])
+    seeds = [DEMO_SEED_BASE + 10_000 * args.seed + i for i in range(first + rounds * per_round)]
     log_path = run_dir / "dagger.csv"
     names = [f.name for f in dataclasses.fields(RoundStats)]
     with log_path.open("w", newline="") as fh:
         csv.writer(fh).writerow(names)
 
-    def on_round(k: int, model, stats: RoundStats) -> None:
+    def on_round(k: int, model, stats: RoundStats, data: DaggerData) -> None:
         model.save(run_dir / f"round_{k}.zip")
+        data.save(run_dir / "data.npz")  # after every round: a stopped run keeps its labels
         with log_path.open("a", newline="") as fh:
             csv.writer(fh).writerow([getattr(stats, n) for n in names])
         if args.progress:
@@ -435,6 +444,7 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             seed=args.seed,
             max_minutes=args.max_minutes,
             on_round=on_round,
+            first_round_episodes=first,
         )
     finally:
         env.close()

@@ -7,7 +7,8 @@ the steering (the goal and the parked cars relative to the car, a few cm of them
 switching point of a manoeuvre) arrives as differences of 1e-3 in inputs of order 1.
 
 :class:`EgoFrameFeatures` keeps only ``observation[4:]``: speed, steering, gear,
-acceleration, the goal in the ego frame and the ego-frame rectangles
+acceleration, the goal in the ego frame and the ego-frame rectangles (all, or the nearest
+few)
 (:mod:`autopark_env.observation` lists them), and standardises each with a mean and a
 standard deviation held as buffers. :func:`set_feature_statistics` fits those to a dataset
 (behaviour cloning and DAgger do it before their first update); the buffers are part of
@@ -32,9 +33,17 @@ MIN_STD = 1e-2
 
 
 class EgoFrameFeatures(BaseFeaturesExtractor):
-    """``(observation[4:] - mean) / std``: the ego-frame entries, standardised."""
+    """``(observation[4:end] - mean) / std``: the ego-frame entries, standardised.
 
-    def __init__(self, observation_space: spaces.Dict) -> None:
+    ``rectangles``: how many of the observation's nearest-first obstacle rectangles to
+    keep (None: all). Fewer inputs leave a network trained on a few hundred scenes less to
+    tell them apart by (the far rectangles change with the scene and rarely with the
+    manoeuvre).
+    """
+
+    def __init__(self, observation_space: spaces.Dict, rectangles: int | None = None) -> None:
+        from autopark_env.observation import EGO_SIZE, RECT_SIZE
+
         if not isinstance(observation_space, spaces.Dict) or "observation" not in (
             observation_space.spaces
         ):
@@ -42,15 +51,21 @@ class EgoFrameFeatures(BaseFeaturesExtractor):
                 "EgoFrameFeatures needs a Dict observation space with an 'observation' key, "
                 f"got {observation_space}"
             )
-        size = int(observation_space.spaces["observation"].shape[0]) - EGO_FRAME_START
-        if size < 1:
-            raise ValueError(f"observation vector too short for EgoFrameFeatures: {size + 4}")
+        total = int(observation_space.spaces["observation"].shape[0])
+        available = (total - EGO_SIZE) // RECT_SIZE
+        if total < EGO_SIZE or (total - EGO_SIZE) % RECT_SIZE:
+            raise ValueError(f"not an autopark observation vector (size {total})")
+        if rectangles is not None and not 0 <= rectangles <= available:
+            raise ValueError(f"rectangles must lie in [0, {available}], got {rectangles}")
+        keep = available if rectangles is None else int(rectangles)
+        self.end = EGO_SIZE + RECT_SIZE * keep
+        size = self.end - EGO_FRAME_START
         super().__init__(observation_space, features_dim=size)
         self.register_buffer("mean", torch.zeros(size))
         self.register_buffer("std", torch.ones(size))
 
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
-        x = observations["observation"][:, EGO_FRAME_START:]
+        x = observations["observation"][:, EGO_FRAME_START : self.end]
         return (x - self.mean) / self.std
 
 
@@ -64,17 +79,17 @@ def set_feature_statistics(model, observations: np.ndarray) -> int:
     obs = np.asarray(observations, dtype=np.float64)
     if obs.ndim != 2 or len(obs) == 0:
         raise ValueError(f"observations must have shape (N, D) with N > 0, got {obs.shape}")
-    part = obs[:, EGO_FRAME_START:]
-    mean = torch.as_tensor(part.mean(axis=0), dtype=torch.float32)
-    std = torch.as_tensor(np.maximum(part.std(axis=0), MIN_STD), dtype=torch.float32)
     count = 0
     for module in model.policy.modules():
         if isinstance(module, EgoFrameFeatures):
-            if module.mean.shape != mean.shape:
+            if obs.shape[1] < module.end:
                 raise ValueError(
                     f"observation vectors of size {obs.shape[1]} do not fit the policy "
-                    f"(expects {module.mean.shape[0] + EGO_FRAME_START})"
+                    f"(expects at least {module.end})"
                 )
+            part = obs[:, EGO_FRAME_START : module.end]
+            mean = torch.as_tensor(part.mean(axis=0), dtype=torch.float32)
+            std = torch.as_tensor(np.maximum(part.std(axis=0), MIN_STD), dtype=torch.float32)
             module.mean.copy_(mean.to(module.mean.device))
             module.std.copy_(std.to(module.std.device))
             count += 1

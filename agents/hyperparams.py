@@ -118,17 +118,22 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
     "dagger": {
         # DAgger with the expert as the oracle (agents/dagger.py): round 0 is the expert
         # driving (with DART steering noise), then the clone drives a growing share of the
-        # steps (beta halves per round, 0 from the fifth round on) and the expert labels
-        # every state; the policy is refitted on everything after each round.
+        # steps (beta = 0.7^k, 0 once under 0.1) and the expert labels every state; the
+        # policy is refitted (warm) on everything after each round. The policy reads the
+        # ego-frame observation with the 4 nearest rectangles (agents/features.py).
         "default": {
-            "rounds": 10,
+            "rounds": 12,
+            "first_round_episodes": 80,
             "episodes_per_round": 40,
-            "epochs": 30,
+            "epochs": 20,
             "batch_size": 256,
             "learning_rate": 1e-3,
-            "beta_decay": 0.5,
+            "beta_decay": 0.7,
             "steering_noise": 0.1,
-            "policy_kwargs": {"net_arch": [256, 256]},
+            "policy_kwargs": {
+                "net_arch": [256, 256],
+                "features_extractor_kwargs": {"rectangles": 4},
+            },
         },
     },
 }

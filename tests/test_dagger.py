@@ -143,6 +143,25 @@ def test_ego_frame_features_ignore_the_world_frame_and_survive_a_reload(tmp_path
         set_feature_statistics(model, np.zeros(5))
 
 
+def test_ego_frame_features_keep_the_nearest_rectangles_only():
+    env = gym.make(ENV_ID, config=BASE)
+    space = env.observation_space
+    full = EgoFrameFeatures(space)
+    four = EgoFrameFeatures(space, rectangles=4)
+    assert full.features_dim == space["observation"].shape[0] - EGO_FRAME_START
+    assert four.features_dim == 8 + 4 * 7
+    obs, _ = env.reset(seed=2)
+    import torch
+
+    batch = {k: torch.as_tensor(v[None]) for k, v in obs.items()}
+    np.testing.assert_allclose(four(batch).numpy()[0], obs["observation"][4 : 12 + 28])
+    with pytest.raises(ValueError, match="rectangles must lie in"):
+        EgoFrameFeatures(space, rectangles=13)
+    with pytest.raises(ValueError, match="Dict observation space"):
+        EgoFrameFeatures(space["observation"])
+    env.close()
+
+
 def test_dagger_rounds_record_the_oracles_label_at_every_state_the_mixture_reaches():
     model, vec = _clone_model(seed=1)
     env = gym.make(ENV_ID, config=dagger_env_config(BASE), max_episode_steps=40)
