@@ -159,6 +159,37 @@ class DaggerData:
         obs = {k: np.stack(v).astype(np.float32) for k, v in self.observations.items()}
         return obs, np.stack(self.labels).astype(np.float32), np.array(self.episode_ids)
 
+    @classmethod
+    def load(cls, path: str | Path) -> DaggerData:
+        """Read a ``data.npz`` written by :meth:`save` (``ValueError`` if it is not one)."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"no such DAgger data file: {path}")
+        with np.load(path, allow_pickle=False) as archive:
+            try:
+                obs = {k: archive[f"observations/{k}"] for k in RL_OBS_KEYS}
+                labels = archive["labels"]
+                ids = archive["episode_ids"]
+                rounds = archive["rounds"]
+            except KeyError as exc:
+                raise ValueError(f"{path}: not a DAgger data file ({exc})") from None
+        n = len(labels)
+        if labels.ndim != 2 or any(len(a) != n for a in (*obs.values(), ids, rounds)):
+            raise ValueError(f"{path}: arrays of different lengths")
+        data = cls()
+        for k in RL_OBS_KEYS:
+            data.observations[k] = list(obs[k])
+        data.labels = list(labels)
+        data.episode_ids = [int(i) for i in ids]
+        data.rounds = [int(r) for r in rounds]
+        data.n_episodes = int(ids.max()) + 1 if n else 0
+        return data
+
+    @property
+    def n_rounds(self) -> int:
+        """Rounds recorded (0 when empty)."""
+        return max(self.rounds) + 1 if self.rounds else 0
+
     def save(self, path: Path) -> Path:
         obs, labels, ids = self.arrays()
         np.savez_compressed(
@@ -269,12 +300,17 @@ def train_dagger(
     max_minutes: float | None = None,
     on_round=None,
     first_round_episodes: int | None = None,
+    data: DaggerData | None = None,
 ) -> tuple[DaggerData, list[RoundStats]]:
     """Run the DAgger rounds on ``env`` (a :func:`dagger_env_config` env); fit ``model``.
 
     ``seeds``: enough episode seeds for every round, used in order; round 0 (the expert
     alone) runs ``first_round_episodes`` (default ``episodes_per_round``).
-    ``on_round(k, model, stats, data)`` is called after each round's fit (checkpoints). Stops
+    ``on_round(k, model, stats, data)`` is called after each round's fit (checkpoints).
+    ``data``: the rows of an earlier run (:meth:`DaggerData.load`) to continue from: its
+    rounds are not run again, the feature statistics come from its round 0, ``model`` is
+    fitted on them before the next round (whose clone drives), and the seeds of each
+    round stay the ones of an uninterrupted run. Stops
     early, after a complete round, once ``max_minutes`` of wall clock have passed.
     """
     from agents.features import set_feature_statistics
@@ -291,10 +327,31 @@ def train_dagger(
     bounds = np.concatenate([[0], np.cumsum(counts)])
     betas = beta_schedule(rounds, beta_decay)
     rng = np.random.default_rng(seed)
-    data = DaggerData()
+    resumed = data is not None and len(data) > 0
+    if data is None:
+        data = DaggerData()
+    start = data.n_rounds
+    if resumed:
+        # Continue an earlier run: its round-0 statistics, its labels, the next round.
+        obs, labels, ids = data.arrays()
+        set_feature_statistics(model, obs["observation"][np.array(data.rounds) == 0])
+        fit_policy(
+            model,
+            obs,
+            labels,
+            ids,
+            epochs=epochs,
+            batch_size=batch_size,
+            learning_rate=learning_rate,
+            validation_fraction=0.1,
+            seed=seed + start - 1,
+        )
+        rng = np.random.default_rng([seed, start])
     history: list[RoundStats] = []
     t0 = time.monotonic()
     for k, beta in enumerate(betas):
+        if k < start:
+            continue
         t_round = time.monotonic()
         policy = model if k > 0 else None
         outcomes = [
@@ -402,6 +459,7 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
     rounds = int(hyperparams["rounds"])
     per_round = int(hyperparams["episodes_per_round"])
     first = int(hyperparams["first_round_episodes"])
+    init_data = hyperparams.get("init_data")
     seeds = [DEMO_SEED_BASE + 10_000 * args.seed + i for i in range(first + rounds * per_round)]
     log_path = run_dir / "dagger.csv"
     names = [f.name for f in dataclasses.fields(RoundStats)]
@@ -445,6 +503,7 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             max_minutes=args.max_minutes,
             on_round=on_round,
             first_round_episodes=first,
+            data=DaggerData.load(init_data) if init_data else None,
         )
     finally:
         env.close()

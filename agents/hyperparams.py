@@ -120,7 +120,7 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
         # driving (with DART steering noise), then the clone drives a growing share of the
         # steps (beta = 0.7^k, 0 once under 0.1) and the expert labels every state; the
         # policy is refitted (warm) on everything after each round. The policy reads the
-        # ego-frame observation with the 4 nearest rectangles (agents/features.py).
+        # ego-frame observation without the rectangles (agents/features.py, models/README.md).
         "default": {
             "rounds": 12,
             "first_round_episodes": 80,
@@ -130,9 +130,11 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             "learning_rate": 1e-3,
             "beta_decay": 0.7,
             "steering_noise": 0.1,
+            # A data.npz of an earlier run to continue from (its rounds are not rerun).
+            "init_data": None,
             "policy_kwargs": {
                 "net_arch": [256, 256],
-                "features_extractor_kwargs": {"rectangles": 4},
+                "features_extractor_kwargs": {"rectangles": 0},
             },
         },
     },

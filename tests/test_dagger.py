@@ -197,6 +197,32 @@ def test_dagger_rounds_record_the_oracles_label_at_every_state_the_mixture_reach
     assert np.isfinite([h.val_loss for h in history]).all()
 
 
+def test_a_run_continues_from_saved_data_without_rerunning_its_rounds(tmp_path):
+    model, vec = _clone_model(seed=2)
+    env = gym.make(ENV_ID, config=dagger_env_config(BASE), max_episode_steps=20)
+    seeds = list(range(200, 206))
+    data, history = train_dagger(
+        model, CountingOracle(), env, rounds=2, episodes_per_round=2, seeds=seeds, epochs=1
+    )
+    data.save(tmp_path / "data.npz")
+    loaded = DaggerData.load(tmp_path / "data.npz")
+    assert len(loaded) == len(data) and loaded.n_rounds == 2 and loaded.n_episodes == 4
+    oracle = CountingOracle()
+    more, history = train_dagger(
+        model, oracle, env, rounds=3, episodes_per_round=2, seeds=seeds, epochs=1, data=loaded
+    )
+    assert [h.round for h in history] == [2] and oracle.resets == 2  # round 2 only
+    assert history[0].beta == 0.25 and len(more) == len(data) + history[0].steps
+    assert sorted(set(more.rounds)) == [0, 1, 2]
+    env.close()
+    vec.close()
+    np.savez(tmp_path / "bad.npz", labels=np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="not a DAgger data file"):
+        DaggerData.load(tmp_path / "bad.npz")
+    with pytest.raises(ValueError, match="no such DAgger data file"):
+        DaggerData.load(tmp_path / "missing.npz")
+
+
 def test_a_round_without_a_clone_must_be_the_oracles():
     from agents.dagger import dagger_rollout
 
