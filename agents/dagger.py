@@ -58,6 +58,7 @@ __all__ = [
     "DaggerData",
     "RoundStats",
     "PedalShadow",
+    "action_targets",
     "beta_schedule",
     "dagger_rollout",
     "dagger_env_config",
@@ -66,13 +67,28 @@ __all__ = [
 ]
 
 
-def dagger_env_config(env_config: dict[str, Any]) -> dict[str, Any]:
-    """The env a DAgger round drives: the RL config, acceleration mode, the scan for the expert.
+ACTION_MODES = ("acceleration", "pedals")
+
+
+def dagger_env_config(env_config: dict[str, Any], action_mode: str = "acceleration") -> dict:
+    """The env a DAgger round drives: the RL config, the clone's action mode, the scan.
 
     ``perception`` stays the RL config's (it decides where the clone's rectangles come
     from); the expert reads the LiDAR scan in the observation whatever it is.
     """
-    return {**env_config, "action_mode": "acceleration", "expose_scan": "observation"}
+    if action_mode not in ACTION_MODES:
+        raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+    return {**env_config, "action_mode": action_mode, "expose_scan": "observation"}
+
+
+def action_targets(actions: np.ndarray, space) -> np.ndarray:
+    """Pedal actions (N, 4) in the env's units -> the policy's [-1, 1] outputs (SB3's scaling)."""
+    low = np.asarray(space.low, dtype=np.float64)
+    high = np.asarray(space.high, dtype=np.float64)
+    a = np.asarray(actions, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != low.shape[0]:
+        raise ValueError(f"actions must have shape (N, {low.shape[0]}), got {a.shape}")
+    return np.clip(2.0 * (a - low) / (high - low) - 1.0, -1.0, 1.0).astype(np.float32)
 
 
 class PedalShadow:
@@ -245,7 +261,9 @@ def dagger_rollout(
     if policy is None and beta < 1.0:
         raise ValueError("a round without a clone must have beta = 1")
     layout = env.unwrapped.layout
-    shadow = PedalShadow(env.unwrapped.config)
+    pedals_mode = env.unwrapped.config.action_mode == "pedals"
+    shadow = None if pedals_mode else PedalShadow(env.unwrapped.config)
+    steer_index = 3 if pedals_mode else 1
     expert.reset(int(seed))
     obs, info = env.reset(seed=int(seed))
     episode = data.n_episodes
@@ -253,19 +271,24 @@ def dagger_rollout(
     done, steps, clone_steps, noise = False, 0, 0, 0.0
     while not done:
         pedals, _ = expert.predict(obs, deterministic=True)
-        dec = layout.decode(obs)
-        label = shadow.label(dec.speed, dec.acceleration, np.asarray(pedals, dtype=np.float32))
+        pedals = np.asarray(pedals, dtype=np.float32)
+        if pedals_mode:
+            expert_action = pedals
+            label = action_targets(pedals[None], env.action_space)[0]
+        else:
+            dec = layout.decode(obs)
+            expert_action = label = shadow.label(dec.speed, dec.acceleration, pedals)
         rl = _rl_obs(obs, layout)
         if policy is not None and rng.random() >= beta:
             action, _ = policy.predict(rl, deterministic=True)
             action = np.asarray(action, dtype=np.float32)
             clone_steps += 1
         else:
-            action = label.copy()
+            action = expert_action.copy()
             if steering_noise > 0.0:
                 if steps % noise_hold_steps == 0:
                     noise = float(rng.normal(0.0, steering_noise))
-                action[1] = np.clip(action[1] + noise, -1.0, 1.0)
+                action[steer_index] = np.clip(action[steer_index] + noise, -1.0, 1.0)
         for k in RL_OBS_KEYS:
             data.observations[k].append(rl[k])
         data.labels.append(label)
@@ -450,12 +473,15 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
     from agents.registry import make_agent
     from agents.training import make_vec_env
 
-    config = dagger_env_config(env_config)
+    action_mode = str(hyperparams["action_mode"])
+    config = dagger_env_config(env_config, action_mode)
     kwargs: dict[str, Any] = {"config": config}
     if args.max_episode_steps is not None:
         kwargs["max_episode_steps"] = int(args.max_episode_steps)
     env = gym.make(args.env, **kwargs)
-    policy_env = make_vec_env(args.env, env_config, 1, args.seed, None)
+    policy_env = make_vec_env(
+        args.env, {**env_config, "action_mode": action_mode}, 1, args.seed, None
+    )
     rounds = int(hyperparams["rounds"])
     per_round = int(hyperparams["episodes_per_round"])
     first = int(hyperparams["first_round_episodes"])

@@ -32,16 +32,71 @@ MIN_STD = 1e-2
 """Floor of a feature's standard deviation (constant inputs: zero-padded rectangle rows)."""
 
 
+GOAL_RAY_RANGE = 1.0
+"""Longest goal-ray distance reported, in observation units (x ``position_scale_m``: 10 m)."""
+
+
+def goal_ray_distances(observation: torch.Tensor, n_rays: int) -> torch.Tensor:
+    """Free distance along ``n_rays`` rays from the goal rear axle to the nearest rectangle.
+
+    ``observation``: (B, D) vectors of :mod:`autopark_env.observation` (no scan block).
+    Ray k leaves the goal pose at angle ``2 pi k / n_rays`` from the goal heading (ray 0
+    ahead of the parked car, then counter-clockwise); each is cut by the slab test against
+    every valid obstacle rectangle (oriented boxes, all in the ego frame). Returns (B,
+    n_rays) distances in observation units, at most :data:`GOAL_RAY_RANGE`, 0 for a ray
+    that starts inside a rectangle. They are the slot's shape as the parked car would see
+    it: the room ahead and behind (parallel) or beside (perpendicular) the goal pose, what
+    the manoeuvre depends on, in a few numbers that do not depend on the order in which
+    the rectangles are listed.
+    """
+    from autopark_env.observation import EGO_SIZE, RECT_SIZE
+
+    b = observation.shape[0]
+    gx, gy = observation[:, 8:9], observation[:, 9:10]
+    gc, gs = observation[:, 10:11], observation[:, 11:12]
+    rects = observation[:, EGO_SIZE:].reshape(b, -1, RECT_SIZE)
+    cx, cy, rc, rs = rects[..., 0], rects[..., 1], rects[..., 2], rects[..., 3]
+    hl, hw, valid = 0.5 * rects[..., 4], 0.5 * rects[..., 5], rects[..., 6] > 0.5
+    phi = torch.arange(n_rays, dtype=observation.dtype, device=observation.device)
+    phi = phi * (2.0 * torch.pi / n_rays)
+    # Ray directions in the ego frame: the goal heading (gc, gs) turned by phi.
+    dx = gc * torch.cos(phi) - gs * torch.sin(phi)  # (B, R)
+    dy = gs * torch.cos(phi) + gc * torch.sin(phi)
+    # Everything in each rectangle's frame: (B, R, M).
+    px, py = (gx - cx)[:, None, :], (gy - cy)[:, None, :]
+    u0 = px * rc[:, None, :] + py * rs[:, None, :]
+    v0 = -px * rs[:, None, :] + py * rc[:, None, :]
+    du = dx[..., None] * rc[:, None, :] + dy[..., None] * rs[:, None, :]
+    dv = -dx[..., None] * rs[:, None, :] + dy[..., None] * rc[:, None, :]
+    eps = 1e-9
+    du = torch.where(du.abs() < eps, torch.full_like(du, eps), du)
+    dv = torch.where(dv.abs() < eps, torch.full_like(dv, eps), dv)
+    t1u, t2u = (-hl[:, None, :] - u0) / du, (hl[:, None, :] - u0) / du
+    t1v, t2v = (-hw[:, None, :] - v0) / dv, (hw[:, None, :] - v0) / dv
+    t_in = torch.maximum(torch.minimum(t1u, t2u), torch.minimum(t1v, t2v))
+    t_out = torch.minimum(torch.maximum(t1u, t2u), torch.maximum(t1v, t2v))
+    hit = (t_out >= torch.clamp(t_in, min=0.0)) & valid[:, None, :]
+    dist = torch.where(hit, torch.clamp(t_in, min=0.0), torch.full_like(t_in, GOAL_RAY_RANGE))
+    return torch.clamp(dist.min(dim=2).values, max=GOAL_RAY_RANGE)
+
+
 class EgoFrameFeatures(BaseFeaturesExtractor):
-    """``(observation[4:end] - mean) / std``: the ego-frame entries, standardised.
+    """The ego-frame entries of the observation, and goal rays, standardised.
+
+    Features: ``observation[4:end]`` (ego state, goal in the ego frame, the first
+    ``rectangles`` rectangles), then, with ``goal_rays > 0``, :func:`goal_ray_distances`
+    over all the observation's rectangles; each standardised by the buffers ``mean`` and
+    ``std``.
 
     ``rectangles``: how many of the observation's nearest-first obstacle rectangles to
     keep (None: all). Fewer inputs leave a network trained on a few hundred scenes less to
     tell them apart by (the far rectangles change with the scene and rarely with the
-    manoeuvre).
+    manoeuvre); the goal rays describe the slot instead.
     """
 
-    def __init__(self, observation_space: spaces.Dict, rectangles: int | None = None) -> None:
+    def __init__(
+        self, observation_space: spaces.Dict, rectangles: int | None = None, goal_rays: int = 0
+    ) -> None:
         from autopark_env.observation import EGO_SIZE, RECT_SIZE
 
         if not isinstance(observation_space, spaces.Dict) or "observation" not in (
@@ -57,16 +112,25 @@ class EgoFrameFeatures(BaseFeaturesExtractor):
             raise ValueError(f"not an autopark observation vector (size {total})")
         if rectangles is not None and not 0 <= rectangles <= available:
             raise ValueError(f"rectangles must lie in [0, {available}], got {rectangles}")
+        if isinstance(goal_rays, bool) or not isinstance(goal_rays, int) or goal_rays < 0:
+            raise ValueError(f"goal_rays must be an integer >= 0, got {goal_rays!r}")
         keep = available if rectangles is None else int(rectangles)
         self.end = EGO_SIZE + RECT_SIZE * keep
-        size = self.end - EGO_FRAME_START
+        self.goal_rays = int(goal_rays)
+        size = self.end - EGO_FRAME_START + self.goal_rays
         super().__init__(observation_space, features_dim=size)
         self.register_buffer("mean", torch.zeros(size))
         self.register_buffer("std", torch.ones(size))
 
+    def raw(self, observation: torch.Tensor) -> torch.Tensor:
+        """The features before standardisation, from (B, D) observation vectors."""
+        x = observation[:, EGO_FRAME_START : self.end]
+        if self.goal_rays:
+            x = torch.cat([x, goal_ray_distances(observation, self.goal_rays)], dim=1)
+        return x
+
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
-        x = observations["observation"][:, EGO_FRAME_START : self.end]
-        return (x - self.mean) / self.std
+        return (self.raw(observations["observation"]) - self.mean) / self.std
 
 
 def set_feature_statistics(model, observations: np.ndarray) -> int:
@@ -76,7 +140,7 @@ def set_feature_statistics(model, observations: np.ndarray) -> int:
     number of extractors set (actor and critics each have one in SAC/TQC); 0 when the
     policy uses another extractor, which is left alone.
     """
-    obs = np.asarray(observations, dtype=np.float64)
+    obs = np.asarray(observations, dtype=np.float32)
     if obs.ndim != 2 or len(obs) == 0:
         raise ValueError(f"observations must have shape (N, D) with N > 0, got {obs.shape}")
     count = 0
@@ -87,10 +151,11 @@ def set_feature_statistics(model, observations: np.ndarray) -> int:
                     f"observation vectors of size {obs.shape[1]} do not fit the policy "
                     f"(expects at least {module.end})"
                 )
-            part = obs[:, EGO_FRAME_START : module.end]
-            mean = torch.as_tensor(part.mean(axis=0), dtype=torch.float32)
-            std = torch.as_tensor(np.maximum(part.std(axis=0), MIN_STD), dtype=torch.float32)
-            module.mean.copy_(mean.to(module.mean.device))
-            module.std.copy_(std.to(module.std.device))
+            with torch.no_grad():
+                part = module.raw(torch.as_tensor(obs, device=module.mean.device)).double()
+            mean = part.mean(dim=0).float()
+            std = torch.clamp(part.std(dim=0, unbiased=False), min=MIN_STD).float()
+            module.mean.copy_(mean)
+            module.std.copy_(std)
             count += 1
     return count

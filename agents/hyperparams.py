@@ -130,6 +130,10 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             "learning_rate": 1e-3,
             "beta_decay": 0.7,
             "steering_noise": 0.1,
+            # The clone's actions: "acceleration" (the expert's pedals converted at the
+            # clone's state) or "pedals" (the expert's own; the engaged gear in the
+            # observation then tells the clone which way the manoeuvre is going).
+            "action_mode": "acceleration",
             # A data.npz of an earlier run to continue from (its rounds are not rerun).
             "init_data": None,
             "policy_kwargs": {

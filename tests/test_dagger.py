@@ -9,16 +9,23 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 import autopark_env  # noqa: F401
 from agents.dagger import (
     DaggerData,
     PedalShadow,
+    action_targets,
     beta_schedule,
     dagger_env_config,
     train_dagger,
 )
-from agents.features import EGO_FRAME_START, EgoFrameFeatures, set_feature_statistics
+from agents.features import (
+    EGO_FRAME_START,
+    EgoFrameFeatures,
+    goal_ray_distances,
+    set_feature_statistics,
+)
 from agents.imitation import _rl_obs, build_bc_model
 from agents.training import load_model, make_vec_env
 
@@ -58,6 +65,69 @@ def _clone_model(seed=0):
         seed=seed,
     )
     return model, vec
+
+
+def test_action_targets_scale_pedals_as_sb3_does():
+    space = gym.spaces.Box(
+        np.array([0, 0, -1, -1], np.float32), np.array([220, 70, 1, 1], np.float32)
+    )
+    t = action_targets(np.array([[0, 70, -1, 1], [110, 35, 0, 0], [500, -5, 1, -1]]), space)
+    np.testing.assert_allclose(t, [[-1, 1, -1, 1], [0, 0, 0, 0], [1, -1, 1, -1]], atol=1e-6)
+    with pytest.raises(ValueError, match=r"shape \(N, 4\)"):
+        action_targets(np.zeros((3, 2)), space)
+    with pytest.raises(ValueError, match="action_mode must be one of"):
+        dagger_env_config(BASE, "throttle")
+
+
+def test_pedal_mode_rounds_record_the_oracles_pedals():
+    vec = make_vec_env(ENV_ID, {**BASE, "action_mode": "pedals"}, 1, 0, None)
+    model = build_bc_model(
+        "sac-her",
+        vec,
+        {"net_arch": [16], "features_extractor_class": EgoFrameFeatures},
+        seed=0,
+    )
+    env = gym.make(ENV_ID, config=dagger_env_config(BASE, "pedals"), max_episode_steps=15)
+    data, history = train_dagger(
+        model, CountingOracle(), env, rounds=2, episodes_per_round=1, seeds=[7, 8], epochs=1
+    )
+    _, labels, ids = data.arrays()
+    k = np.arange((ids == 0).sum())
+    # accelerator 0 -> -1, brake 0 -> -1, gear +1 -> +1, steering k / 100 as is.
+    np.testing.assert_allclose(labels[ids == 0][:, :3], [[-1, -1, 1]] * len(k), atol=1e-6)
+    np.testing.assert_allclose(labels[ids == 0][:, 3], k / 100.0, atol=1e-6)
+    assert history[1].clone_step_fraction > 0.0
+    env.close()
+    vec.close()
+
+
+def test_goal_rays_agree_with_shapely():
+    shapely = pytest.importorskip("shapely.geometry")
+    env = gym.make(ENV_ID, config=BASE)
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        o = obs["observation"]
+        rays = goal_ray_distances(torch.as_tensor(o[None]), 8).numpy()[0]
+        gx, gy, gc, gs = (float(v) for v in o[8:12])
+        heading = np.arctan2(gs, gc)
+        polys = []
+        for r in o[12:].reshape(-1, 7):
+            if r[6] < 0.5:
+                continue
+            u, v = np.array([r[2], r[3]]), np.array([-r[3], r[2]])
+            corners = [
+                np.array([r[0], r[1]]) + a * r[4] / 2 * u + b * r[5] / 2 * v
+                for a, b in ((1, 1), (1, -1), (-1, -1), (-1, 1))
+            ]
+            polys.append(shapely.Polygon(corners))
+        origin = shapely.Point(gx, gy)
+        for k in range(8):
+            a = heading + 2 * np.pi * k / 8
+            ray = shapely.LineString([(gx, gy), (gx + np.cos(a), gy + np.sin(a))])
+            hits = [origin.distance(ray.intersection(p)) for p in polys if ray.intersects(p)]
+            assert rays[k] == pytest.approx(min(hits, default=1.0), abs=1e-5)
+        assert rays.min() < 0.5  # something bounds the slot
+    env.close()
 
 
 def test_beta_schedule():
@@ -151,8 +221,6 @@ def test_ego_frame_features_keep_the_nearest_rectangles_only():
     assert full.features_dim == space["observation"].shape[0] - EGO_FRAME_START
     assert four.features_dim == 8 + 4 * 7
     obs, _ = env.reset(seed=2)
-    import torch
-
     batch = {k: torch.as_tensor(v[None]) for k, v in obs.items()}
     np.testing.assert_allclose(four(batch).numpy()[0], obs["observation"][4 : 12 + 28])
     with pytest.raises(ValueError, match="rectangles must lie in"):
