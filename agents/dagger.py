@@ -36,13 +36,15 @@ kept. The model is an ordinary SB3 SAC zip (the actor does the driving; ``evalua
 
 Files a run writes (``train.py --algo dagger``): ``dagger.csv`` (one row per round),
 ``curve.png`` (clone success and loss per round), ``data.npz`` (the aggregated states and
-labels), ``model.zip`` (the last round's fit), ``round_<k>.zip``.
+labels), ``round_<k>.zip`` (each round's fit), ``last.zip``, ``select.csv`` (every round's
+clone alone on validation seeds, :func:`select_round`) and ``model.zip`` (the best of them).
 """
 
 from __future__ import annotations
 
 import csv
 import math
+import shutil
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -538,6 +540,99 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
     _plot_rounds(
         history, run_dir / "curve.png", f"DAgger on {args.env} ({len(data)} labelled steps)"
     )
+    model.save(run_dir / "last.zip")
+    episodes = int(hyperparams["select_episodes"])
+    if episodes > 0:
+        rows = select_round(
+            run_dir,
+            args.env,
+            {**env_config, "action_mode": action_mode},
+            [SELECT_SEED_BASE + 10_000 * args.seed + k for k in range(episodes)],
+            max_episode_steps=args.eval_max_episode_steps,
+        )
+        best = rows[0]["file"]
+    else:
+        best = "last.zip"
     model_path = run_dir / "model.zip"
-    model.save(model_path)
-    return model, model_path, len(data)
+    shutil.copyfile(run_dir / best, model_path)
+    from agents.training import load_model
+
+    return load_model(model_path), model_path, len(data)
+
+
+SELECT_SEED_BASE = 3_000_000
+"""Validation seeds of the round selection: disjoint from training (2_000_000..) and from
+evaluation (1_000_000..) seeds, so the reported evaluation stays held out."""
+
+
+def select_round(
+    run_dir: str | Path,
+    env_id: str,
+    env_config: dict[str, Any],
+    seeds: Sequence[int],
+    max_episode_steps: int | None = None,
+) -> list[dict[str, Any]]:
+    """Score every ``round_<k>.zip`` of a run, the clone driving alone, on ``seeds``.
+
+    DAgger's rounds do not improve monotonically (each refit sees new, harder states), so
+    the run keeps the round that parks most often on validation seeds (ties: fewer
+    collisions, then the later round), as SB3's ``EvalCallback`` keeps a best model.
+    Writes ``select.csv`` and returns its rows, best first.
+    """
+    from agents.training import evaluate_model, load_model
+
+    run_dir = Path(run_dir)
+    files = sorted(run_dir.glob("round_*.zip"), key=lambda p: int(p.stem.split("_")[1]))
+    if not files:
+        raise ValueError(f"{run_dir}: no round_<k>.zip to select from")
+    rows = []
+    for path in files:
+        result = evaluate_model(
+            load_model(path), env_id, env_config, seeds, max_episode_steps=max_episode_steps
+        )
+        rows.append(
+            {
+                "file": path.name,
+                "round": int(path.stem.split("_")[1]),
+                "success_rate": result["success_rate"],
+                "collision_rate": result["collision_rate"],
+                "mean_final_position_error_m": result["mean_final_position_error_m"],
+            }
+        )
+    rows.sort(key=lambda r: (-r["success_rate"], r["collision_rate"], -r["round"]))
+    with (run_dir / "select.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m agents.dagger select RUN_DIR``: the round selection of a finished run."""
+    import argparse
+    import json
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("command", choices=["select"])
+    parser.add_argument("run_dir")
+    parser.add_argument("--episodes", type=int, default=20)
+    ns = parser.parse_args(argv)
+    run_dir = Path(ns.run_dir)
+    try:
+        args = json.loads((run_dir / "args.json").read_text())
+        saved = json.loads((run_dir / "hyperparams.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        parser.error(f"{run_dir} is not a train.py run folder ({exc})")
+    mode = saved["hyperparams"].get("action_mode", "acceleration")
+    config = {**saved["env_config"], "action_mode": mode}
+    seeds = [SELECT_SEED_BASE + 10_000 * int(args["seed"]) + k for k in range(ns.episodes)]
+    rows = select_round(run_dir, args["env"], config, seeds)
+    for row in rows:
+        print(row)
+    shutil.copyfile(run_dir / rows[0]["file"], run_dir / "model.zip")
+    print(f"model.zip <- {rows[0]['file']}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

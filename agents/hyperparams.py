@@ -134,6 +134,9 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             # clone's state) or "pedals" (the expert's own; the engaged gear in the
             # observation then tells the clone which way the manoeuvre is going).
             "action_mode": "acceleration",
+            # Validation episodes per round's model after the run; the best becomes
+            # model.zip (0: the last round's).
+            "select_episodes": 20,
             # A data.npz of an earlier run to continue from (its rounds are not rerun).
             "init_data": None,
             "policy_kwargs": {

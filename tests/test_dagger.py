@@ -323,6 +323,8 @@ def test_train_py_dagger_with_the_expert_writes_a_clone_model(tmp_path):
             "epochs=1",
             "--config",
             "policy_kwargs={'net_arch': [16]}",
+            "--config",
+            "select_episodes=2",
             "--max-episode-steps",
             "15",
             "--eval-episodes",
@@ -340,6 +342,10 @@ def test_train_py_dagger_with_the_expert_writes_a_clone_model(tmp_path):
     run = tmp_path / "run"
     for name in ("model.zip", "round_0.zip", "round_1.zip", "dagger.csv", "data.npz", "eval.json"):
         assert (run / name).is_file(), name
+    chosen = (run / "select.csv").read_text().strip().splitlines()
+    assert len(chosen) == 3 and chosen[0].startswith("file,round,success_rate")
+    best = chosen[1].split(",")[0]
+    assert (run / "model.zip").read_bytes() == (run / best).read_bytes()
     rows = (run / "dagger.csv").read_text().strip().splitlines()
     assert len(rows) == 3 and rows[0].startswith("round,beta")
     from agents.registry import make_agent
