@@ -61,6 +61,7 @@ __all__ = [
     "RoundStats",
     "PedalShadow",
     "action_targets",
+    "anticipate_gear_changes",
     "beta_schedule",
     "dagger_rollout",
     "dagger_env_config",
@@ -309,6 +310,41 @@ def dagger_rollout(
     }
 
 
+def anticipate_gear_changes(
+    labels: np.ndarray, gears: np.ndarray, episode_ids: np.ndarray, steps: int
+) -> np.ndarray:
+    """Pedal labels with each gear change asked for up to ``steps`` steps early.
+
+    The expert asks for the next gear at the one step where the car has stopped at a cusp
+    (``gears``, the observed engaged gear, differs from the label's there): about 1 % of the
+    steps, on observations nearly identical to the step before, where it still asked for
+    the old gear. A regression averages the two and the clone never shifts (it stood at
+    the first cusp, brake on: ``models/README.md``). Asking early changes nothing on the
+    car (:class:`~autopark_env.dynamics.PedalPowertrain` accepts a change only below
+    ``GEAR_CHANGE_SPEED``), and makes the gear label a function of where the car is: the
+    next gear from ``steps`` steps before the cusp on. The look-back stays in the episode
+    and stops at the previous change. Returns a copy; ``labels`` (N, 4) in
+    :func:`action_targets` units, the gear in column 2.
+    """
+    out = np.array(labels, dtype=np.float32, copy=True)
+    if steps <= 0 or len(out) == 0:
+        return out
+    engaged = np.where(np.asarray(gears) >= 0.0, 1.0, -1.0)
+    wanted = np.where(out[:, 2] >= 0.0, 1.0, -1.0)
+    changes = np.flatnonzero(wanted != engaged)
+    for i in changes:
+        j = i - 1
+        while (
+            j >= 0
+            and i - j <= steps
+            and episode_ids[j] == episode_ids[i]
+            and wanted[j] == engaged[j]
+        ):
+            out[j, 2] = wanted[i]
+            j -= 1
+    return out
+
+
 def train_dagger(
     model,
     expert,
@@ -326,6 +362,7 @@ def train_dagger(
     on_round=None,
     first_round_episodes: int | None = None,
     data: DaggerData | None = None,
+    gear_lookahead_steps: int = 0,
 ) -> tuple[DaggerData, list[RoundStats]]:
     """Run the DAgger rounds on ``env`` (a :func:`dagger_env_config` env); fit ``model``.
 
@@ -337,6 +374,8 @@ def train_dagger(
     fitted on them before the next round (whose clone drives), and the seeds of each
     round stay the ones of an uninterrupted run. Stops
     early, after a complete round, once ``max_minutes`` of wall clock have passed.
+    ``gear_lookahead_steps`` (pedal mode): the fit sees each gear change asked for that
+    many steps early (:func:`anticipate_gear_changes`); ``data`` keeps the expert's labels.
     """
     from agents.features import set_feature_statistics
 
@@ -352,6 +391,13 @@ def train_dagger(
     bounds = np.concatenate([[0], np.cumsum(counts)])
     betas = beta_schedule(rounds, beta_decay)
     rng = np.random.default_rng(seed)
+    pedals_mode = env.unwrapped.config.action_mode == "pedals"
+
+    def fit_targets(obs: dict[str, np.ndarray], labels: np.ndarray, ids: np.ndarray):
+        if not pedals_mode or gear_lookahead_steps <= 0:
+            return labels
+        return anticipate_gear_changes(labels, obs["observation"][:, 6], ids, gear_lookahead_steps)
+
     resumed = data is not None and len(data) > 0
     if data is None:
         data = DaggerData()
@@ -363,7 +409,7 @@ def train_dagger(
         fit_policy(
             model,
             obs,
-            labels,
+            fit_targets(obs, labels, ids),
             ids,
             epochs=epochs,
             batch_size=batch_size,
@@ -399,7 +445,7 @@ def train_dagger(
         fit = fit_policy(
             model,
             obs,
-            labels,
+            fit_targets(obs, labels, ids),
             ids,
             epochs=epochs,
             batch_size=batch_size,
@@ -532,6 +578,7 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             on_round=on_round,
             first_round_episodes=first,
             data=DaggerData.load(init_data) if init_data else None,
+            gear_lookahead_steps=int(hyperparams["gear_lookahead_steps"]),
         )
     finally:
         env.close()

@@ -134,6 +134,9 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             # clone's state) or "pedals" (the expert's own; the engaged gear in the
             # observation then tells the clone which way the manoeuvre is going).
             "action_mode": "acceleration",
+            # Pedal mode: the clone is taught to ask for the next gear this many steps
+            # (0.1 s each) before the expert does at a cusp (agents/dagger.py).
+            "gear_lookahead_steps": 10,
             # Validation episodes per round's model after the run; the best becomes
             # model.zip (0: the last round's).
             "select_episodes": 20,
@@ -143,6 +146,15 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
                 "net_arch": [256, 256],
                 "features_extractor_kwargs": {"rectangles": 0},
             },
+        },
+        # Parallel: in acceleration mode the clone cannot tell at a standstill whether the
+        # manoeuvre goes on forward or in reverse (it stalled at the cusp); in pedal mode
+        # the engaged gear says so (models/README.md).
+        "autopark/ParallelParking-v0": {
+            "action_mode": "pedals",
+            "rounds": 10,
+            "first_round_episodes": 60,
+            "episodes_per_round": 30,
         },
     },
 }

@@ -374,3 +374,22 @@ def test_recorded_observations_drop_the_scan_block():
     np.testing.assert_allclose(rl["observation"], ref["observation"], atol=1e-6)
     env.close()
     plain.close()
+
+
+def test_gear_changes_are_taught_early_within_the_episode_and_window():
+    from agents.dagger import anticipate_gear_changes
+
+    # Two episodes; in the first, drive -> reverse at step 4 and reverse -> drive at step 7;
+    # the second starts with a change at its second step (the look-back must not cross
+    # into the first episode).
+    engaged = np.array([1, 1, 1, 1, 1, -1, -1, -1, 1, 1, 1, -1], dtype=np.float32)
+    wanted = np.array([1, 1, 1, 1, -1, -1, -1, 1, 1, 1, -1, -1], dtype=np.float32)
+    ids = np.array([0] * 9 + [1] * 3)
+    labels = np.zeros((12, 4), dtype=np.float32)
+    labels[:, 2] = wanted
+    labels[:, 0] = np.arange(12)
+    out = anticipate_gear_changes(labels, engaged, ids, steps=2)
+    assert out[:, 2].tolist() == [1, 1, -1, -1, -1, 1, 1, 1, 1, -1, -1, -1]
+    np.testing.assert_array_equal(out[:, [0, 1, 3]], labels[:, [0, 1, 3]])
+    np.testing.assert_array_equal(labels[:, 2], wanted)  # the input is untouched
+    np.testing.assert_array_equal(anticipate_gear_changes(labels, engaged, ids, 0), labels)
