@@ -230,6 +230,7 @@ class RoundStats:
     episodes: int
     steps: int
     clone_step_fraction: float
+    handovers: int
     success_rate: float
     collision_rate: float
     median_final_error_m: float
@@ -250,6 +251,7 @@ def dagger_rollout(
     round_index: int,
     steering_noise: float = 0.0,
     noise_hold_steps: int = 5,
+    stall_steps: int = 0,
 ) -> dict[str, Any]:
     """One episode on ``reset(seed)``: the expert labels every step, the mixture drives.
 
@@ -260,7 +262,15 @@ def dagger_rollout(
     DART steering noise (fraction of full lock, held ``noise_hold_steps``) is added to the
     expert's executed steering only. Every step appends (clone observation, label) to
     ``data``. Returns the episode's outcome.
+
+    ``stall_steps`` (0: off): once the clone has driven that many steps in a row without
+    the car moving (below ``GEAR_CHANGE_SPEED``, and not parked: a parked car ends the
+    episode), the expert drives the next ``stall_steps`` steps. A clone stuck at a cusp
+    would otherwise fill the data set with one state a thousand times (pure-clone rounds
+    were 86 % standstill rows) and never show the expert the rest of the manoeuvre.
     """
+    from autopark_env.dynamics import GEAR_CHANGE_SPEED
+
     if policy is None and beta < 1.0:
         raise ValueError("a round without a clone must have beta = 1")
     layout = env.unwrapped.layout
@@ -272,6 +282,7 @@ def dagger_rollout(
     episode = data.n_episodes
     data.n_episodes += 1
     done, steps, clone_steps, noise = False, 0, 0, 0.0
+    still, handover, handovers = 0, 0, 0
     while not done:
         pedals, _ = expert.predict(obs, deterministic=True)
         pedals = np.asarray(pedals, dtype=np.float32)
@@ -282,11 +293,20 @@ def dagger_rollout(
             dec = layout.decode(obs)
             expert_action = label = shadow.label(dec.speed, dec.acceleration, pedals)
         rl = _rl_obs(obs, layout)
-        if policy is not None and rng.random() >= beta:
+        clone_drives = policy is not None and rng.random() >= beta
+        if handover > 0:
+            handover -= 1
+            clone_drives = False
+        if clone_drives:
             action, _ = policy.predict(rl, deterministic=True)
             action = np.asarray(action, dtype=np.float32)
             clone_steps += 1
+            moving = abs(env.unwrapped.vehicle.speed) >= GEAR_CHANGE_SPEED
+            still = 0 if moving else still + 1
+            if stall_steps > 0 and still >= stall_steps:
+                handover, still, handovers = stall_steps, 0, handovers + 1
         else:
+            still = 0
             action = expert_action.copy()
             if steering_noise > 0.0:
                 if steps % noise_hold_steps == 0:
@@ -304,6 +324,7 @@ def dagger_rollout(
         "seed": int(seed),
         "steps": steps,
         "clone_steps": clone_steps,
+        "handovers": handovers,
         "success": bool(info.get("is_success", False)),
         "collision": bool(info.get("collision", False)),
         "final_position_error_m": float(info.get("position_error_m", math.nan)),
@@ -363,6 +384,7 @@ def train_dagger(
     first_round_episodes: int | None = None,
     data: DaggerData | None = None,
     gear_lookahead_steps: int = 0,
+    stall_steps: int = 0,
 ) -> tuple[DaggerData, list[RoundStats]]:
     """Run the DAgger rounds on ``env`` (a :func:`dagger_env_config` env); fit ``model``.
 
@@ -376,6 +398,7 @@ def train_dagger(
     early, after a complete round, once ``max_minutes`` of wall clock have passed.
     ``gear_lookahead_steps`` (pedal mode): the fit sees each gear change asked for that
     many steps early (:func:`anticipate_gear_changes`); ``data`` keeps the expert's labels.
+    ``stall_steps``: the expert takes over from a stalled clone (:func:`dagger_rollout`).
     """
     from agents.features import set_feature_statistics
 
@@ -436,6 +459,7 @@ def train_dagger(
                 data,
                 k,
                 steering_noise=steering_noise if beta > 0 else 0.0,
+                stall_steps=stall_steps,
             )
             for s in seeds[bounds[k] : bounds[k + 1]]
         ]
@@ -460,6 +484,7 @@ def train_dagger(
             episodes=len(outcomes),
             steps=steps,
             clone_step_fraction=sum(o["clone_steps"] for o in outcomes) / max(steps, 1),
+            handovers=sum(o["handovers"] for o in outcomes),
             success_rate=float(np.mean([o["success"] for o in outcomes])),
             collision_rate=float(np.mean([o["collision"] for o in outcomes])),
             median_final_error_m=float(
@@ -579,6 +604,7 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             first_round_episodes=first,
             data=DaggerData.load(init_data) if init_data else None,
             gear_lookahead_steps=int(hyperparams["gear_lookahead_steps"]),
+            stall_steps=int(hyperparams["stall_steps"]),
         )
     finally:
         env.close()

@@ -137,6 +137,9 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             # Pedal mode: the clone is taught to ask for the next gear this many steps
             # (0.1 s each) before the expert does at a cusp (agents/dagger.py).
             "gear_lookahead_steps": 10,
+            # The expert takes over for as long from a clone that has not moved for this
+            # many steps (2 s): stalls at a cusp would otherwise flood the data set.
+            "stall_steps": 20,
             # Validation episodes per round's model after the run; the best becomes
             # model.zip (0: the last round's).
             "select_episodes": 20,

@@ -393,3 +393,44 @@ def test_gear_changes_are_taught_early_within_the_episode_and_window():
     np.testing.assert_array_equal(out[:, [0, 1, 3]], labels[:, [0, 1, 3]])
     np.testing.assert_array_equal(labels[:, 2], wanted)  # the input is untouched
     np.testing.assert_array_equal(anticipate_gear_changes(labels, engaged, ids, 0), labels)
+
+
+class FrozenClone:
+    """A pedal-mode clone that holds the brake (70 of 70, drive): it never moves the car."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return np.array([0.0, 70.0, 1.0, 0.0], dtype=np.float32), state
+
+
+def test_a_stalled_clone_hands_the_car_to_the_expert():
+    from agents.dagger import dagger_rollout
+
+    config = dagger_env_config(BASE, "pedals")
+    env = gym.make(ENV_ID, config=config, max_episode_steps=60)
+    outcomes, datas = [], []
+    for stall in (0, 10):
+        data = DaggerData()
+        out = dagger_rollout(
+            env,
+            CountingOracle(),
+            FrozenClone(),
+            7,
+            0.0,
+            np.random.default_rng(0),
+            data,
+            1,
+            stall_steps=stall,
+        )
+        outcomes.append(out)
+        datas.append(data)
+    env.close()
+    off, on = outcomes
+    # Without the hand-over the clone drives all 60 steps and the car stands still.
+    assert off["handovers"] == 0 and off["clone_steps"] == 60
+    speeds = datas[0].arrays()[0]["observation"][:, 4]
+    assert np.all(np.abs(speeds) < 1e-6)
+    # With it: 10 stalled clone steps, then 10 of the oracle's (its creep moves the car),
+    # then the clone again until the car has stood still for 10 steps, ...
+    assert on["handovers"] >= 2 and on["clone_steps"] <= 60 - 10 * (on["handovers"] - 1)
+    speeds = datas[1].arrays()[0]["observation"][:, 4]
+    assert np.all(np.abs(speeds[:11]) < 1e-6) and np.abs(speeds[11:21]).min() > 0.0
