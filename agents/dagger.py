@@ -29,6 +29,13 @@ lagged acceleration, and :func:`agents.imitation.acceleration_label` solves for 
 command. When the expert drives (round 0, and its share of later rounds), the env executes
 that label, so the acceleration car follows the pedal car's speeds.
 
+Two guards against the clone's failure modes. A clone that stands still (at a cusp, where
+the expert's labels are "wait" and "go" on nearly the same state) would fill the data set
+with that one state; after ``stall_steps`` still steps the expert drives for as long
+(:func:`dagger_rollout`). In pedal mode the expert asks for the next gear at one step per
+cusp; the fit sees the request ``gear_lookahead_steps`` early
+(:func:`anticipate_gear_changes`), or the clone never shifts.
+
 The policy reads the ego-frame observation standardised
 (:class:`agents.features.EgoFrameFeatures`), the statistics fitted on round 0's data and
 kept. The model is an ordinary SB3 SAC zip (the actor does the driving; ``evaluate.py
