@@ -150,12 +150,11 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
                 "features_extractor_kwargs": {"rectangles": 0},
             },
         },
-        # Parallel: in acceleration mode the clone cannot tell at a standstill whether the
-        # manoeuvre goes on forward or in reverse (it stalled at the cusp); in pedal mode
-        # the engaged gear says so (models/README.md).
+        # Parallel: shorter rounds (the manoeuvre is shorter). Pedal mode, where the engaged
+        # gear tells the clone the manoeuvre's direction, parked less (0 of 4 pure-clone
+        # episodes: it stands at the first cusp between "wait" and "go"; models/README.md).
         "autopark/ParallelParking-v0": {
-            "action_mode": "pedals",
-            "rounds": 10,
+            "rounds": 12,
             "first_round_episodes": 60,
             "episodes_per_round": 30,
         },
