@@ -72,6 +72,7 @@ __all__ = [
     "beta_schedule",
     "dagger_rollout",
     "dagger_env_config",
+    "smooth_acceleration_labels",
     "train_dagger",
     "train_dagger_run",
 ]
@@ -373,6 +374,34 @@ def anticipate_gear_changes(
     return out
 
 
+def smooth_acceleration_labels(
+    labels: np.ndarray, episode_ids: np.ndarray, window: int
+) -> np.ndarray:
+    """Acceleration-mode labels with column 0 (acceleration) averaged over ``window`` steps.
+
+    A centred moving average within each episode (shorter at its ends). Why: at creep
+    speeds the expert's fuzzy pedals alternate between accelerator and brake from one step
+    to the next (its first 30 steps: +0.7, +0.67, -1, +0.34, +0.29, -0.23, ...), a cycle it
+    leaves through its own speed-profile state. A memoryless clone fitted on those labels
+    learned "go" at a standstill and "brake" at +0.01 m/s and dithered at the start for the
+    whole episode (``models/README.md``); the average is the expert's creep. Returns a copy.
+    """
+    out = np.array(labels, dtype=np.float32, copy=True)
+    if window <= 1 or len(out) == 0:
+        return out
+    ids = np.asarray(episode_ids)
+    half = window // 2
+    starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])
+    ends = np.r_[starts[1:], len(ids)]
+    for a, b in zip(starts, ends, strict=True):
+        col = out[a:b, 0].astype(np.float64)
+        csum = np.concatenate([[0.0], np.cumsum(col)])
+        i = np.arange(b - a)
+        lo, hi = np.maximum(i - half, 0), np.minimum(i + half + 1, b - a)
+        out[a:b, 0] = (csum[hi] - csum[lo]) / (hi - lo)
+    return out
+
+
 def train_dagger(
     model,
     expert,
@@ -392,6 +421,7 @@ def train_dagger(
     data: DaggerData | None = None,
     gear_lookahead_steps: int = 0,
     stall_steps: int = 0,
+    smoothing_steps: int = 0,
 ) -> tuple[DaggerData, list[RoundStats]]:
     """Run the DAgger rounds on ``env`` (a :func:`dagger_env_config` env); fit ``model``.
 
@@ -406,6 +436,8 @@ def train_dagger(
     ``gear_lookahead_steps`` (pedal mode): the fit sees each gear change asked for that
     many steps early (:func:`anticipate_gear_changes`); ``data`` keeps the expert's labels.
     ``stall_steps``: the expert takes over from a stalled clone (:func:`dagger_rollout`).
+    ``smoothing_steps`` (acceleration mode): the fit sees the acceleration labels averaged
+    over that many steps (:func:`smooth_acceleration_labels`).
     """
     from agents.features import set_feature_statistics
 
@@ -424,7 +456,9 @@ def train_dagger(
     pedals_mode = env.unwrapped.config.action_mode == "pedals"
 
     def fit_targets(obs: dict[str, np.ndarray], labels: np.ndarray, ids: np.ndarray):
-        if not pedals_mode or gear_lookahead_steps <= 0:
+        if not pedals_mode:
+            return smooth_acceleration_labels(labels, ids, smoothing_steps)
+        if gear_lookahead_steps <= 0:
             return labels
         return anticipate_gear_changes(labels, obs["observation"][:, 6], ids, gear_lookahead_steps)
 
@@ -612,6 +646,7 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             data=DaggerData.load(init_data) if init_data else None,
             gear_lookahead_steps=int(hyperparams["gear_lookahead_steps"]),
             stall_steps=int(hyperparams["stall_steps"]),
+            smoothing_steps=int(hyperparams["smoothing_steps"]),
         )
     finally:
         env.close()

@@ -140,6 +140,9 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             # The expert takes over for as long from a clone that has not moved for this
             # many steps (2 s): stalls at a cusp would otherwise flood the data set.
             "stall_steps": 20,
+            # Acceleration mode: the fit sees the acceleration labels averaged over this many
+            # steps (0.5 s): the expert's pedals alternate at creep speed (agents/dagger.py).
+            "smoothing_steps": 5,
             # Validation episodes per round's model after the run; the best becomes
             # model.zip (0: the last round's).
             "select_episodes": 20,

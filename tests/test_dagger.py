@@ -434,3 +434,18 @@ def test_a_stalled_clone_hands_the_car_to_the_expert():
     assert on["handovers"] >= 2 and on["clone_steps"] <= 60 - 10 * (on["handovers"] - 1)
     speeds = datas[1].arrays()[0]["observation"][:, 4]
     assert np.all(np.abs(speeds[:11]) < 1e-6) and np.abs(speeds[11:21]).min() > 0.0
+
+
+def test_acceleration_labels_are_averaged_within_each_episode_only():
+    from agents.dagger import smooth_acceleration_labels
+
+    labels = np.zeros((7, 2), dtype=np.float32)
+    labels[:, 0] = [0.7, -1.0, 0.7, -1.0, 0.7, 5.0, 5.0]  # a bang-bang creep, then episode 1
+    labels[:, 1] = np.arange(7)
+    ids = np.array([0, 0, 0, 0, 0, 1, 1])
+    out = smooth_acceleration_labels(labels, ids, window=3)
+    np.testing.assert_allclose(out[:5, 0], [-0.15, 0.4 / 3, -1.3 / 3, 0.4 / 3, -0.15], atol=1e-6)
+    np.testing.assert_allclose(out[5:, 0], [5.0, 5.0])  # episode 0's rows do not leak in
+    np.testing.assert_array_equal(out[:, 1], labels[:, 1])  # steering untouched
+    assert labels[1, 0] == -1.0  # the input is untouched
+    np.testing.assert_array_equal(smooth_acceleration_labels(labels, ids, 1), labels)
