@@ -141,8 +141,10 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             # many steps (2 s): stalls at a cusp would otherwise flood the data set.
             "stall_steps": 20,
             # Acceleration mode: the fit sees the acceleration labels averaged over this many
-            # steps (0.5 s): the expert's pedals alternate at creep speed (agents/dagger.py).
-            "smoothing_steps": 5,
+            # steps (the expert's pedals alternate at creep speed, agents/dagger.py). Off:
+            # 5 steps made both clones worse when continuing the shipped runs
+            # (models/README.md).
+            "smoothing_steps": 0,
             # Validation episodes per round's model after the run; the best becomes
             # model.zip (0: the last round's).
             "select_episodes": 20,
