@@ -63,6 +63,8 @@ import numpy as np
 from agents.imitation import DEMO_SEED_BASE, _rl_obs, fit_policy
 from agents.training import RL_OBS_KEYS
 
+_GEAR = 6  # index of the engaged gear in the observation (autopark_env/observation.py)
+
 __all__ = [
     "DaggerData",
     "RoundStats",
@@ -353,7 +355,8 @@ def anticipate_gear_changes(
     ``GEAR_CHANGE_SPEED``), and makes the gear label a function of where the car is: the
     next gear from ``steps`` steps before the cusp on. The look-back stays in the episode
     and stops at the previous change. Returns a copy; ``labels`` (N, 4) in
-    :func:`action_targets` units, the gear in column 2.
+    :func:`action_targets` units, the gear in column 2; each episode's rows contiguous and
+    in step order (as :class:`DaggerData` records them).
     """
     out = np.array(labels, dtype=np.float32, copy=True)
     if steps <= 0 or len(out) == 0:
@@ -384,7 +387,8 @@ def smooth_acceleration_labels(
     to the next (its first 30 steps: +0.7, +0.67, -1, +0.34, +0.29, -0.23, ...), a cycle it
     leaves through its own speed-profile state. A memoryless clone fitted on those labels
     learned "go" at a standstill and "brake" at +0.01 m/s and dithered at the start for the
-    whole episode (``models/README.md``); the average is the expert's creep. Returns a copy.
+    whole episode (``models/README.md``); the average is the expert's creep. Returns a copy;
+    each episode's rows contiguous and in step order (as :class:`DaggerData` records them).
     """
     out = np.array(labels, dtype=np.float32, copy=True)
     if window <= 1 or len(out) == 0:
@@ -460,7 +464,9 @@ def train_dagger(
             return smooth_acceleration_labels(labels, ids, smoothing_steps)
         if gear_lookahead_steps <= 0:
             return labels
-        return anticipate_gear_changes(labels, obs["observation"][:, 6], ids, gear_lookahead_steps)
+        return anticipate_gear_changes(
+            labels, obs["observation"][:, _GEAR], ids, gear_lookahead_steps
+        )
 
     resumed = data is not None and len(data) > 0
     if data is None:

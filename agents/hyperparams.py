@@ -159,7 +159,6 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
         # gear tells the clone the manoeuvre's direction, parked less (0 of 4 pure-clone
         # episodes: it stands at the first cusp between "wait" and "go"; models/README.md).
         "autopark/ParallelParking-v0": {
-            "rounds": 12,
             "first_round_episodes": 60,
             "episodes_per_round": 30,
         },
