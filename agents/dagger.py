@@ -214,6 +214,22 @@ class DaggerData:
         data.n_episodes = int(ids.max()) + 1 if n else 0
         return data
 
+    def first_rounds(self, rounds: int) -> DaggerData:
+        """The rows of rounds ``0 .. rounds - 1`` only (rows are recorded in round order)."""
+        if isinstance(rounds, bool) or not isinstance(rounds, int) or rounds < 1:
+            raise ValueError(f"rounds must be an integer >= 1, got {rounds!r}")
+        if rounds > self.n_rounds:
+            raise ValueError(f"the data holds {self.n_rounds} rounds, asked for the first {rounds}")
+        n = int(np.searchsorted(np.asarray(self.rounds), rounds, side="left"))
+        out = DaggerData()
+        for k in RL_OBS_KEYS:
+            out.observations[k] = self.observations[k][:n]
+        out.labels = self.labels[:n]
+        out.episode_ids = self.episode_ids[:n]
+        out.rounds = self.rounds[:n]
+        out.n_episodes = max(out.episode_ids) + 1
+        return out
+
     @property
     def n_rounds(self) -> int:
         """Rounds recorded (0 when empty)."""
@@ -426,6 +442,7 @@ def train_dagger(
     gear_lookahead_steps: int = 0,
     stall_steps: int = 0,
     smoothing_steps: int = 0,
+    refit: bool = True,
 ) -> tuple[DaggerData, list[RoundStats]]:
     """Run the DAgger rounds on ``env`` (a :func:`dagger_env_config` env); fit ``model``.
 
@@ -442,6 +459,10 @@ def train_dagger(
     ``stall_steps``: the expert takes over from a stalled clone (:func:`dagger_rollout`).
     ``smoothing_steps`` (acceleration mode): the fit sees the acceleration labels averaged
     over that many steps (:func:`smooth_acceleration_labels`).
+    ``refit=False`` (with ``data``): ``model`` is already the fit of ``data`` (the round
+    model of the earlier run, its feature statistics included): it drives the next round
+    as it is. DAgger's refits are not reproducible by a fresh fit (the warm fits of
+    successive rounds give other policies than one fit on their union: ``models/README.md``).
     """
     from agents.features import set_feature_statistics
 
@@ -472,7 +493,7 @@ def train_dagger(
     if data is None:
         data = DaggerData()
     start = data.n_rounds
-    if resumed:
+    if resumed and refit:
         # Continue an earlier run: its round-0 statistics, its labels, the next round.
         obs, labels, ids = data.arrays()
         set_feature_statistics(model, obs["observation"][np.array(data.rounds) == 0])
@@ -487,6 +508,7 @@ def train_dagger(
             validation_fraction=0.1,
             seed=seed + start - 1,
         )
+    if resumed:
         rng = np.random.default_rng([seed, start])
     history: list[RoundStats] = []
     t0 = time.monotonic()
@@ -605,7 +627,6 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
     rounds = int(hyperparams["rounds"])
     per_round = int(hyperparams["episodes_per_round"])
     first = int(hyperparams["first_round_episodes"])
-    init_data = hyperparams.get("init_data")
     seeds = [DEMO_SEED_BASE + 10_000 * args.seed + i for i in range(first + rounds * per_round)]
     log_path = run_dir / "dagger.csv"
     names = [f.name for f in dataclasses.fields(RoundStats)]
@@ -632,6 +653,12 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
         model = build_bc_model(
             "sac-her", policy_env, policy_kwargs, seed=args.seed, device=args.device
         )
+        init_data = _initial_data(hyperparams)
+        init_model = hyperparams.get("init_model")
+        if init_model:
+            if init_data is None:
+                raise ValueError("init_model needs init_data (the rows it was fitted on)")
+            _load_policy_weights(model, init_model)
         expert = make_agent(args.expert, env_config=env_config, seed=args.seed)
         data, history = train_dagger(
             model,
@@ -649,10 +676,11 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             max_minutes=args.max_minutes,
             on_round=on_round,
             first_round_episodes=first,
-            data=DaggerData.load(init_data) if init_data else None,
+            data=init_data,
             gear_lookahead_steps=int(hyperparams["gear_lookahead_steps"]),
             stall_steps=int(hyperparams["stall_steps"]),
             smoothing_steps=int(hyperparams["smoothing_steps"]),
+            refit=not init_model,
         )
     finally:
         env.close()
@@ -679,6 +707,33 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
     from agents.training import load_model
 
     return load_model(model_path), model_path, len(data)
+
+
+def _initial_data(hyperparams: dict[str, Any]) -> DaggerData | None:
+    """``init_data`` (a ``data.npz``), cut to its first ``init_rounds`` rounds if given."""
+    path, rounds = hyperparams.get("init_data"), hyperparams.get("init_rounds")
+    if not path:
+        if rounds is not None:
+            raise ValueError("init_rounds needs init_data")
+        return None
+    data = DaggerData.load(path)
+    return data if rounds is None else data.first_rounds(rounds)
+
+
+def _load_policy_weights(model, path: str | Path) -> None:
+    """Copy the policy of the SB3 zip ``path`` (weights and feature statistics) into ``model``."""
+    from agents.training import load_model
+
+    if not Path(path).is_file():
+        raise ValueError(f"init_model: no such model file: {path}")
+    source = load_model(path).policy.state_dict()
+    target = model.policy.state_dict()
+    shapes = {k: tuple(v.shape) for k, v in target.items()}
+    if {k: tuple(v.shape) for k, v in source.items()} != shapes:
+        raise ValueError(
+            f"init_model {path}: its policy does not match this run's (net_arch, features)"
+        )
+    model.policy.load_state_dict(source)
 
 
 SELECT_SEED_BASE = 3_000_000

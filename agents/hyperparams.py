@@ -146,10 +146,16 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             # (models/README.md).
             "smoothing_steps": 0,
             # Validation episodes per round's model after the run; the best becomes
-            # model.zip (0: the last round's).
-            "select_episodes": 20,
+            # model.zip (0: the last round's). A clone's episode takes ~0.3 s; 20 overstated
+            # (a round that parked 20 / 20 parked 79 / 100).
+            "select_episodes": 100,
             # A data.npz of an earlier run to continue from (its rounds are not rerun).
             "init_data": None,
+            # Of init_data, only its first this many rounds (None: all of them).
+            "init_rounds": None,
+            # A round_<k>.zip fitted on exactly those rows: it drives the next round as it
+            # is (the warm fits of a run are not reproduced by one fresh fit on their data).
+            "init_model": None,
             "policy_kwargs": {
                 "net_arch": [256, 256],
                 "features_extractor_kwargs": {"rectangles": 0},

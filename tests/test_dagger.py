@@ -449,3 +449,67 @@ def test_acceleration_labels_are_averaged_within_each_episode_only():
     np.testing.assert_array_equal(out[:, 1], labels[:, 1])  # steering untouched
     assert labels[1, 0] == -1.0  # the input is untouched
     np.testing.assert_array_equal(smooth_acceleration_labels(labels, ids, 1), labels)
+
+
+def test_a_run_continues_from_a_round_model_without_refitting_it(tmp_path, monkeypatch):
+    import agents.dagger as dagger
+
+    model, vec = _clone_model(seed=3)
+    env = gym.make(ENV_ID, config=dagger_env_config(BASE), max_episode_steps=20)
+    seeds = list(range(300, 308))
+    data, _ = train_dagger(
+        model, CountingOracle(), env, rounds=3, episodes_per_round=2, seeds=seeds, epochs=1
+    )
+    first_two = data.first_rounds(2)
+    assert first_two.n_rounds == 2 and first_two.n_episodes == 4
+    assert len(first_two) == sum(1 for r in data.rounds if r < 2)
+    np.testing.assert_array_equal(
+        np.stack(first_two.labels), np.stack(data.labels[: len(first_two)])
+    )
+    with pytest.raises(ValueError, match="holds 3 rounds"):
+        data.first_rounds(4)
+    with pytest.raises(ValueError, match="integer >= 1"):
+        data.first_rounds(0)
+    fits = []
+    real_fit = dagger.fit_policy
+    monkeypatch.setattr(dagger, "fit_policy", lambda *a, **k: fits.append(1) or real_fit(*a, **k))
+    for refit, expected in ((True, 2), (False, 1)):
+        fits.clear()
+        _, history = train_dagger(
+            model,
+            CountingOracle(),
+            env,
+            rounds=3,
+            episodes_per_round=2,
+            seeds=seeds,
+            epochs=1,
+            data=data.first_rounds(2),
+            refit=refit,
+        )
+        # Round 2 only; the continued model is fitted once more before it unless refit=False.
+        assert [h.round for h in history] == [2] and len(fits) == expected
+    env.close()
+    vec.close()
+
+
+def test_init_model_must_match_the_runs_policy(tmp_path):
+    from agents.dagger import _initial_data, _load_policy_weights
+
+    model, vec = _clone_model(seed=4)
+    model.save(tmp_path / "clone.zip")
+    other = build_bc_model(
+        "sac-her", vec, {"net_arch": [32], "features_extractor_class": EgoFrameFeatures}
+    )
+    with pytest.raises(ValueError, match="does not match"):
+        _load_policy_weights(other, tmp_path / "clone.zip")
+    with pytest.raises(ValueError, match="no such model file"):
+        _load_policy_weights(model, tmp_path / "missing.zip")
+    twin, _ = _clone_model(seed=5)
+    _load_policy_weights(twin, tmp_path / "clone.zip")
+    for a, b in zip(
+        twin.policy.state_dict().values(), model.policy.state_dict().values(), strict=True
+    ):
+        assert torch.equal(a, b)
+    with pytest.raises(ValueError, match="init_rounds needs init_data"):
+        _initial_data({"init_data": None, "init_rounds": 3})
+    vec.close()
