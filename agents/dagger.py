@@ -659,6 +659,8 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             if init_data is None:
                 raise ValueError("init_model needs init_data (the rows it was fitted on)")
             _load_policy_weights(model, init_model)
+            # The starting point is a candidate of the round selection like the new rounds.
+            shutil.copyfile(init_model, run_dir / f"round_{init_data.n_rounds - 1}.zip")
         expert = make_agent(args.expert, env_config=env_config, seed=args.seed)
         data, history = train_dagger(
             model,
@@ -791,7 +793,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=main.__doc__)
     parser.add_argument("command", choices=["select"])
     parser.add_argument("run_dir")
-    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--episodes", type=int, default=100)
     ns = parser.parse_args(argv)
     run_dir = Path(ns.run_dir)
     try:

@@ -362,6 +362,22 @@ def test_train_py_dagger_with_the_expert_writes_a_clone_model(tmp_path):
     action, _ = agent.predict(obs, deterministic=True)
     assert env.action_space.contains(np.asarray(action, dtype=np.float32))
     env.close()
+    # Continue from round 0's model and rows: round 1 only, round 0 kept as a candidate.
+    again = [a.replace("run", "again") if a == "run" else a for a in proc.args] + [
+        "--config",
+        f"init_data={run / 'data.npz'}",
+        "--config",
+        "init_rounds=1",
+        "--config",
+        f"init_model={run / 'round_0.zip'}",
+    ]
+    proc = subprocess.run(again, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    cont = tmp_path / "again"
+    assert (cont / "round_0.zip").read_bytes() == (run / "round_0.zip").read_bytes()
+    rows = (cont / "dagger.csv").read_text().strip().splitlines()
+    assert len(rows) == 2 and rows[1].startswith("1,")
+    assert len((cont / "select.csv").read_text().strip().splitlines()) == 3
 
 
 def test_recorded_observations_drop_the_scan_block():
