@@ -63,7 +63,9 @@ import numpy as np
 from agents.imitation import DEMO_SEED_BASE, _rl_obs, fit_policy
 from agents.training import RL_OBS_KEYS
 
-_GEAR = 6  # index of the engaged gear in the observation (autopark_env/observation.py)
+# Indices in the observation vector (autopark_env/observation.py).
+_SPEED = 4  # speed / max_speed
+_GEAR = 6  # engaged gear
 
 __all__ = [
     "DaggerData",
@@ -77,6 +79,7 @@ __all__ = [
     "smooth_acceleration_labels",
     "train_dagger",
     "train_dagger_run",
+    "waiting_labels",
 ]
 
 
@@ -422,6 +425,29 @@ def smooth_acceleration_labels(
     return out
 
 
+def waiting_labels(labels: np.ndarray, speeds: np.ndarray, pedals_mode: bool) -> np.ndarray:
+    """Rows whose label is the expert waiting, not driving: (N,) bool.
+
+    The expert plans standing: once it decides to plan again (the car more than
+    ``max_deviation`` off its path, which is most of the time when the clone drives its own
+    way) it answers with its hold action (full brake, wheels centred:
+    ``ExpertAgent._brake``) until the car stands, and a clone that keeps moving gets that
+    answer at every step. Rounds driven by the perpendicular clone alone were 11-29 %
+    such rows (0-0.4 % in rounds 0-3); fitted on, they taught the clone to brake in the
+    middle of its manoeuvres (``models/README.md``). They are what the expert says when it
+    has no answer for this state, so the fit leaves them out. A row waits when its
+    steering label is exactly 0 (the tracker's steering never is, to float precision)
+    while the car moves (``speeds``, m/s, above ``GEAR_CHANGE_SPEED``). ``labels`` in the
+    fit's units: acceleration mode (acceleration, steering), pedal mode
+    :func:`action_targets` (steering in column 3).
+    """
+    from autopark_env.dynamics import GEAR_CHANGE_SPEED
+
+    labels = np.asarray(labels)
+    steer = labels[:, 3] if pedals_mode else labels[:, 1]
+    return (steer == 0.0) & (np.abs(np.asarray(speeds)) > GEAR_CHANGE_SPEED)
+
+
 def train_dagger(
     model,
     expert,
@@ -442,7 +468,8 @@ def train_dagger(
     gear_lookahead_steps: int = 0,
     stall_steps: int = 0,
     smoothing_steps: int = 0,
-    refit: bool = True,
+    resume_fit: str = "fresh",
+    drop_waiting: bool = False,
 ) -> tuple[DaggerData, list[RoundStats]]:
     """Run the DAgger rounds on ``env`` (a :func:`dagger_env_config` env); fit ``model``.
 
@@ -459,10 +486,13 @@ def train_dagger(
     ``stall_steps``: the expert takes over from a stalled clone (:func:`dagger_rollout`).
     ``smoothing_steps`` (acceleration mode): the fit sees the acceleration labels averaged
     over that many steps (:func:`smooth_acceleration_labels`).
-    ``refit=False`` (with ``data``): ``model`` is already the fit of ``data`` (the round
-    model of the earlier run, its feature statistics included): it drives the next round
-    as it is. DAgger's refits are not reproducible by a fresh fit (the warm fits of
-    successive rounds give other policies than one fit on their union: ``models/README.md``).
+    ``resume_fit`` (with ``data``): how ``model`` meets the earlier rows before the next
+    round: ``"fresh"`` (feature statistics from their round 0, then a fit), ``"warm"``
+    (``model`` is an earlier run's round model, statistics included: fitted on from its
+    weights) or ``"none"`` (``model`` is already the fit of ``data``: it drives as it is).
+    A fresh fit does not reproduce a run's warm fits (``models/README.md``).
+    ``drop_waiting``: the fits leave out the expert's waiting labels
+    (:func:`waiting_labels`); ``data`` keeps them.
     """
     from agents.features import set_feature_statistics
 
@@ -479,29 +509,40 @@ def train_dagger(
     betas = beta_schedule(rounds, beta_decay)
     rng = np.random.default_rng(seed)
     pedals_mode = env.unwrapped.config.action_mode == "pedals"
+    max_speed = float(env.unwrapped.config.vehicle.max_speed)
 
-    def fit_targets(obs: dict[str, np.ndarray], labels: np.ndarray, ids: np.ndarray):
+    def fit_rows(obs: dict[str, np.ndarray], labels: np.ndarray, ids: np.ndarray):
+        """The rows and targets a fit sees: label transforms, then no waiting labels."""
         if not pedals_mode:
-            return smooth_acceleration_labels(labels, ids, smoothing_steps)
-        if gear_lookahead_steps <= 0:
-            return labels
-        return anticipate_gear_changes(
-            labels, obs["observation"][:, _GEAR], ids, gear_lookahead_steps
-        )
+            targets = smooth_acceleration_labels(labels, ids, smoothing_steps)
+        elif gear_lookahead_steps > 0:
+            targets = anticipate_gear_changes(
+                labels, obs["observation"][:, _GEAR], ids, gear_lookahead_steps
+            )
+        else:
+            targets = labels
+        if not drop_waiting:
+            return obs, targets, ids
+        speeds = obs["observation"][:, _SPEED] * max_speed
+        keep = ~waiting_labels(labels, speeds, pedals_mode)
+        return {k: v[keep] for k, v in obs.items()}, targets[keep], ids[keep]
 
     resumed = data is not None and len(data) > 0
     if data is None:
         data = DaggerData()
     start = data.n_rounds
-    if resumed and refit:
-        # Continue an earlier run: its round-0 statistics, its labels, the next round.
+    if resume_fit not in ("fresh", "warm", "none"):
+        raise ValueError(f"resume_fit must be 'fresh', 'warm' or 'none', got {resume_fit!r}")
+    if resumed and resume_fit != "none":
+        # Continue an earlier run: its labels, then the next round. "fresh": the feature
+        # statistics of its round 0 and a fit of ``model`` from where it is; "warm": the
+        # model (an earlier run's, statistics included) is fitted on as it is.
         obs, labels, ids = data.arrays()
-        set_feature_statistics(model, obs["observation"][np.array(data.rounds) == 0])
+        if resume_fit == "fresh":
+            set_feature_statistics(model, obs["observation"][np.array(data.rounds) == 0])
         fit_policy(
             model,
-            obs,
-            fit_targets(obs, labels, ids),
-            ids,
+            *fit_rows(obs, labels, ids),
             epochs=epochs,
             batch_size=batch_size,
             learning_rate=learning_rate,
@@ -537,9 +578,7 @@ def train_dagger(
             set_feature_statistics(model, obs["observation"])
         fit = fit_policy(
             model,
-            obs,
-            fit_targets(obs, labels, ids),
-            ids,
+            *fit_rows(obs, labels, ids),
             epochs=epochs,
             batch_size=batch_size,
             learning_rate=learning_rate,
@@ -657,10 +696,13 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
         init_model = hyperparams.get("init_model")
         if init_model:
             if init_data is None:
-                raise ValueError("init_model needs init_data (the rows it was fitted on)")
+                raise ValueError("init_model needs init_data (the rows it was fitted on or drove)")
             _load_policy_weights(model, init_model)
-            # The starting point is a candidate of the round selection like the new rounds.
-            shutil.copyfile(init_model, run_dir / f"round_{init_data.n_rounds - 1}.zip")
+            # The starting point is a candidate of the round selection like the new rounds:
+            # the fit of init_data's rounds, or (init_fit) of all but the last.
+            fitted = init_data.n_rounds - (2 if hyperparams["init_fit"] else 1)
+            if fitted >= 0:
+                shutil.copyfile(init_model, run_dir / f"round_{fitted}.zip")
         expert = make_agent(args.expert, env_config=env_config, seed=args.seed)
         data, history = train_dagger(
             model,
@@ -682,7 +724,8 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             gear_lookahead_steps=int(hyperparams["gear_lookahead_steps"]),
             stall_steps=int(hyperparams["stall_steps"]),
             smoothing_steps=int(hyperparams["smoothing_steps"]),
-            refit=not init_model,
+            resume_fit=("warm" if hyperparams["init_fit"] else "none") if init_model else "fresh",
+            drop_waiting=bool(hyperparams["drop_waiting_labels"]),
         )
     finally:
         env.close()

@@ -156,6 +156,12 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             # A round_<k>.zip fitted on exactly those rows: it drives the next round as it
             # is (the warm fits of a run are not reproduced by one fresh fit on their data).
             "init_model": None,
+            # True: init_model is the clone that drove init_data's last round, fitted on
+            # (warm, from its weights) before the next round; False: it drives as it is.
+            "init_fit": False,
+            # Leave the expert's waiting labels out of the fits (agents/dagger.py
+            # waiting_labels): its full brake while the clone drives on, off its plan.
+            "drop_waiting_labels": True,
             "policy_kwargs": {
                 "net_arch": [256, 256],
                 "features_extractor_kwargs": {"rectangles": 0},

@@ -489,7 +489,7 @@ def test_a_run_continues_from_a_round_model_without_refitting_it(tmp_path, monke
     fits = []
     real_fit = dagger.fit_policy
     monkeypatch.setattr(dagger, "fit_policy", lambda *a, **k: fits.append(1) or real_fit(*a, **k))
-    for refit, expected in ((True, 2), (False, 1)):
+    for resume_fit, expected in (("fresh", 2), ("warm", 2), ("none", 1)):
         fits.clear()
         _, history = train_dagger(
             model,
@@ -500,9 +500,9 @@ def test_a_run_continues_from_a_round_model_without_refitting_it(tmp_path, monke
             seeds=seeds,
             epochs=1,
             data=data.first_rounds(2),
-            refit=refit,
+            resume_fit=resume_fit,
         )
-        # Round 2 only; the continued model is fitted once more before it unless refit=False.
+        # Round 2 only; the continued model is fitted once more before it unless "none".
         assert [h.round for h in history] == [2] and len(fits) == expected
     env.close()
     vec.close()
