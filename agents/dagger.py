@@ -703,7 +703,12 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             fitted = init_data.n_rounds - (2 if hyperparams["init_fit"] else 1)
             if fitted >= 0:
                 shutil.copyfile(init_model, run_dir / f"round_{fitted}.zip")
-        expert = make_agent(args.expert, env_config=env_config, seed=args.seed)
+        expert = make_agent(
+            args.expert,
+            env_config=env_config,
+            seed=args.seed,
+            expert_config={"plan_while_moving": bool(hyperparams["shadow_plans_moving"])},
+        )
         data, history = train_dagger(
             model,
             expert,

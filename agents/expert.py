@@ -111,6 +111,12 @@ class ExpertConfig:
     """How far the car moves before planning again when no path was found [m]."""
     max_deviation: float = 0.35
     """Further than this from the path [m], the car stops and plans again."""
+    plan_while_moving: bool = False
+    """Plan again from where the car is without stopping first, and set off on the new path
+    without waiting for the wheels. Off for driving (plan standing, as the paper's car
+    does); on for DAgger's labeller (:mod:`agents.dagger`), which shadows a clone that does
+    not stop when the expert would: a standing planner answers "full brake" at every step
+    the clone rolls on, and those labels taught the clones to brake mid-manoeuvre."""
     final_position: float = 0.10
     """Parked further than this from its goal estimate [m], the car corrects."""
     final_heading_deg: float = 2.0
@@ -907,7 +913,7 @@ class ExpertAgent:
         from planners.problem import PlanningProblem
 
         cfg = self.config
-        if abs(self._speed) > 0.05:
+        if abs(self._speed) > 0.05 and not cfg.plan_while_moving:
             return self._hold()  # plan standing
         if self.parking_started_time_s is None:
             self.parking_started_time_s = self.time_s
@@ -995,7 +1001,10 @@ class ExpertAgent:
                     stop_deceleration=cfg.stop_deceleration,
                 ),
             )
-        self._tracker.set_path(poses, directions, initial_steer=self._steer)
+        rolling = self.config.plan_while_moving and abs(self._speed) > 0.05
+        self._tracker.set_path(
+            poses, directions, initial_steer=self._steer, wait_for_steer=not rolling
+        )
         self.planned_path = np.asarray(poses, dtype=float).copy()
         self._path_kind = kind
 

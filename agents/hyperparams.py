@@ -162,6 +162,9 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             # Leave the expert's waiting labels out of the fits (agents/dagger.py
             # waiting_labels): its full brake while the clone drives on, off its plan.
             "drop_waiting_labels": True,
+            # The labelling expert plans again from the moving car instead of braking to a
+            # stand first (ExpertConfig.plan_while_moving): labels for the clone's states.
+            "shadow_plans_moving": True,
             "policy_kwargs": {
                 "net_arch": [256, 256],
                 "features_extractor_kwargs": {"rectangles": 0},

@@ -87,6 +87,7 @@ def make_agent(
     env_config: dict[str, Any] | None = None,
     model: str | os.PathLike | None = None,
     seed: int = 0,
+    expert_config: dict[str, Any] | None = None,
 ) -> Agent:
     """Build agent ``name`` (one of :data:`AGENT_NAMES`).
 
@@ -104,6 +105,9 @@ def make_agent(
         Model zip of a learned agent (required for those, ignored otherwise).
     seed : int
         Seeds whatever randomness the agent has.
+    expert_config : dict or None
+        The experts' tuning (:class:`agents.expert.ExpertConfig` keys); ignored by the
+        other agents.
 
     Raises
     ------
@@ -120,7 +124,9 @@ def make_agent(
                 f"agent {name!r} needs agents/expert.py (class ExpertAgent), which could not "
                 f"be imported: {exc}"
             ) from exc
-        return ExpertAgent(dict(env_config or {}), planner=_EXPERTS[name], seed=seed)
+        return ExpertAgent(
+            dict(env_config or {}), planner=_EXPERTS[name], seed=seed, config=expert_config
+        )
     if name == "random":
         if action_space is None:
             raise ValueError("agent 'random' needs the env's action_space")

@@ -271,11 +271,14 @@ class PathTracker:
         self._reset_state()
 
     # --- path ---------------------------------------------------------------------------
-    def set_path(self, poses, directions, initial_steer: float = 0.0) -> None:
+    def set_path(
+        self, poses, directions, initial_steer: float = 0.0, wait_for_steer: bool = True
+    ) -> None:
         """Take a new path: ``poses`` (N >= 2, 3) rear-axle poses, ``directions`` (N,) +-1.
 
         ``initial_steer`` [rad] is the car's steering angle now: the tracker waits at the
-        start until a rate-limited steering could have turned to the path's first command.
+        start until a rate-limited steering could have turned to the path's first command
+        (``wait_for_steer=False``: it does not, for a path taken over by a moving car).
         """
         poses = np.asarray(poses, dtype=float)
         directions = np.asarray(directions)
@@ -297,7 +300,7 @@ class PathTracker:
         self.segments = segments
         self._reset_state()
         self._steer_model = float(initial_steer)
-        self._waiting_for_steer = True
+        self._waiting_for_steer = bool(wait_for_steer)
 
     def _make_segment(self, poses: np.ndarray, direction: int) -> PathSegment:
         cfg, car = self.config, self.vehicle
