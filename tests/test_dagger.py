@@ -529,3 +529,53 @@ def test_init_model_must_match_the_runs_policy(tmp_path):
     with pytest.raises(ValueError, match="init_rounds needs init_data"):
         _initial_data({"init_data": None, "init_rounds": 3})
     vec.close()
+
+
+def test_waiting_labels_are_the_experts_centred_full_brake_while_the_car_rolls():
+    from agents.dagger import waiting_labels
+
+    acc = np.array([[-1.0, 0.0], [-1.0, 0.0], [-1.0, 0.02], [0.5, 0.0]], dtype=np.float32)
+    speeds = np.array([0.8, 0.01, 0.8, -0.3])
+    assert waiting_labels(acc, speeds, pedals_mode=False).tolist() == [True, False, False, True]
+    pedals = np.zeros((2, 4), dtype=np.float32)
+    pedals[1, 3] = 0.4
+    assert waiting_labels(pedals, np.array([0.5, 0.5]), pedals_mode=True).tolist() == [
+        True,
+        False,
+    ]
+
+
+class VeeringClone:
+    """An acceleration-mode clone that crawls on, veering left: off any path the expert
+    plans, and never stopping."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        speed = float(observation["observation"][4])
+        return np.array([0.3 if speed < 0.1 else 0.0, 0.4], dtype=np.float32), state
+
+
+def test_the_labelling_expert_plans_again_from_the_rolling_car():
+    """With plan_while_moving the shadow expert answers from its new plan while the clone
+    rolls on; the standing planner answers "full brake" (waiting labels) until it stands."""
+    from agents.dagger import dagger_rollout, waiting_labels
+    from agents.registry import make_agent
+
+    env_id = "autopark/PerpendicularParking-v0"
+    config = {**BASE, "action_mode": "acceleration"}
+    env = gym.make(env_id, config=dagger_env_config(config), max_episode_steps=150)
+    max_speed = env.unwrapped.config.vehicle.max_speed
+    share = {}
+    for moving in (False, True):
+        expert = make_agent(
+            "expert", env_config=config, expert_config={"plan_while_moving": moving}
+        )
+        data = DaggerData()
+        dagger_rollout(
+            env, expert, VeeringClone(), 1_000_003, 0.0, np.random.default_rng(0), data, 1
+        )
+        obs, labels, _ = data.arrays()
+        share[moving] = waiting_labels(
+            labels, obs["observation"][:, 4] * max_speed, pedals_mode=False
+        ).mean()
+    env.close()
+    assert share[False] > 0.2 and share[True] < 0.05, share

@@ -167,3 +167,14 @@ def test_plot_control_surfaces(tmp_path):
     assert sorted(f.name for f in files) == ["accelerator_surface.png", "brake_surface.png"]
     for f in files:
         assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f.stat().st_size > 10_000
+
+
+def test_a_path_taken_over_rolling_sets_off_without_waiting_for_the_wheels():
+    poses, dirs = line_path((0.0, 0.0, 0.0), 4.0, 1)
+    first = {}
+    for wait in (True, False):
+        tracker = PathTracker(DEFAULT_CAR)
+        tracker.set_path(poses, dirs, initial_steer=0.3, wait_for_steer=wait)
+        first[wait] = tracker.step(poses[0], 0.5, 0.1).desired_speed
+    # Standing start: hold until the wheels could have turned; rolling: drive on at once.
+    assert first[True] == 0.0 and first[False] > 0.0
