@@ -36,6 +36,13 @@ with that one state; after ``stall_steps`` still steps the expert drives for as 
 cusp; the fit sees the request ``gear_lookahead_steps`` early
 (:func:`anticipate_gear_changes`), or the clone never shifts.
 
+The expert has memory: it answers from the plan it made, and plans standing. When the
+clone drives off that plan the expert wants to plan again and, until the car stands,
+answers "full brake" at every step; those *waiting* labels were up to 29 % of a
+pure-clone round and taught the clones to brake mid-manoeuvre. So the labelling expert
+plans again from the moving car (``ExpertConfig.plan_while_moving``), and the fits leave
+out what waiting labels remain (:func:`waiting_labels`; ``models/README.md``).
+
 The policy reads the ego-frame observation standardised
 (:class:`agents.features.EgoFrameFeatures`), the statistics fitted on round 0's data and
 kept. The model is an ordinary SB3 SAC zip (the actor does the driving; ``evaluate.py

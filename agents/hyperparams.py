@@ -173,9 +173,15 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
         # Parallel: shorter rounds (the manoeuvre is shorter). Pedal mode, where the engaged
         # gear tells the clone the manoeuvre's direction, parked less (0 of 4 pure-clone
         # episodes: it stands at the first cusp between "wait" and "go"; models/README.md).
+        # Eight goal rays (the free distance around the goal pose: where the slot ends)
+        # took the best round from 10 to 35 of 100 validation episodes (models/README.md).
         "autopark/ParallelParking-v0": {
             "first_round_episodes": 60,
             "episodes_per_round": 30,
+            "policy_kwargs": {
+                "net_arch": [256, 256],
+                "features_extractor_kwargs": {"rectangles": 0, "goal_rays": 8},
+            },
         },
     },
 }
