@@ -83,6 +83,8 @@ __all__ = [
     "beta_schedule",
     "dagger_rollout",
     "dagger_env_config",
+    "fit_rows",
+    "refit_run",
     "smooth_acceleration_labels",
     "train_dagger",
     "train_dagger_run",
@@ -455,6 +457,38 @@ def waiting_labels(labels: np.ndarray, speeds: np.ndarray, pedals_mode: bool) ->
     return (steer == 0.0) & (np.abs(np.asarray(speeds)) > GEAR_CHANGE_SPEED)
 
 
+def fit_rows(
+    obs: dict[str, np.ndarray],
+    labels: np.ndarray,
+    ids: np.ndarray,
+    *,
+    pedals_mode: bool,
+    max_speed: float,
+    smoothing_steps: int = 0,
+    gear_lookahead_steps: int = 0,
+    drop_waiting: bool = False,
+) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
+    """The rows and targets a fit sees: the label transforms, then no waiting labels.
+
+    Acceleration mode: :func:`smooth_acceleration_labels` over ``smoothing_steps``; pedal
+    mode: :func:`anticipate_gear_changes` by ``gear_lookahead_steps``. With
+    ``drop_waiting`` the rows of :func:`waiting_labels` are left out (``max_speed`` [m/s]
+    turns the observed speed back into m/s). Returns ``(observations, targets, ids)``.
+    """
+    if not pedals_mode:
+        targets = smooth_acceleration_labels(labels, ids, smoothing_steps)
+    elif gear_lookahead_steps > 0:
+        targets = anticipate_gear_changes(
+            labels, obs["observation"][:, _GEAR], ids, gear_lookahead_steps
+        )
+    else:
+        targets = labels
+    if not drop_waiting:
+        return obs, targets, ids
+    keep = ~waiting_labels(labels, obs["observation"][:, _SPEED] * max_speed, pedals_mode)
+    return {k: v[keep] for k, v in obs.items()}, targets[keep], ids[keep]
+
+
 def train_dagger(
     model,
     expert,
@@ -518,21 +552,17 @@ def train_dagger(
     pedals_mode = env.unwrapped.config.action_mode == "pedals"
     max_speed = float(env.unwrapped.config.vehicle.max_speed)
 
-    def fit_rows(obs: dict[str, np.ndarray], labels: np.ndarray, ids: np.ndarray):
-        """The rows and targets a fit sees: label transforms, then no waiting labels."""
-        if not pedals_mode:
-            targets = smooth_acceleration_labels(labels, ids, smoothing_steps)
-        elif gear_lookahead_steps > 0:
-            targets = anticipate_gear_changes(
-                labels, obs["observation"][:, _GEAR], ids, gear_lookahead_steps
-            )
-        else:
-            targets = labels
-        if not drop_waiting:
-            return obs, targets, ids
-        speeds = obs["observation"][:, _SPEED] * max_speed
-        keep = ~waiting_labels(labels, speeds, pedals_mode)
-        return {k: v[keep] for k, v in obs.items()}, targets[keep], ids[keep]
+    def rows(obs: dict[str, np.ndarray], labels: np.ndarray, ids: np.ndarray):
+        return fit_rows(
+            obs,
+            labels,
+            ids,
+            pedals_mode=pedals_mode,
+            max_speed=max_speed,
+            smoothing_steps=smoothing_steps,
+            gear_lookahead_steps=gear_lookahead_steps,
+            drop_waiting=drop_waiting,
+        )
 
     resumed = data is not None and len(data) > 0
     if data is None:
@@ -549,7 +579,7 @@ def train_dagger(
             set_feature_statistics(model, obs["observation"][np.array(data.rounds) == 0])
         fit_policy(
             model,
-            *fit_rows(obs, labels, ids),
+            *rows(obs, labels, ids),
             epochs=epochs,
             batch_size=batch_size,
             learning_rate=learning_rate,
@@ -585,7 +615,7 @@ def train_dagger(
             set_feature_statistics(model, obs["observation"])
         fit = fit_policy(
             model,
-            *fit_rows(obs, labels, ids),
+            *rows(obs, labels, ids),
             epochs=epochs,
             batch_size=batch_size,
             learning_rate=learning_rate,
@@ -840,17 +870,146 @@ def select_round(
     return rows
 
 
+def refit_run(
+    run_dir: str | Path,
+    rounds: int,
+    out_dir: str | Path,
+    start_model: str | Path | None = None,
+    epochs: int = 5,
+    learning_rate: float = 3e-4,
+    episodes: int = 100,
+    drop_waiting: bool = True,
+    env_overrides: dict[str, Any] | None = None,
+    max_episode_steps: int | None = None,
+) -> list[dict[str, Any]]:
+    """Fit a clone on the first ``rounds`` rounds of a run's rows, scored after every epoch.
+
+    From ``start_model`` (a round model: fine-tuning) or from scratch (the run's policy,
+    feature statistics of its round 0). After each epoch the clone alone drives
+    ``episodes`` validation episodes (:data:`SELECT_SEED_BASE`, the run's env config with
+    ``env_overrides``): early stopping on closed-loop success, which the action MSE does not
+    predict here (``models/README.md``). Writes ``epoch_<e>.zip`` and ``refit.csv`` to
+    ``out_dir``; returns the rows.
+    """
+    import json
+
+    from agents.features import EgoFrameFeatures, set_feature_statistics
+    from agents.imitation import build_bc_model
+    from agents.training import evaluate_model, load_model, make_vec_env
+    from autopark_env.config import EnvConfig
+
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    try:
+        args = json.loads((run_dir / "args.json").read_text())
+        saved = json.loads((run_dir / "hyperparams.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{run_dir} is not a train.py run folder ({exc})") from None
+    if epochs < 1 or episodes < 1:
+        raise ValueError(f"epochs and episodes must be >= 1, got {epochs}, {episodes}")
+    hyper = saved["hyperparams"]
+    config = {**saved["env_config"], **(env_overrides or {})}
+    config["action_mode"] = hyper.get("action_mode", "acceleration")
+    data = DaggerData.load(run_dir / "data.npz").first_rounds(int(rounds))
+    obs, labels, ids = data.arrays()
+    vec = make_vec_env(args["env"], config, 1, int(args["seed"]), None)
+    try:
+        if start_model is not None:
+            model = load_model(start_model)
+        else:
+            kwargs = dict(hyper.get("policy_kwargs") or {})
+            kwargs.setdefault("features_extractor_class", EgoFrameFeatures)
+            model = build_bc_model("sac-her", vec, kwargs, seed=int(args["seed"]))
+            set_feature_statistics(model, obs["observation"][np.array(data.rounds) == 0])
+        pedals = config["action_mode"] == "pedals"
+        fit_obs, targets, fit_ids = fit_rows(
+            obs,
+            labels,
+            ids,
+            pedals_mode=pedals,
+            max_speed=float(EnvConfig.from_dict(config).vehicle.max_speed),
+            smoothing_steps=int(hyper.get("smoothing_steps", 0)),
+            gear_lookahead_steps=int(hyper.get("gear_lookahead_steps", 0)),
+            drop_waiting=drop_waiting,
+        )
+    finally:
+        vec.close()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    seeds = [SELECT_SEED_BASE + 10_000 * int(args["seed"]) + k for k in range(episodes)]
+    rows = []
+    for e in range(1, epochs + 1):
+        fit = fit_policy(
+            model,
+            fit_obs,
+            targets,
+            fit_ids,
+            epochs=1,
+            batch_size=int(hyper.get("batch_size", 256)),
+            learning_rate=learning_rate,
+            seed=int(args["seed"]) + e,
+        )
+        model.save(out_dir / f"epoch_{e}.zip")
+        result = evaluate_model(
+            model, args["env"], config, seeds, max_episode_steps=max_episode_steps
+        )
+        rows.append(
+            {
+                "file": f"epoch_{e}.zip",
+                "epoch": e,
+                "val_mse": fit["val_loss"][-1],
+                "success_rate": result["success_rate"],
+                "collision_rate": result["collision_rate"],
+            }
+        )
+        print(rows[-1], flush=True)
+    with (out_dir / "refit.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
-    """``python -m agents.dagger select RUN_DIR``: the round selection of a finished run."""
+    """``python -m agents.dagger select RUN_DIR``: the round selection of a finished run;
+    ``python -m agents.dagger refit RUN_DIR --rounds K --out DIR [--from MODEL]``: a fit
+    on the run's rows scored after every epoch (:func:`refit_run`)."""
     import argparse
     import json
 
+    from agents.hyperparams import parse_overrides
+
     parser = argparse.ArgumentParser(description=main.__doc__)
-    parser.add_argument("command", choices=["select"])
+    parser.add_argument("command", choices=["select", "refit"])
     parser.add_argument("run_dir")
     parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--rounds", type=int, help="refit: the first this many rounds' rows")
+    parser.add_argument("--out", help="refit: output folder")
+    parser.add_argument("--from", dest="start_model", help="refit: fine-tune this model")
+    parser.add_argument("--epochs", type=int, default=5)
+    parser.add_argument("--learning-rate", type=float, default=3e-4)
+    parser.add_argument("--keep-waiting", action="store_true", help="refit: keep waiting labels")
+    parser.add_argument("--env-config", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--max-episode-steps", type=int, default=None)
     ns = parser.parse_args(argv)
     run_dir = Path(ns.run_dir)
+    if ns.command == "refit":
+        if ns.rounds is None or ns.out is None:
+            parser.error("refit needs --rounds and --out")
+        try:
+            refit_run(
+                run_dir,
+                ns.rounds,
+                ns.out,
+                start_model=ns.start_model,
+                epochs=ns.epochs,
+                learning_rate=ns.learning_rate,
+                episodes=ns.episodes,
+                drop_waiting=not ns.keep_waiting,
+                env_overrides=parse_overrides(ns.env_config),
+                max_episode_steps=ns.max_episode_steps,
+            )
+        except ValueError as exc:
+            parser.error(str(exc))
+        return 0
     try:
         args = json.loads((run_dir / "args.json").read_text())
         saved = json.loads((run_dir / "hyperparams.json").read_text())

@@ -378,6 +378,18 @@ def test_train_py_dagger_with_the_expert_writes_a_clone_model(tmp_path):
     rows = (cont / "dagger.csv").read_text().strip().splitlines()
     assert len(rows) == 2 and rows[1].startswith("1,")
     assert len((cont / "select.csv").read_text().strip().splitlines()) == 3
+    # A refit of round 0's rows, fine-tuning round 0's model, scored after each epoch.
+    from agents.dagger import main as dagger_main
+
+    out = tmp_path / "refit"
+    args = ["refit", str(run), "--rounds", "1", "--out", str(out), "--epochs", "2"]
+    args += ["--episodes", "1", "--max-episode-steps", "10", "--from", str(run / "round_0.zip")]
+    assert dagger_main(args) == 0
+    rows = (out / "refit.csv").read_text().strip().splitlines()
+    assert rows[0].startswith("file,epoch,val_mse,success_rate") and len(rows) == 3
+    assert load_model(out / "epoch_2.zip") is not None
+    with pytest.raises(SystemExit):
+        dagger_main(["refit", str(run), "--rounds", "5", "--out", str(out)])  # 2 rounds held
 
 
 def test_recorded_observations_drop_the_scan_block():
