@@ -88,6 +88,7 @@ __all__ = [
     "smooth_acceleration_labels",
     "train_dagger",
     "train_dagger_run",
+    "validation_seeds",
     "waiting_labels",
 ]
 
@@ -783,7 +784,7 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             run_dir,
             args.env,
             {**env_config, "action_mode": action_mode},
-            [SELECT_SEED_BASE + 10_000 * args.seed + k for k in range(episodes)],
+            validation_seeds(args.seed, episodes),
             max_episode_steps=args.eval_max_episode_steps,
         )
         best = rows[0]["file"]
@@ -826,6 +827,23 @@ def _load_policy_weights(model, path: str | Path) -> None:
 SELECT_SEED_BASE = 3_000_000
 """Validation seeds of the round selection: disjoint from training (2_000_000..) and from
 evaluation (1_000_000..) seeds, so the reported evaluation stays held out."""
+
+
+def validation_seeds(seed: int, episodes: int) -> list[int]:
+    """The round selection's validation seeds of a run trained with ``seed``."""
+    return [SELECT_SEED_BASE + 10_000 * int(seed) + k for k in range(episodes)]
+
+
+def _read_run(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``args.json`` and ``hyperparams.json`` of a ``train.py`` run folder (``ValueError``)."""
+    import json
+
+    try:
+        args = json.loads((run_dir / "args.json").read_text())
+        saved = json.loads((run_dir / "hyperparams.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{run_dir} is not a train.py run folder ({exc})") from None
+    return args, saved
 
 
 def select_round(
@@ -891,19 +909,13 @@ def refit_run(
     predict here (``models/README.md``). Writes ``epoch_<e>.zip`` and ``refit.csv`` to
     ``out_dir``; returns the rows.
     """
-    import json
-
     from agents.features import EgoFrameFeatures, set_feature_statistics
     from agents.imitation import build_bc_model
     from agents.training import evaluate_model, load_model, make_vec_env
     from autopark_env.config import EnvConfig
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)
-    try:
-        args = json.loads((run_dir / "args.json").read_text())
-        saved = json.loads((run_dir / "hyperparams.json").read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{run_dir} is not a train.py run folder ({exc})") from None
+    args, saved = _read_run(run_dir)
     if epochs < 1 or episodes < 1:
         raise ValueError(f"epochs and episodes must be >= 1, got {epochs}, {episodes}")
     hyper = saved["hyperparams"]
@@ -911,30 +923,29 @@ def refit_run(
     config["action_mode"] = hyper.get("action_mode", "acceleration")
     data = DaggerData.load(run_dir / "data.npz").first_rounds(int(rounds))
     obs, labels, ids = data.arrays()
-    vec = make_vec_env(args["env"], config, 1, int(args["seed"]), None)
-    try:
-        if start_model is not None:
-            model = load_model(start_model)
-        else:
-            kwargs = dict(hyper.get("policy_kwargs") or {})
-            kwargs.setdefault("features_extractor_class", EgoFrameFeatures)
+    if start_model is not None:
+        model = load_model(start_model)
+    else:
+        kwargs = dict(hyper.get("policy_kwargs") or {})
+        kwargs.setdefault("features_extractor_class", EgoFrameFeatures)
+        vec = make_vec_env(args["env"], config, 1, int(args["seed"]), None)
+        try:
             model = build_bc_model("sac-her", vec, kwargs, seed=int(args["seed"]))
-            set_feature_statistics(model, obs["observation"][np.array(data.rounds) == 0])
-        pedals = config["action_mode"] == "pedals"
-        fit_obs, targets, fit_ids = fit_rows(
-            obs,
-            labels,
-            ids,
-            pedals_mode=pedals,
-            max_speed=float(EnvConfig.from_dict(config).vehicle.max_speed),
-            smoothing_steps=int(hyper.get("smoothing_steps", 0)),
-            gear_lookahead_steps=int(hyper.get("gear_lookahead_steps", 0)),
-            drop_waiting=drop_waiting,
-        )
-    finally:
-        vec.close()
+        finally:
+            vec.close()
+        set_feature_statistics(model, obs["observation"][np.array(data.rounds) == 0])
+    fit_obs, targets, fit_ids = fit_rows(
+        obs,
+        labels,
+        ids,
+        pedals_mode=config["action_mode"] == "pedals",
+        max_speed=float(EnvConfig.from_dict(config).vehicle.max_speed),
+        smoothing_steps=int(hyper.get("smoothing_steps", 0)),
+        gear_lookahead_steps=int(hyper.get("gear_lookahead_steps", 0)),
+        drop_waiting=drop_waiting,
+    )
     out_dir.mkdir(parents=True, exist_ok=True)
-    seeds = [SELECT_SEED_BASE + 10_000 * int(args["seed"]) + k for k in range(episodes)]
+    seeds = validation_seeds(args["seed"], episodes)
     rows = []
     for e in range(1, epochs + 1):
         fit = fit_policy(
@@ -973,7 +984,6 @@ def main(argv: list[str] | None = None) -> int:
     ``python -m agents.dagger refit RUN_DIR --rounds K --out DIR [--from MODEL]``: a fit
     on the run's rows scored after every epoch (:func:`refit_run`)."""
     import argparse
-    import json
 
     from agents.hyperparams import parse_overrides
 
@@ -1011,14 +1021,12 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(str(exc))
         return 0
     try:
-        args = json.loads((run_dir / "args.json").read_text())
-        saved = json.loads((run_dir / "hyperparams.json").read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        parser.error(f"{run_dir} is not a train.py run folder ({exc})")
+        args, saved = _read_run(run_dir)
+    except ValueError as exc:
+        parser.error(str(exc))
     mode = saved["hyperparams"].get("action_mode", "acceleration")
     config = {**saved["env_config"], "action_mode": mode}
-    seeds = [SELECT_SEED_BASE + 10_000 * int(args["seed"]) + k for k in range(ns.episodes)]
-    rows = select_round(run_dir, args["env"], config, seeds)
+    rows = select_round(run_dir, args["env"], config, validation_seeds(args["seed"], ns.episodes))
     for row in rows:
         print(row)
     shutil.copyfile(run_dir / rows[0]["file"], run_dir / "model.zip")
