@@ -43,6 +43,12 @@ pure-clone round and taught the clones to brake mid-manoeuvre. So the labelling 
 plans again from the moving car (``ExpertConfig.plan_while_moving``), and the fits leave
 out what waiting labels remain (:func:`waiting_labels`; ``models/README.md``).
 
+A second labeller, without that memory: hyperparameter ``labeller="replanning"``
+(:class:`agents.replanning_labeller.ReplanningLabeller`) plans a deterministic Hybrid A*
+path from whatever state the clone reached (the true scene's obstacles privileged) and
+answers in the acceleration mode directly, so its action is the label as it is; no pedal
+shadow, no waiting labels, no LiDAR to simulate.
+
 The policy reads the ego-frame observation standardised
 (:class:`agents.features.EgoFrameFeatures`), the statistics fitted on round 0's data and
 kept. The model is an ordinary SB3 SAC zip (the actor does the driving; ``evaluate.py
@@ -94,6 +100,9 @@ __all__ = [
 
 
 ACTION_MODES = ("acceleration", "pedals")
+LABELLERS = ("expert", "replanning")
+"""Who labels the rounds (hyperparameter ``labeller``): the agent of ``train.py --expert``,
+or :class:`agents.replanning_labeller.ReplanningLabeller`."""
 
 
 def dagger_env_config(env_config: dict[str, Any], action_mode: str = "acceleration") -> dict:
@@ -314,7 +323,10 @@ def dagger_rollout(
         raise ValueError("a round without a clone must have beta = 1")
     layout = env.unwrapped.layout
     pedals_mode = env.unwrapped.config.action_mode == "pedals"
-    shadow = None if pedals_mode else PedalShadow(env.unwrapped.config)
+    # A labeller that answers in the env's acceleration mode (ReplanningLabeller) is its own
+    # label; the paper's expert answers in pedals, converted at the clone's state.
+    direct = not pedals_mode and getattr(expert, "action_mode", "pedals") == "acceleration"
+    shadow = None if pedals_mode or direct else PedalShadow(env.unwrapped.config)
     steer_index = 3 if pedals_mode else 1
     expert.reset(int(seed))
     obs, info = env.reset(seed=int(seed))
@@ -328,6 +340,8 @@ def dagger_rollout(
         if pedals_mode:
             expert_action = pedals
             label = action_targets(pedals[None], env.action_space)[0]
+        elif direct:
+            expert_action = label = pedals
         else:
             dec = layout.decode(obs)
             expert_action = label = shadow.label(dec.speed, dec.acceleration, pedals)
@@ -693,7 +707,16 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
     from agents.training import make_vec_env
 
     action_mode = str(hyperparams["action_mode"])
-    config = dagger_env_config(env_config, action_mode)
+    labeller = str(hyperparams["labeller"])
+    if labeller not in LABELLERS:
+        raise ValueError(f"labeller must be one of {LABELLERS}, got {labeller!r}")
+    if labeller == "replanning":
+        if action_mode != "acceleration":
+            raise ValueError("labeller='replanning' needs action_mode='acceleration'")
+        # It reads the scene, not the scan: no LiDAR to simulate.
+        config = {**env_config, "action_mode": action_mode}
+    else:
+        config = dagger_env_config(env_config, action_mode)
     kwargs: dict[str, Any] = {"config": config}
     if args.max_episode_steps is not None:
         kwargs["max_episode_steps"] = int(args.max_episode_steps)
@@ -741,12 +764,17 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             fitted = init_data.n_rounds - (2 if hyperparams["init_fit"] else 1)
             if fitted >= 0:
                 shutil.copyfile(init_model, run_dir / f"round_{fitted}.zip")
-        expert = make_agent(
-            args.expert,
-            env_config=env_config,
-            seed=args.seed,
-            expert_config={"plan_while_moving": bool(hyperparams["shadow_plans_moving"])},
-        )
+        if labeller == "replanning":
+            from agents.replanning_labeller import ReplanningLabeller
+
+            expert = ReplanningLabeller(env, hyperparams.get("labeller_config"))
+        else:
+            expert = make_agent(
+                args.expert,
+                env_config=env_config,
+                seed=args.seed,
+                expert_config={"plan_while_moving": bool(hyperparams["shadow_plans_moving"])},
+            )
         data, history = train_dagger(
             model,
             expert,
@@ -768,7 +796,8 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             stall_steps=int(hyperparams["stall_steps"]),
             smoothing_steps=int(hyperparams["smoothing_steps"]),
             resume_fit=("warm" if hyperparams["init_fit"] else "none") if init_model else "fresh",
-            drop_waiting=bool(hyperparams["drop_waiting_labels"]),
+            # The waiting labels are the paper's expert's (its hold while planning standing).
+            drop_waiting=bool(hyperparams["drop_waiting_labels"]) and labeller == "expert",
         )
     finally:
         env.close()

@@ -165,6 +165,12 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             # The labelling expert plans again from the moving car instead of braking to a
             # stand first (ExpertConfig.plan_while_moving): labels for the clone's states.
             "shadow_plans_moving": True,
+            # Who labels: "expert" (the agent of --expert, the paper's pipeline) or
+            # "replanning" (agents/replanning_labeller.py: a fresh Hybrid A* plan from the
+            # shown state at every step, the scene's obstacles privileged; memoryless).
+            "labeller": "expert",
+            # ReplanningConfig keys for labeller="replanning" (None: its defaults).
+            "labeller_config": None,
             "policy_kwargs": {
                 "net_arch": [256, 256],
                 "features_extractor_kwargs": {"rectangles": 0},
@@ -178,6 +184,9 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
         "autopark/ParallelParking-v0": {
             "first_round_episodes": 60,
             "episodes_per_round": 30,
+            # Stop within 0.15 m (env: 0.20 m): across the slot the docking mends slowly
+            # (90 of 100 labeller episodes parked against 86 at 0.12 m; models/README.md).
+            "labeller_config": {"goal_position_m": 0.15},
             "policy_kwargs": {
                 "net_arch": [256, 256],
                 "features_extractor_kwargs": {"rectangles": 0, "goal_rays": 8},

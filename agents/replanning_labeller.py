@@ -1,0 +1,486 @@
+"""A DAgger labeller without phases: a Hybrid A* plan from the state the clone reached.
+
+Why a second teacher. The paper's expert (:mod:`agents.expert`) is a state machine: its
+answer at a state depends on its phase (search, approach, plan, park), on the start point
+it heads for and on a plan an improved RRT drew earlier from its own random seed. While a
+clone drives, the expert answers from that history, so two visits of one state get
+different labels, and DAgger's refits on the states the clone reaches fit them worse and
+worse (the validation MSE of the fits rose 0.05 -> 0.45 over a run; ``models/README.md``).
+:class:`ReplanningLabeller` has no phases and no random planner: it plans a deterministic
+Hybrid A* path from the observed pose to the goal whenever the car is off the plan in hand
+(``keep_lateral_m`` across it, ``keep_heading_deg`` off its heading) or has none, and asks
+for the first metres of it. A plan made afresh at every step was tried first: near the goal
+and mid-manoeuvre Hybrid A* answers neighbouring poses with different manoeuvres (the other
+gear first, one cusp more) and the car dithered in place (0 of 40 parallel episodes
+parked); keeping a plan while the car is on it is the least memory that stops that. The
+last metres, in line with the slot, need no plan at all (:meth:`ReplanningLabeller._dock`:
+a function of the state alone).
+
+It is privileged, a teacher and not an agent of ``evaluate.py``: the obstacles come from
+the env's true scene (``env.unwrapped.scene``), which the clone never sees in full, as in
+"learning by cheating" (Chen et al., CoRL 2019). Ego state and goal come from the
+observation (observed, noisy pose; speed, steering angle), so a label is a function of
+what the clone is shown plus the scene.
+
+The answer is an ``action_mode="acceleration"`` action, ``(acceleration, steering)`` in
+``[-1, 1]``:
+
+* steering: the road-wheel angle of the plan's curvature a little ahead of the car,
+  ``atan(L * kappa(s_p))`` with ``s_p = |v| * preview_time_s`` (the steering lags), plus
+  a feedback onto the plan from the car's offset and heading error to it;
+* speed: towards the first stop of the plan (a cusp or the goal), the least of the
+  cruise speed, ``sqrt(2 * deceleration * (remaining - |v| * stop_delay_s))`` (a stop
+  where the pedal lag lets it), the lateral-acceleration limit of the curvature ahead and
+  the steering-rate limit (the wheels turn at ``max_steer_rate`` only), at least
+  ``creep_speed`` short of the stop; standing with the wheels far from the angle asked
+  for, it waits; the acceleration is ``speed_gain * (v_target - v)``, clipped to the car's
+  limits.
+* within ``goal_position_m`` / ``goal_heading_deg`` of the goal: brake to a stand.
+* no plan (the car closer than ``planner_margin`` to something: a plan without the margin;
+  the time limit): brake, steering held.
+
+``python -m agents.replanning_labeller --env ID --episodes N`` drives it alone on the
+first N evaluation seeds and prints its success rate.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from autopark_env.config_utils import check_range
+
+__all__ = ["ReplanningConfig", "ReplanningLabeller", "first_move", "run_labeller"]
+
+
+@dataclass(frozen=True)
+class ReplanningConfig:
+    """Tuning of :class:`ReplanningLabeller` (SI units)."""
+
+    forward_speed: float = 1.0
+    """Cruise speed forward [m/s]."""
+    reverse_speed: float = 0.8
+    """Cruise speed in reverse [m/s]."""
+    creep_speed: float = 0.15
+    """Least speed short of a stop, so that the car reaches it [m/s]."""
+    deceleration: float = 0.5
+    """Planned deceleration into a stop [m/s^2]."""
+    stop_delay_s: float = 0.3
+    """Dead time before braking bites (pedal lag + one control step) [s]."""
+    stop_tolerance_m: float = 0.03
+    """A stop is reached this close to it [m]."""
+    lateral_acceleration: float = 0.6
+    """Speed limit from the curvature ahead [m/s^2]."""
+    steer_rate_margin: float = 0.5
+    """Share of ``max_steer_rate`` a speed may ask of the steering along the path."""
+    wait_steer_rad: float = 0.12
+    """Standing, wait while the wheels are further than this from the angle asked [rad]."""
+    preview_time_s: float = 0.3
+    """Steering look-ahead: the curvature ``|v| * preview_time_s`` ahead [s]."""
+    look_ahead_m: float = 1.5
+    """Path length ahead read for the curvature and steering-rate limits [m]."""
+    speed_gain: float = 2.0
+    """Acceleration per speed error [1/s]."""
+    goal_position_m: float = 0.12
+    """Brake to a stand within this distance of the goal ... [m]"""
+    goal_heading_deg: float = 2.0
+    """... and this heading error [deg]."""
+    dock_length_m: float = 3.0
+    """Docking region: at most this far from the goal along its axis ... [m]"""
+    dock_lateral_m: float = 0.25
+    """... this far across it [m] ..."""
+    dock_heading_deg: float = 8.0
+    """... and this far off its heading [deg] (:meth:`ReplanningLabeller._dock`)."""
+    dock_settle_m: float = 0.8
+    """Length scale of the docking steering's return to the axis [m]."""
+    dock_speed: float = 0.5
+    """Docking cruise speed [m/s]."""
+    shuffle_m: float = 0.3
+    """Docking with the heading or the offset still off: back and forth within this of the
+    goal along its axis [m]."""
+    keep_lateral_m: float = 0.08
+    """Keep the plan in hand while the car is at most this far across it ... [m]"""
+    keep_heading_deg: float = 4.0
+    """... and this far off its heading [deg]; else plan again from where it is."""
+    planner_time_s: float = 0.5
+    """Hybrid A* time limit per plan [s]."""
+    planner_margin: float = 0.1
+    """Clearance the plans keep from the obstacles [m]."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            check_range(f"ReplanningConfig.{f.name}", value, 0.0, 100.0)
+        for name in (
+            "forward_speed",
+            "reverse_speed",
+            "creep_speed",
+            "deceleration",
+            "planner_time_s",
+            "speed_gain",
+            "steer_rate_margin",
+            "dock_settle_m",
+            "dock_speed",
+        ):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"ReplanningConfig.{name} must be > 0, got {getattr(self, name)}")
+
+    @classmethod
+    def from_dict(cls, values: dict | ReplanningConfig | None) -> ReplanningConfig:
+        if values is None:
+            return cls()
+        if isinstance(values, cls):
+            return values
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown ReplanningConfig key(s) {unknown}; known: {sorted(known)}")
+        return cls(**values)
+
+
+def first_move(
+    poses: np.ndarray, directions: np.ndarray, min_length: float = 0.01
+) -> tuple[np.ndarray, int]:
+    """The poses up to the plan's first cusp and their gear; moves shorter than
+    ``min_length`` are skipped (a plan may start with a zero-length move, a car may stand
+    a few cm short of a cusp)."""
+    poses = np.asarray(poses, dtype=float)
+    directions = np.asarray(directions, dtype=int)
+    start = 0
+    while True:
+        change = np.nonzero(directions[start:] != directions[start])[0]
+        end = start + (int(change[0]) if len(change) else len(directions) - start)
+        # The cusp pose belongs to both moves.
+        piece = poses[start : min(end + 1, len(poses))]
+        length = (
+            float(np.sum(np.hypot(*np.diff(piece[:, :2], axis=0).T))) if len(piece) > 1 else 0.0
+        )
+        if length >= min_length or end >= len(directions):
+            return piece, int(directions[start])
+        start = end
+
+
+def _arc(poses: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))])
+
+
+class ReplanningLabeller:
+    """Labels every step from a Hybrid A* plan of the observed state (module docstring).
+
+    ``env``: the env the rollouts step (any wrapper; its ``unwrapped`` scene and config
+    are read at every call), in ``action_mode="acceleration"``.
+    """
+
+    action_mode = "acceleration"
+    """What :meth:`predict` answers in (DAgger uses it as the label as it is)."""
+
+    def __init__(self, env, config: dict | ReplanningConfig | None = None) -> None:
+        from planners.hybrid_astar import HybridAStar
+
+        self.env = env
+        self.config = ReplanningConfig.from_dict(config)
+        base = env.unwrapped
+        if base.config.action_mode != "acceleration":
+            raise ValueError(
+                "ReplanningLabeller answers in action_mode='acceleration'; the env has "
+                f"{base.config.action_mode!r}"
+            )
+        # The second, with no clearance kept, for a car already closer than the margin
+        # to something (its start pose "collides" for the first).
+        self._planners = [
+            HybridAStar(time_limit_s=self.config.planner_time_s, margin=m)
+            for m in (self.config.planner_margin, 0.0)
+        ]
+        self.reset()
+
+    def reset(self, seed: int | None = None) -> None:
+        self._forget()
+        self.planning_time_s = 0.0
+        self.desired_speed: float | None = None
+        self.plans = 0
+        self.failed_plans = 0
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        return self.label(observation), state
+
+    def label(self, observation: dict[str, Any]) -> np.ndarray:
+        """The action for ``observation`` (one env observation) in the env's current scene."""
+        base = self.env.unwrapped
+        if base.scene is None:
+            raise ValueError("ReplanningLabeller.label called before env.reset()")
+        cfg, car = self.config, base.config.vehicle
+        dec = base.layout.decode(observation)
+        pose = np.asarray(dec.ego_pose, dtype=float)
+        speed, steer = float(dec.speed), float(dec.steer)
+        goal = np.asarray(base.scene.goal, dtype=float)
+        if math.hypot(*(pose[:2] - goal[:2])) <= cfg.goal_position_m and abs(
+            math.remainder(pose[2] - goal[2], 2 * math.pi)
+        ) <= math.radians(cfg.goal_heading_deg):
+            self._forget()
+            return self._action(0.0, speed, steer)
+        dock = self._dock(pose, goal, speed, steer)
+        if dock is not None:
+            self._forget()
+            return dock
+        standing = abs(speed) < 0.05
+        kept = self._kept_plan(pose)
+        if kept is None:
+            if not self._replan(pose, goal):
+                return self._action(0.0, speed, steer)
+            kept = (self._poses, self._directions, 0.0, 0.0)
+        poses, directions, lateral, heading = kept
+        move, gear = first_move(poses, directions, cfg.stop_tolerance_m if standing else 0.01)
+        s = _arc(move)
+        remaining = float(s[-1])
+        if len(move) < 2 or remaining < 1e-6:
+            return self._action(0.0, speed, steer)
+        # Curvature along the move (heading change per metre, the same sign convention in
+        # both gears: tan(steer) = L * gear * kappa).
+        dyaw = np.array([math.remainder(a, 2 * math.pi) for a in np.diff(move[:, 2])])
+        ds = np.maximum(np.diff(s), 1e-9)
+        kappa = np.clip(dyaw / ds, -car.max_curvature, car.max_curvature)
+        mid = 0.5 * (s[:-1] + s[1:])
+        s_p = min(abs(speed) * cfg.preview_time_s, mid[-1])
+        # Feedforward from the path, feedback onto it (the law of _dock, about the path).
+        b = 1.0 / cfg.dock_settle_m**2
+        k = gear * float(np.interp(s_p, mid, kappa)) - gear * 2.0 * math.sqrt(b) * heading
+        k -= b * lateral
+        k = max(-car.max_curvature, min(car.max_curvature, k))
+        target_steer = math.atan(car.wheelbase * k)
+        ahead = mid <= cfg.look_ahead_m
+        v = cruise = cfg.forward_speed if gear > 0 else cfg.reverse_speed
+        if ahead.any():
+            k_max = float(np.max(np.abs(kappa[ahead])))
+            if k_max > 1e-6:
+                v = min(v, math.sqrt(cfg.lateral_acceleration / k_max))
+            # The wheels must turn from where they are to each angle ahead in the time the
+            # car takes to get there: v <= margin * rate * distance / angle.
+            need = np.abs(np.arctan(car.wheelbase * gear * kappa[ahead]) - steer)
+            dist = np.maximum(mid[ahead], 0.05)
+            bound = cfg.steer_rate_margin * car.max_steer_rate * dist / np.maximum(need, 1e-6)
+            v = min(v, float(np.min(bound)))
+        gap = remaining - abs(speed) * cfg.stop_delay_s
+        v = min(v, math.sqrt(2.0 * cfg.deceleration * max(gap, 0.0)))
+        v = max(v, min(cfg.creep_speed, cruise))
+        if remaining <= cfg.stop_tolerance_m:
+            v = 0.0
+        if standing and abs(target_steer - steer) > cfg.wait_steer_rad:
+            v = 0.0  # turn the wheels standing before setting off
+        return self._action(gear * v, speed, target_steer)
+
+    def _forget(self) -> None:
+        self._poses = self._directions = None
+        self._index = 0
+        self.planned_path = None
+
+    def _replan(self, pose: np.ndarray, goal: np.ndarray) -> bool:
+        from planners.problem import PlanningProblem
+
+        base = self.env.unwrapped
+        problem = PlanningProblem(
+            start=pose,
+            goal=goal,
+            obstacles=base.scene.obstacle_polygons(),
+            vehicle=base.config.vehicle,
+            bounds=base.scene.bounds,
+        )
+        t0 = time.perf_counter()
+        for planner in self._planners:
+            plan = planner.plan(problem)
+            if plan.success:
+                break
+        self.planning_time_s += time.perf_counter() - t0
+        self.plans += 1
+        if not plan.success or len(plan.poses) < 2:
+            self.failed_plans += 1
+            self._forget()
+            return False
+        self._poses = np.asarray(plan.poses, dtype=float)
+        self._directions = np.asarray(plan.directions, dtype=int)
+        self._index = 0
+        self.planned_path = self._poses
+        return True
+
+    def _kept_plan(self, pose: np.ndarray):
+        """The rest of the plan in hand from where the car is, with the car's lateral offset
+        and heading error to it; None (plan again) without one or off it.
+
+        The car is projected onto the current move only (up to its cusp), so progress is
+        monotonic and a manoeuvre that passes the same place twice is not confused.
+        """
+        cfg = self.config
+        if self._poses is None:
+            return None
+        poses, dirs, i0 = self._poses, self._directions, self._index
+        change = np.nonzero(dirs[i0:] != dirs[i0])[0]
+        end = i0 + (int(change[0]) if len(change) else len(dirs) - 1 - i0)
+        window = poses[i0 : end + 1]
+        d2 = np.sum((window[:, :2] - pose[:2]) ** 2, axis=1)
+        j = i0 + int(np.argmin(d2))
+        ref = poses[j]
+        c, s = math.cos(ref[2]), math.sin(ref[2])
+        lateral = -s * (pose[0] - ref[0]) + c * (pose[1] - ref[1])
+        heading = math.remainder(pose[2] - ref[2], 2 * math.pi)
+        if abs(lateral) > cfg.keep_lateral_m or abs(heading) > math.radians(cfg.keep_heading_deg):
+            return None
+        if j == end and end < len(dirs) - 1:
+            j = end  # at the cusp: the next move starts here
+        self._index = j
+        return poses[j:], dirs[j:], lateral, heading
+
+    def _dock(self, pose, goal, speed: float, steer: float) -> np.ndarray | None:
+        """The last metres along the goal's axis, or None outside the docking region.
+
+        Near the goal Hybrid A* answers each step with another short manoeuvre (a different
+        cusp, the other gear first), and a car that follows a new one every step dithers in
+        place. In line with the slot the car instead drives along the goal's axis, in the
+        gear that closes the distance, and steers onto the axis: with the lateral offset
+        ``y`` and heading error ``th`` in the goal's frame and ``d`` the gear, the curvature
+        ``kappa = -d * a * th - b * y`` gives ``y'' = -a y' - b y`` along the path, a
+        damped return to the axis in either gear (``a = 2 sqrt(b)``: critical).
+        """
+        cfg, car = self.config, self.env.unwrapped.config.vehicle
+        c, s = math.cos(goal[2]), math.sin(goal[2])
+        dx, dy = pose[0] - goal[0], pose[1] - goal[1]
+        along = -(c * dx + s * dy)  # goal ahead of the car along the goal's heading: > 0
+        y = -s * dx + c * dy
+        th = math.remainder(pose[2] - goal[2], 2 * math.pi)
+        if (
+            abs(along) > cfg.dock_length_m
+            or abs(y) > cfg.dock_lateral_m
+            or abs(th) > math.radians(cfg.dock_heading_deg)
+        ):
+            return None
+        fine = abs(y) <= cfg.goal_position_m and abs(th) <= math.radians(cfg.goal_heading_deg)
+        moving = abs(speed) > 0.03
+        if fine or (not moving and abs(along) > cfg.shuffle_m):
+            d = 1 if along > 0 else -1
+            remaining = abs(along)  # close the distance and stop at the goal
+        else:
+            # Off the axis or the heading with no length left to mend it: shuffle along the
+            # axis within +-shuffle_m of the goal, the steering law mending on every pass;
+            # the gear is the one the car moves in (standing: towards the goal), so the
+            # answer is a function of the state.
+            if moving:
+                d = 1 if speed > 0 else -1
+            else:
+                d = (1 if along > 0 else -1) if abs(along) > 0.02 else 1
+            remaining = cfg.shuffle_m + d * along  # to the far end of the shuffle range
+        b = 1.0 / cfg.dock_settle_m**2
+        kappa = -d * 2.0 * math.sqrt(b) * th - b * y
+        kappa = max(-car.max_curvature, min(car.max_curvature, kappa))
+        target_steer = math.atan(car.wheelbase * kappa)
+        gap = remaining - abs(speed) * cfg.stop_delay_s
+        v = min(cfg.dock_speed, math.sqrt(2.0 * cfg.deceleration * max(gap, 0.0)))
+        v = max(v, cfg.creep_speed) if remaining > cfg.stop_tolerance_m else 0.0
+        return self._action(d * v, speed, target_steer)
+
+    def _action(self, v_target: float, speed: float, steer: float) -> np.ndarray:
+        base = self.env.unwrapped
+        car = base.config.vehicle
+        self.desired_speed = float(v_target)
+        acc = self.config.speed_gain * (v_target - speed)
+        # The env scales braking (against the motion) by the deceleration limit.
+        scale = car.max_deceleration if acc * speed < 0.0 else car.max_acceleration
+        a = float(np.clip(acc / scale, -1.0, 1.0))
+        s = float(np.clip(steer / car.max_steer, -1.0, 1.0))
+        return np.array([a, s], dtype=np.float32)
+
+
+def run_labeller(
+    env_id: str,
+    seeds,
+    env_config: dict[str, Any] | None = None,
+    config: dict | ReplanningConfig | None = None,
+    max_episode_steps: int | None = None,
+) -> list[dict[str, Any]]:
+    """Drive :class:`ReplanningLabeller` alone on ``seeds``; one row per episode."""
+    import gymnasium as gym
+
+    kwargs: dict[str, Any] = {"config": {**(env_config or {}), "action_mode": "acceleration"}}
+    if max_episode_steps is not None:
+        kwargs["max_episode_steps"] = int(max_episode_steps)
+    env = gym.make(env_id, **kwargs)
+    labeller = ReplanningLabeller(env, config)
+    rows = []
+    try:
+        for seed in seeds:
+            obs, info = env.reset(seed=int(seed))
+            labeller.reset(int(seed))
+            done, steps = False, 0
+            t0 = time.perf_counter()
+            while not done:
+                obs, _, terminated, truncated, info = env.step(labeller.label(obs))
+                steps += 1
+                done = terminated or truncated
+            rows.append(
+                {
+                    "seed": int(seed),
+                    "success": bool(info["is_success"]),
+                    "collision": bool(info["collision"]),
+                    "steps": steps,
+                    "position_error_m": float(info["position_error_m"]),
+                    "heading_error_deg": float(info["heading_error_deg"]),
+                    "plans": labeller.plans,
+                    "failed_plans": labeller.failed_plans,
+                    "planning_s": labeller.planning_time_s,
+                    "wall_s": time.perf_counter() - t0,
+                }
+            )
+    finally:
+        env.close()
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m agents.replanning_labeller --env ID --episodes N``: the labeller alone on
+    the first N evaluation seeds (``evaluate.py``'s), one line per episode and the rates."""
+    import argparse
+    import json
+
+    from agents.hyperparams import parse_overrides
+    from agents.training import EVAL_SEED_BASE
+
+    parser = argparse.ArgumentParser(description=main.__doc__)
+    parser.add_argument("--env", default="autopark/PerpendicularParking-v0")
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--seed-base", type=int, default=EVAL_SEED_BASE)
+    parser.add_argument(
+        "--env-config",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="env config entries over start='near', localization_noise_m=0.03",
+    )
+    parser.add_argument(
+        "--config", action="append", default=[], metavar="KEY=VALUE", help="ReplanningConfig"
+    )
+    ns = parser.parse_args(argv)
+    if ns.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {ns.episodes}")
+    try:
+        env_config = {"start": "near", "localization_noise_m": 0.03}
+        env_config.update(parse_overrides(ns.env_config))
+        rows = run_labeller(
+            ns.env,
+            range(ns.seed_base, ns.seed_base + ns.episodes),
+            env_config,
+            parse_overrides(ns.config),
+        )
+    except ValueError as exc:
+        parser.error(str(exc))
+    for row in rows:
+        print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()}))
+    n = len(rows)
+    parked = sum(r["success"] for r in rows)
+    hit = sum(r["collision"] for r in rows)
+    print(f"{ns.env}: parked {parked} / {n}, collisions {hit} / {n}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

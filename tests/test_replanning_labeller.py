@@ -1,0 +1,101 @@
+"""agents/replanning_labeller.py: the memoryless Hybrid A* labeller of DAgger."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import autopark_env  # noqa: F401
+from agents.dagger import DaggerData, dagger_rollout
+from agents.replanning_labeller import (
+    ReplanningConfig,
+    ReplanningLabeller,
+    first_move,
+    run_labeller,
+)
+
+BASE = {"start": "near", "perception": "ground_truth", "localization_noise_m": 0.03}
+
+
+def _env(kind: str = "Perpendicular", **extra):
+    return gym.make(
+        f"autopark/{kind}Parking-v0",
+        config={**BASE, "action_mode": "acceleration", **extra},
+    )
+
+
+def test_first_move_ends_at_the_first_cusp_and_skips_stubs():
+    x = np.arange(10) * 0.1
+    poses = np.column_stack([x, np.zeros(10), np.zeros(10)])
+    dirs = np.array([1, 1, 1, 1, -1, -1, -1, -1, -1, -1])
+    move, gear = first_move(poses, dirs)
+    assert gear == 1 and len(move) == 5  # up to and including the cusp pose
+    np.testing.assert_allclose(move[-1], poses[4])
+    # A first move shorter than min_length is skipped: the car stands at the cusp.
+    move, gear = first_move(poses[3:], dirs[3:], min_length=0.15)
+    assert gear == -1 and np.allclose(move[0], poses[4])
+    move, gear = first_move(poses[3:], dirs[3:], min_length=0.05)
+    assert gear == 1
+
+
+def test_config_rejects_unknown_keys_and_bad_values():
+    with pytest.raises(ValueError, match="unknown ReplanningConfig key"):
+        ReplanningConfig.from_dict({"speed": 1.0})
+    with pytest.raises(ValueError, match="forward_speed"):
+        ReplanningConfig(forward_speed=0.0)
+    with pytest.raises(ValueError, match="planner_margin"):
+        ReplanningConfig(planner_margin=-0.1)
+    env = gym.make("autopark/ParallelParking-v0", config={**BASE, "action_mode": "pedals"})
+    with pytest.raises(ValueError, match="action_mode='acceleration'"):
+        ReplanningLabeller(env)
+    env.close()
+    env = _env()
+    with pytest.raises(ValueError, match="before env.reset"):
+        ReplanningLabeller(env).label({})
+    env.close()
+
+
+@pytest.mark.parametrize("kind", ["Perpendicular", "Parallel"])
+def test_the_labeller_parks_alone_and_repeats_itself(kind):
+    seeds = [5, 7]
+    rows = run_labeller(f"autopark/{kind}Parking-v0", seeds, BASE)
+    assert all(r["success"] for r in rows), rows
+    assert all(r["plans"] >= 1 for r in rows)
+    again = run_labeller(f"autopark/{kind}Parking-v0", seeds, BASE)
+    for a, b in zip(rows, again, strict=True):
+        assert (a["steps"], a["position_error_m"]) == (b["steps"], b["position_error_m"])
+
+
+def test_a_fresh_labeller_answers_a_state_as_one_that_drove_there():
+    """Memoryless up to the plan in hand: off its plan the labeller plans again from the
+    state, so the label does not depend on who drove the car there."""
+    env = _env(localization_noise_m=0.0)
+    obs, _ = env.reset(seed=3)
+    driver = ReplanningLabeller(env)
+    for _ in range(40):  # drive a while, then pull the car off the plan
+        obs, *_ = env.step(driver.label(obs))
+    obs, *_ = env.step(np.array([0.0, 1.0], dtype=np.float32))
+    for _ in range(15):
+        obs, *_ = env.step(np.array([0.0, 1.0], dtype=np.float32))
+    expected = ReplanningLabeller(env).label(obs)
+    np.testing.assert_allclose(driver.label(obs), expected, atol=1e-6)
+    env.close()
+
+
+def test_dagger_records_the_labellers_action_as_the_label():
+    env = _env("Parallel")
+    env = gym.wrappers.TimeLimit(env.unwrapped, max_episode_steps=30)
+    labeller = ReplanningLabeller(env)
+    data = DaggerData()
+    out = dagger_rollout(env, labeller, None, 4, 1.0, np.random.default_rng(0), data, 0)
+    labels = np.asarray(data.labels)
+    assert out["steps"] == 30 and labels.shape == (30, 2)
+    # Replaying the labels drives the same episode: each was executed as it is.
+    obs, _ = env.reset(seed=4)
+    check = ReplanningLabeller(env)
+    for label in labels:
+        np.testing.assert_allclose(check.label(obs), label, atol=1e-6)
+        obs, *_ = env.step(label)
+    assert np.abs(labels[:, 1]).max() > 0.1  # it steers
+    env.close()
