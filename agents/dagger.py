@@ -73,6 +73,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.hyperparams import LABELLERS
 from agents.imitation import DEMO_SEED_BASE, _rl_obs, fit_policy
 from agents.training import RL_OBS_KEYS
 
@@ -100,9 +101,6 @@ __all__ = [
 
 
 ACTION_MODES = ("acceleration", "pedals")
-LABELLERS = ("expert", "replanning")
-"""Who labels the rounds (hyperparameter ``labeller``): the agent of ``train.py --expert``,
-or :class:`agents.replanning_labeller.ReplanningLabeller`."""
 
 
 def dagger_env_config(env_config: dict[str, Any], action_mode: str = "acceleration") -> dict:

@@ -229,7 +229,32 @@ def get_hyperparams(
                 f"(and {sorted(_EXTRA_KEYS.get(algo, ()))})"
             )
         params[key] = value
+    if algo == "dagger":
+        _check_labeller(params)
     return params
+
+
+LABELLERS = ("expert", "replanning")
+"""Who labels DAgger's rounds (hyperparameter ``labeller``): the agent of ``train.py
+--expert``, or :class:`agents.replanning_labeller.ReplanningLabeller`."""
+
+
+def _check_labeller(params: dict[str, Any]) -> None:
+    """``ValueError`` for a DAgger labeller that cannot run (before any training starts)."""
+    labeller = params.get("labeller")
+    if labeller not in LABELLERS:
+        raise ValueError(f"labeller must be one of {LABELLERS}, got {labeller!r}")
+    if labeller == "replanning":
+        from agents.replanning_labeller import ReplanningConfig
+
+        if params.get("action_mode") != "acceleration":
+            raise ValueError("labeller='replanning' needs action_mode='acceleration'")
+        if not isinstance(params.get("labeller_config") or {}, dict):
+            raise ValueError(
+                f"labeller_config must be a dict of ReplanningConfig keys, got "
+                f"{params['labeller_config']!r}"
+            )
+        ReplanningConfig.from_dict(params.get("labeller_config"))
 
 
 # Constructor arguments that are valid overrides though absent from the defaults.

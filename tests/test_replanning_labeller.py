@@ -99,3 +99,37 @@ def test_dagger_records_the_labellers_action_as_the_label():
         obs, *_ = env.step(label)
     assert np.abs(labels[:, 1]).max() > 0.1  # it steers
     env.close()
+
+
+def test_train_py_dagger_with_the_replanning_labeller(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    base = [sys.executable, str(root / "train.py"), "--algo", "dagger"]
+    base += ["--env", "autopark/PerpendicularParking-v0", "--runs-dir", str(tmp_path)]
+    common = ["--config", "rounds=2", "--config", "episodes_per_round=1", "--config", "epochs=1"]
+    common += ["--config", "first_round_episodes=1", "--config", "select_episodes=1"]
+    common += ["--config", "policy_kwargs={'net_arch': [16]}", "--max-episode-steps", "20"]
+    common += ["--eval-episodes", "1", "--eval-max-episode-steps", "10", "--no-progress"]
+    proc = subprocess.run(
+        [*base, "--run-name", "run", *common, "--config", "labeller=replanning"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    data = DaggerData.load(tmp_path / "run" / "data.npz")
+    _, labels, _ = data.arrays()
+    assert labels.shape == (40, 2) and np.all(np.abs(labels) <= 1.0)
+    assert (tmp_path / "run" / "model.zip").is_file()
+    proc = subprocess.run(
+        [*base, "--run-name", "bad", *common, "--config", "labeller=oracle"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode != 0 and "labeller must be one of" in proc.stderr
