@@ -106,6 +106,9 @@ class ReplanningConfig:
     """Keep the plan in hand while the car is at most this far across it ... [m]"""
     keep_heading_deg: float = 4.0
     """... and this far off its heading [deg]; else plan again from where it is."""
+    steer_step_rad: float = 0.0
+    """> 0: the steering answer is at most this far from the wheels' angle now [rad] (0: the
+    angle the plan asks for)."""
     planner_time_s: float = 0.5
     """Hybrid A* time limit per plan [s]."""
     planner_margin: float = 0.1
@@ -199,6 +202,7 @@ class ReplanningLabeller:
 
     def reset(self, seed: int | None = None) -> None:
         self._forget()
+        self._steer_now: float | None = None
         self.planning_time_s = 0.0
         self.desired_speed: float | None = None
         self.plans = 0
@@ -216,6 +220,7 @@ class ReplanningLabeller:
         dec = base.layout.decode(observation)
         pose = np.asarray(dec.ego_pose, dtype=float)
         speed, steer = float(dec.speed), float(dec.steer)
+        self._steer_now = steer
         goal = np.asarray(base.scene.goal, dtype=float)
         if math.hypot(*(pose[:2] - goal[:2])) <= cfg.goal_position_m and abs(
             math.remainder(pose[2] - goal[2], 2 * math.pi)
@@ -387,6 +392,13 @@ class ReplanningLabeller:
         # The env scales braking (against the motion) by the deceleration limit.
         scale = car.max_deceleration if acc * speed < 0.0 else car.max_acceleration
         a = float(np.clip(acc / scale, -1.0, 1.0))
+        step = self.config.steer_step_rad
+        if step > 0.0 and self._steer_now is not None:
+            # Ask for the wheels a bounded step from where they are: the actuator turns at
+            # max_steer_rate whatever the target, so the car drives nearly the same, and
+            # the label is continuous in the observed angle (a clone regresses it well).
+            now = self._steer_now
+            steer = now + max(-step, min(step, steer - now))
         s = float(np.clip(steer / car.max_steer, -1.0, 1.0))
         return np.array([a, s], dtype=np.float32)
 

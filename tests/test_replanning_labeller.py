@@ -133,3 +133,22 @@ def test_train_py_dagger_with_the_replanning_labeller(tmp_path):
         timeout=300,
     )
     assert proc.returncode != 0 and "labeller must be one of" in proc.stderr
+
+
+def test_a_bounded_steering_step_keeps_the_drive_and_bounds_the_label():
+    env = _env("Parallel")
+    step = 0.08
+    labeller = ReplanningLabeller(env, {"steer_step_rad": step})
+    obs, _ = env.reset(seed=5)
+    max_steer = env.unwrapped.config.vehicle.max_steer
+    layout = env.unwrapped.layout
+    for _ in range(120):
+        action = labeller.label(obs)
+        now = layout.decode(obs).steer
+        assert abs(action[1] * max_steer - now) <= step + 1e-5
+        obs, *_ = env.step(action)
+    env.close()
+    # The wheels turn at max_steer_rate (0.05 rad a step) either way: the same episodes.
+    free = run_labeller("autopark/ParallelParking-v0", [5], BASE)
+    stepped = run_labeller("autopark/ParallelParking-v0", [5], BASE, {"steer_step_rad": step})
+    assert stepped[0]["success"] and stepped[0]["steps"] == free[0]["steps"]
