@@ -113,26 +113,19 @@ def test_train_py_dagger_with_the_replanning_labeller(tmp_path):
     common += ["--config", "first_round_episodes=1", "--config", "select_episodes=1"]
     common += ["--config", "policy_kwargs={'net_arch': [16]}", "--max-episode-steps", "20"]
     common += ["--eval-episodes", "1", "--eval-max-episode-steps", "10", "--no-progress"]
-    proc = subprocess.run(
-        [*base, "--run-name", "run", *common, "--config", "labeller=replanning"],
-        cwd=root,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+
+    def train(name: str, labeller: str):
+        cmd = [*base, "--run-name", name, *common, "--config", f"labeller={labeller}"]
+        return subprocess.run(cmd, cwd=root, capture_output=True, text=True, timeout=300)
+
+    proc = train("run", "replanning")
     assert proc.returncode == 0, proc.stderr[-3000:]
     data = DaggerData.load(tmp_path / "run" / "data.npz")
     _, labels, _ = data.arrays()
     assert labels.shape == (40, 2) and np.all(np.abs(labels) <= 1.0)
     assert (tmp_path / "run" / "model.zip").is_file()
-    proc = subprocess.run(
-        [*base, "--run-name", "bad", *common, "--config", "labeller=oracle"],
-        cwd=root,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert proc.returncode != 0 and "labeller must be one of" in proc.stderr
+    proc = train("bad", "oracle")
+    assert proc.returncode == 2 and "labeller must be one of" in proc.stderr
 
 
 def test_a_bounded_steering_step_keeps_the_drive_and_bounds_the_label():
