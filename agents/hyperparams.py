@@ -116,9 +116,9 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
         },
     },
     "dagger": {
-        # DAgger with the expert as the oracle (agents/dagger.py): round 0 is the expert
-        # driving (with DART steering noise), then the clone drives a growing share of the
-        # steps (beta = 0.7^k, 0 once under 0.1) and the expert labels every state; the
+        # DAgger (agents/dagger.py): round 0 is the labeller driving (with DART steering
+        # noise), then the clone drives a growing share of the steps (beta = 0.7^k, 0
+        # once under 0.1) and the labeller labels every state; the
         # policy is refitted (warm) on everything after each round. The policy reads the
         # ego-frame observation without the rectangles (agents/features.py, models/README.md).
         "default": {
@@ -165,12 +165,17 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             # The labelling expert plans again from the moving car instead of braking to a
             # stand first (ExpertConfig.plan_while_moving): labels for the clone's states.
             "shadow_plans_moving": True,
-            # Who labels: "expert" (the agent of --expert, the paper's pipeline) or
-            # "replanning" (agents/replanning_labeller.py: a fresh Hybrid A* plan from the
-            # shown state at every step, the scene's obstacles privileged; memoryless).
-            "labeller": "expert",
-            # ReplanningConfig keys for labeller="replanning" (None: its defaults).
-            "labeller_config": None,
+            # Who labels: "replanning" (agents/replanning_labeller.py: a deterministic
+            # Hybrid A* plan from the state the clone reached, the scene's obstacles
+            # privileged; no phases) or "expert" (the agent of --expert, the paper's
+            # pipeline, with its memory: the shipped clones before 2026-12-15).
+            # The replanning labels took the perpendicular clone from 76 % to 94 % of 100
+            # evaluation seeds (models/README.md).
+            "labeller": "replanning",
+            # ReplanningConfig keys for labeller="replanning". A steering answer at most
+            # 0.08 rad from the wheels' angle: the same drive, a label continuous in the
+            # observed angle (validation MSE 0.2-0.4 -> 0.01-0.02; models/README.md).
+            "labeller_config": {"steer_step_rad": 0.08},
             "policy_kwargs": {
                 "net_arch": [256, 256],
                 "features_extractor_kwargs": {"rectangles": 0},
@@ -186,7 +191,7 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             "episodes_per_round": 30,
             # Stop within 0.15 m (env: 0.20 m): across the slot the docking mends slowly
             # (90 of 100 labeller episodes parked against 86 at 0.12 m; models/README.md).
-            "labeller_config": {"goal_position_m": 0.15},
+            "labeller_config": {"goal_position_m": 0.15, "steer_step_rad": 0.08},
             "policy_kwargs": {
                 "net_arch": [256, 256],
                 "features_extractor_kwargs": {"rectangles": 0, "goal_rays": 8},

@@ -316,6 +316,8 @@ def test_train_py_dagger_with_the_expert_writes_a_clone_model(tmp_path):
             "--run-name",
             "run",
             "--config",
+            "labeller=expert",
+            "--config",
             "rounds=2",
             "--config",
             "episodes_per_round=1",
