@@ -332,8 +332,8 @@ class ReplanningLabeller:
         heading = math.remainder(pose[2] - ref[2], 2 * math.pi)
         if abs(lateral) > cfg.keep_lateral_m or abs(heading) > math.radians(cfg.keep_heading_deg):
             return None
-        if j == end and end < len(dirs) - 1:
-            j = end  # at the cusp: the next move starts here
+        # At the cusp (j == end) the rest starts with the next move: first_move skips the
+        # stub of this one.
         self._index = j
         return poses[j:], dirs[j:], lateral, heading
 
