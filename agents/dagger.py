@@ -73,7 +73,6 @@ from typing import Any
 
 import numpy as np
 
-from agents.hyperparams import LABELLERS
 from agents.imitation import DEMO_SEED_BASE, _rl_obs, fit_policy
 from agents.training import RL_OBS_KEYS
 
@@ -705,12 +704,8 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
     from agents.training import make_vec_env
 
     action_mode = str(hyperparams["action_mode"])
-    labeller = str(hyperparams["labeller"])
-    if labeller not in LABELLERS:
-        raise ValueError(f"labeller must be one of {LABELLERS}, got {labeller!r}")
+    labeller = str(hyperparams["labeller"])  # checked by get_hyperparams
     if labeller == "replanning":
-        if action_mode != "acceleration":
-            raise ValueError("labeller='replanning' needs action_mode='acceleration'")
         # It reads the scene, not the scan: no LiDAR to simulate.
         config = {**env_config, "action_mode": action_mode}
     else:
@@ -794,8 +789,7 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             stall_steps=int(hyperparams["stall_steps"]),
             smoothing_steps=int(hyperparams["smoothing_steps"]),
             resume_fit=("warm" if hyperparams["init_fit"] else "none") if init_model else "fresh",
-            # The waiting labels are the paper's expert's (its hold while planning standing).
-            drop_waiting=bool(hyperparams["drop_waiting_labels"]) and labeller == "expert",
+            drop_waiting=bool(hyperparams["drop_waiting_labels"]) and _expert_labels(hyperparams),
         )
     finally:
         env.close()
@@ -859,6 +853,12 @@ evaluation (1_000_000..) seeds, so the reported evaluation stays held out."""
 def validation_seeds(seed: int, episodes: int) -> list[int]:
     """The round selection's validation seeds of a run trained with ``seed``."""
     return [SELECT_SEED_BASE + 10_000 * int(seed) + k for k in range(episodes)]
+
+
+def _expert_labels(hyperparams: dict[str, Any]) -> bool:
+    """Whether a run's labels are the paper's expert's, the only ones with waiting labels
+    (its hold while it plans standing; runs from before the ``labeller`` key were)."""
+    return hyperparams.get("labeller", "expert") == "expert"
 
 
 def _read_run(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -933,7 +933,8 @@ def refit_run(
     feature statistics of its round 0). After each epoch the clone alone drives
     ``episodes`` validation episodes (:data:`SELECT_SEED_BASE`, the run's env config with
     ``env_overrides``): early stopping on closed-loop success, which the action MSE does not
-    predict here (``models/README.md``). Writes ``epoch_<e>.zip`` and ``refit.csv`` to
+    predict here (``models/README.md``). ``drop_waiting`` applies to the paper's expert's
+    labels only (:func:`waiting_labels`). Writes ``epoch_<e>.zip`` and ``refit.csv`` to
     ``out_dir``; returns the rows.
     """
     from agents.features import EgoFrameFeatures, set_feature_statistics
@@ -969,7 +970,7 @@ def refit_run(
         max_speed=float(EnvConfig.from_dict(config).vehicle.max_speed),
         smoothing_steps=int(hyper.get("smoothing_steps", 0)),
         gear_lookahead_steps=int(hyper.get("gear_lookahead_steps", 0)),
-        drop_waiting=drop_waiting,
+        drop_waiting=drop_waiting and _expert_labels(hyper),
     )
     out_dir.mkdir(parents=True, exist_ok=True)
     seeds = validation_seeds(args["seed"], episodes)

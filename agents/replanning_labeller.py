@@ -53,6 +53,7 @@ from typing import Any
 import numpy as np
 
 from autopark_env.config_utils import check_range
+from autopark_env.geometry import wrap_angle
 
 __all__ = ["ReplanningConfig", "ReplanningLabeller", "first_move", "run_labeller"]
 
@@ -150,18 +151,20 @@ def first_move(
 ) -> tuple[np.ndarray, int]:
     """The poses up to the plan's first cusp and their gear; moves shorter than
     ``min_length`` are skipped (a plan may start with a zero-length move, a car may stand
-    a few cm short of a cusp)."""
+    a few cm short of a cusp).
+
+    The cusp is the first pose of the other gear, which ends this move and starts the
+    next. (:func:`controllers.tracking.split_at_cusps` cuts a step between the gears by
+    its displacement instead; with it the labels, and the trained clones, would differ.)
+    """
     poses = np.asarray(poses, dtype=float)
     directions = np.asarray(directions, dtype=int)
     start = 0
     while True:
         change = np.nonzero(directions[start:] != directions[start])[0]
         end = start + (int(change[0]) if len(change) else len(directions) - start)
-        # The cusp pose belongs to both moves.
         piece = poses[start : min(end + 1, len(poses))]
-        length = (
-            float(np.sum(np.hypot(*np.diff(piece[:, :2], axis=0).T))) if len(piece) > 1 else 0.0
-        )
+        length = float(_arc(piece)[-1])
         if length >= min_length or end >= len(directions):
             return piece, int(directions[start])
         start = end
@@ -202,7 +205,6 @@ class ReplanningLabeller:
 
     def reset(self, seed: int | None = None) -> None:
         self._forget()
-        self._steer_now: float | None = None
         self.planning_time_s = 0.0
         self.desired_speed: float | None = None
         self.plans = 0
@@ -220,13 +222,12 @@ class ReplanningLabeller:
         dec = base.layout.decode(observation)
         pose = np.asarray(dec.ego_pose, dtype=float)
         speed, steer = float(dec.speed), float(dec.steer)
-        self._steer_now = steer
         goal = np.asarray(base.scene.goal, dtype=float)
         if math.hypot(*(pose[:2] - goal[:2])) <= cfg.goal_position_m and abs(
             math.remainder(pose[2] - goal[2], 2 * math.pi)
         ) <= math.radians(cfg.goal_heading_deg):
             self._forget()
-            return self._action(0.0, speed, steer)
+            return self._action(0.0, speed, steer, steer)
         dock = self._dock(pose, goal, speed, steer)
         if dock is not None:
             self._forget()
@@ -235,27 +236,25 @@ class ReplanningLabeller:
         kept = self._kept_plan(pose)
         if kept is None:
             if not self._replan(pose, goal):
-                return self._action(0.0, speed, steer)
+                return self._action(0.0, speed, steer, steer)
             kept = (self._poses, self._directions, 0.0, 0.0)
         poses, directions, lateral, heading = kept
         move, gear = first_move(poses, directions, cfg.stop_tolerance_m if standing else 0.01)
         s = _arc(move)
         remaining = float(s[-1])
         if len(move) < 2 or remaining < 1e-6:
-            return self._action(0.0, speed, steer)
+            return self._action(0.0, speed, steer, steer)
         # Curvature along the move (heading change per metre, the same sign convention in
         # both gears: tan(steer) = L * gear * kappa).
-        dyaw = np.array([math.remainder(a, 2 * math.pi) for a in np.diff(move[:, 2])])
+        dyaw = wrap_angle(np.diff(move[:, 2]))
         ds = np.maximum(np.diff(s), 1e-9)
         kappa = np.clip(dyaw / ds, -car.max_curvature, car.max_curvature)
         mid = 0.5 * (s[:-1] + s[1:])
         s_p = min(abs(speed) * cfg.preview_time_s, mid[-1])
-        # Feedforward from the path, feedback onto it (the law of _dock, about the path).
-        b = 1.0 / cfg.dock_settle_m**2
-        k = gear * float(np.interp(s_p, mid, kappa)) - gear * 2.0 * math.sqrt(b) * heading
-        k -= b * lateral
-        k = max(-car.max_curvature, min(car.max_curvature, k))
-        target_steer = math.atan(car.wheelbase * k)
+        # Feedforward from the path, feedback onto it.
+        target_steer = self._steer_onto(
+            gear, gear * float(np.interp(s_p, mid, kappa)), lateral, heading
+        )
         ahead = mid <= cfg.look_ahead_m
         v = cruise = cfg.forward_speed if gear > 0 else cfg.reverse_speed
         if ahead.any():
@@ -275,7 +274,7 @@ class ReplanningLabeller:
             v = 0.0
         if standing and abs(target_steer - steer) > cfg.wait_steer_rad:
             v = 0.0  # turn the wheels standing before setting off
-        return self._action(gear * v, speed, target_steer)
+        return self._action(gear * v, speed, target_steer, steer)
 
     def _forget(self) -> None:
         self._poses = self._directions = None
@@ -348,7 +347,7 @@ class ReplanningLabeller:
         ``kappa = -d * a * th - b * y`` gives ``y'' = -a y' - b y`` along the path, a
         damped return to the axis in either gear (``a = 2 sqrt(b)``: critical).
         """
-        cfg, car = self.config, self.env.unwrapped.config.vehicle
+        cfg = self.config
         c, s = math.cos(goal[2]), math.sin(goal[2])
         dx, dy = pose[0] - goal[0], pose[1] - goal[1]
         along = -(c * dx + s * dy)  # goal ahead of the car along the goal's heading: > 0
@@ -375,30 +374,37 @@ class ReplanningLabeller:
             else:
                 d = (1 if along > 0 else -1) if abs(along) > 0.02 else 1
             remaining = cfg.shuffle_m + d * along  # to the far end of the shuffle range
-        b = 1.0 / cfg.dock_settle_m**2
-        kappa = -d * 2.0 * math.sqrt(b) * th - b * y
-        kappa = max(-car.max_curvature, min(car.max_curvature, kappa))
-        target_steer = math.atan(car.wheelbase * kappa)
+        target_steer = self._steer_onto(d, 0.0, y, th)
         gap = remaining - abs(speed) * cfg.stop_delay_s
         v = min(cfg.dock_speed, math.sqrt(2.0 * cfg.deceleration * max(gap, 0.0)))
         v = max(v, cfg.creep_speed) if remaining > cfg.stop_tolerance_m else 0.0
-        return self._action(d * v, speed, target_steer)
+        return self._action(d * v, speed, target_steer, steer)
 
-    def _action(self, v_target: float, speed: float, steer: float) -> np.ndarray:
-        base = self.env.unwrapped
-        car = base.config.vehicle
+    def _steer_onto(self, gear: int, kappa: float, lateral: float, heading: float) -> float:
+        """Road-wheel angle [rad] for the curvature ``kappa`` (tan(steer) / L) of a line,
+        plus the return onto it from ``lateral`` [m] and ``heading`` [rad] off it
+        (the law of :meth:`_dock`), clipped to the car's curvature."""
+        car = self.env.unwrapped.config.vehicle
+        b = 1.0 / self.config.dock_settle_m**2
+        k = kappa - gear * 2.0 * math.sqrt(b) * heading - b * lateral
+        k = max(-car.max_curvature, min(car.max_curvature, k))
+        return math.atan(car.wheelbase * k)
+
+    def _action(self, v_target: float, speed: float, steer: float, steer_now: float) -> np.ndarray:
+        """The env action for ``v_target`` [m/s] and the road-wheel angle ``steer`` [rad],
+        the car at ``speed`` with its wheels at ``steer_now``."""
+        car = self.env.unwrapped.config.vehicle
         self.desired_speed = float(v_target)
         acc = self.config.speed_gain * (v_target - speed)
         # The env scales braking (against the motion) by the deceleration limit.
         scale = car.max_deceleration if acc * speed < 0.0 else car.max_acceleration
         a = float(np.clip(acc / scale, -1.0, 1.0))
         step = self.config.steer_step_rad
-        if step > 0.0 and self._steer_now is not None:
+        if step > 0.0:
             # Ask for the wheels a bounded step from where they are: the actuator turns at
             # max_steer_rate whatever the target, so the car drives nearly the same, and
             # the label is continuous in the observed angle (a clone regresses it well).
-            now = self._steer_now
-            steer = now + max(-step, min(step, steer - now))
+            steer = steer_now + max(-step, min(step, steer - steer_now))
         s = float(np.clip(steer / car.max_steer, -1.0, 1.0))
         return np.array([a, s], dtype=np.float32)
 
