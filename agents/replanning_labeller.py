@@ -52,7 +52,7 @@ from typing import Any
 
 import numpy as np
 
-from autopark_env.config_utils import check_range
+from autopark_env.config_utils import check_range, dataclass_from_dict
 from autopark_env.geometry import wrap_angle
 
 __all__ = ["ReplanningConfig", "ReplanningLabeller", "first_move", "run_labeller"]
@@ -135,15 +135,8 @@ class ReplanningConfig:
 
     @classmethod
     def from_dict(cls, values: dict | ReplanningConfig | None) -> ReplanningConfig:
-        if values is None:
-            return cls()
-        if isinstance(values, cls):
-            return values
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
-        if unknown:
-            raise ValueError(f"unknown ReplanningConfig key(s) {unknown}; known: {sorted(known)}")
-        return cls(**values)
+        """``cls(**values)``; an unknown key is a ``ValueError`` naming it."""
+        return dataclass_from_dict(cls, values, "ReplanningConfig")
 
 
 def first_move(
