@@ -523,6 +523,7 @@ def train_dagger(
     smoothing_steps: int = 0,
     resume_fit: str = "fresh",
     drop_waiting: bool = False,
+    loss: str = "mse",
 ) -> tuple[DaggerData, list[RoundStats]]:
     """Run the DAgger rounds on ``env`` (a :func:`dagger_env_config` env); fit ``model``.
 
@@ -546,6 +547,7 @@ def train_dagger(
     A fresh fit does not reproduce a run's warm fits (``models/README.md``).
     ``drop_waiting``: the fits leave out the expert's waiting labels
     (:func:`waiting_labels`); ``data`` keeps them.
+    ``loss``: the fits' regression loss (:func:`agents.imitation.fit_policy`).
     """
     from agents.features import set_feature_statistics
 
@@ -597,6 +599,7 @@ def train_dagger(
             learning_rate=learning_rate,
             validation_fraction=0.1,
             seed=seed + start - 1,
+            loss=loss,
         )
     if resumed:
         rng = np.random.default_rng([seed, start])
@@ -633,6 +636,7 @@ def train_dagger(
             learning_rate=learning_rate,
             validation_fraction=0.1,
             seed=seed + k,
+            loss=loss,
         )
         steps = sum(o["steps"] for o in outcomes)
         stats = RoundStats(
@@ -790,6 +794,7 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             smoothing_steps=int(hyperparams["smoothing_steps"]),
             resume_fit=("warm" if hyperparams["init_fit"] else "none") if init_model else "fresh",
             drop_waiting=bool(hyperparams["drop_waiting_labels"]) and _expert_labels(hyperparams),
+            loss=str(hyperparams["loss"]),
         )
     finally:
         env.close()
@@ -985,6 +990,7 @@ def refit_run(
             batch_size=int(hyper.get("batch_size", 256)),
             learning_rate=learning_rate,
             seed=int(args["seed"]) + e,
+            loss=str(hyper.get("loss", "mse")),
         )
         model.save(out_dir / f"epoch_{e}.zip")
         result = evaluate_model(

@@ -176,6 +176,9 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             # 0.08 rad from the wheels' angle: the same drive, a label continuous in the
             # observed angle (validation MSE 0.2-0.4 -> 0.01-0.02; models/README.md).
             "labeller_config": {"steer_step_rad": 0.08},
+            # The fits' regression loss (agents.imitation.fit_policy): "mse" or "l1" (the
+            # conditional median: one of two answers at a cusp, not their average).
+            "loss": "mse",
             "policy_kwargs": {
                 "net_arch": [256, 256],
                 "features_extractor_kwargs": {"rectangles": 0},
@@ -191,7 +194,14 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             "episodes_per_round": 30,
             # Stop within 0.15 m (env: 0.20 m): across the slot the docking mends slowly
             # (90 of 100 labeller episodes parked against 86 at 0.12 m; models/README.md).
-            "labeller_config": {"goal_position_m": 0.15, "steer_step_rad": 0.08},
+            # Never wait standing for the wheels (wait_steer_rad above the steering range):
+            # a clone whose steering lags the label's stood still for good where the
+            # labeller waited (its best round 48 % -> 55 % of validation episodes).
+            "labeller_config": {
+                "goal_position_m": 0.15,
+                "steer_step_rad": 0.08,
+                "wait_steer_rad": 10.0,
+            },
             "policy_kwargs": {
                 "net_arch": [256, 256],
                 "features_extractor_kwargs": {"rectangles": 0, "goal_rays": 8},
@@ -235,7 +245,7 @@ def get_hyperparams(
             )
         params[key] = value
     if algo == "dagger":
-        _check_labeller(params)
+        _check_dagger(params)
     return params
 
 
@@ -244,8 +254,8 @@ LABELLERS = ("expert", "replanning")
 --expert``, or :class:`agents.replanning_labeller.ReplanningLabeller`."""
 
 
-def _check_labeller(params: dict[str, Any]) -> None:
-    """``ValueError`` for a DAgger labeller that cannot run (before any training starts)."""
+def _check_dagger(params: dict[str, Any]) -> None:
+    """``ValueError`` for a DAgger labeller or fit loss that cannot run (before training)."""
     labeller = params.get("labeller")
     if labeller not in LABELLERS:
         raise ValueError(f"labeller must be one of {LABELLERS}, got {labeller!r}")
@@ -260,6 +270,10 @@ def _check_labeller(params: dict[str, Any]) -> None:
                 f"{params['labeller_config']!r}"
             )
         ReplanningConfig.from_dict(params.get("labeller_config"))
+    from agents.imitation import FIT_LOSSES
+
+    if params.get("loss", "mse") not in FIT_LOSSES:
+        raise ValueError(f"loss must be one of {FIT_LOSSES}, got {params.get('loss')!r}")
 
 
 # Constructor arguments that are valid overrides though absent from the defaults.

@@ -78,6 +78,7 @@ __all__ = [
     "acceleration_label",
     "collect_demonstrations",
     "build_bc_model",
+    "FIT_LOSSES",
     "fit_policy",
     "train_bc",
     "train_bc_run",
@@ -586,6 +587,10 @@ def train_bc(
     )
 
 
+FIT_LOSSES = ("mse", "l1")
+"""Regression losses of :func:`fit_policy`."""
+
+
 def fit_policy(
     model,
     observations: dict[str, np.ndarray],
@@ -598,8 +603,14 @@ def fit_policy(
     validation_fraction: float = 0.1,
     seed: int = 0,
     progress: bool = False,
+    loss: str = "mse",
 ) -> dict[str, list[float]]:
-    """Regress ``model``'s deterministic policy output on ``targets`` (N, A) by MSE.
+    """Regress ``model``'s deterministic policy output on ``targets`` (N, A).
+
+    ``loss``: ``"mse"`` (the conditional mean) or ``"l1"`` (the conditional median: where
+    the labels of similar states fall into two groups, such as "set off forward" and "set
+    off in reverse" at a cusp, the median lies in the larger group, the mean between them,
+    at "stand still"). The reported train / validation losses are the MSE either way.
 
     ``targets`` are in the policy's own output units: [-1, 1] per action dimension for
     SAC/TQC (SB3 rescales to the action box afterwards), the Gaussian mean for PPO.
@@ -614,6 +625,8 @@ def fit_policy(
         raise ValueError("no steps to fit")
     if epochs < 1 or batch_size < 1:
         raise ValueError(f"epochs and batch_size must be >= 1, got {epochs}, {batch_size}")
+    if loss not in FIT_LOSSES:
+        raise ValueError(f"loss must be one of {FIT_LOSSES}, got {loss!r}")
     if len(episode_ids) != len(targets):
         raise ValueError(f"episode_ids has {len(episode_ids)} rows, targets {len(targets)}")
     rng = np.random.default_rng(seed)
@@ -664,9 +677,10 @@ def fit_policy(
         for start in range(0, len(order), batch_size):
             batch = torch.as_tensor(order[start : start + batch_size], device=policy.device)
             pred = _policy_action(model, {k: v[batch] for k, v in obs_t.items()})
-            loss = torch.mean((pred - target[batch]) ** 2)
+            error = pred - target[batch]
+            objective = torch.mean(error**2) if loss == "mse" else torch.mean(error.abs())
             optimizer.zero_grad()
-            loss.backward()
+            objective.backward()
             optimizer.step()
         policy.set_training_mode(False)
         history["train_loss"].append(loss_on(train_idx))

@@ -79,7 +79,9 @@ class ReplanningConfig:
     steer_rate_margin: float = 0.5
     """Share of ``max_steer_rate`` a speed may ask of the steering along the path."""
     wait_steer_rad: float = 0.12
-    """Standing, wait while the wheels are further than this from the angle asked [rad]."""
+    """Standing, wait while the wheels are further than this from the angle asked [rad];
+    above the steering range (10): never wait, the wheels turn while the car creeps off
+    (alone it parks as often; a clone that lags the steering label then still moves)."""
     preview_time_s: float = 0.3
     """Steering look-ahead: the curvature ``|v| * preview_time_s`` ahead [s]."""
     look_ahead_m: float = 1.5
@@ -103,6 +105,9 @@ class ReplanningConfig:
     shuffle_m: float = 0.3
     """Docking with the heading or the offset still off: back and forth within this of the
     goal along its axis [m]."""
+    replan_standing_speed: float = 0.0
+    """> 0: standing slower than this [m/s], plan afresh from the pose instead of keeping
+    the plan in hand (which way the car sets off is then a function of the state)."""
     keep_lateral_m: float = 0.08
     """Keep the plan in hand while the car is at most this far across it ... [m]"""
     keep_heading_deg: float = 4.0
@@ -226,6 +231,8 @@ class ReplanningLabeller:
             self._forget()
             return dock
         standing = abs(speed) < 0.05
+        if abs(speed) < cfg.replan_standing_speed:
+            self._forget()
         kept = self._kept_plan(pose)
         if kept is None:
             if not self._replan(pose, goal):

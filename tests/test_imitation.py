@@ -315,3 +315,41 @@ def test_dart_noise_perturbs_the_drive_but_not_the_labels():
     assert drift.max() > 0.01
     # ... at the same speeds (speed is not perturbed, so the longitudinal labels agree).
     np.testing.assert_allclose(noisy.actions[:, 0], clean.actions[:, 0], atol=1e-4)
+
+
+def test_an_l1_fit_answers_one_of_two_labels_and_mse_their_mean():
+    """Two answers to one state (70 % "+0.5", 30 % "-0.5": set off forward or in reverse):
+    the MSE fit learns their mean, the L1 fit the median, the larger group's answer."""
+    from agents.imitation import fit_policy
+
+    vec = make_vec_env(ENV_ID, WIDE, 1, seed=0, monitor_dir=None)
+    obs = vec.reset()
+    vec.close()
+    n = 200
+    rows = {k: np.repeat(np.asarray(v), n, axis=0) for k, v in obs.items()}
+    targets = np.zeros((n, 2), dtype=np.float32)
+    targets[:, 0] = np.where(np.arange(n) % 10 < 7, 0.5, -0.5)
+    answers = {}
+    for loss in ("mse", "l1"):
+        model = build_bc_model("sac-her", vec, {"net_arch": [16]}, seed=0)
+        fit_policy(
+            model,
+            rows,
+            targets,
+            np.arange(n),
+            epochs=30,
+            batch_size=50,
+            learning_rate=3e-3,
+            validation_fraction=0.0,
+            loss=loss,
+        )
+        answers[loss] = model.predict({k: v[:1] for k, v in rows.items()}, deterministic=True)[0]
+    assert abs(answers["mse"][0, 0] - 0.2) < 0.05, answers
+    assert abs(answers["l1"][0, 0] - 0.5) < 0.05, answers
+    with pytest.raises(ValueError, match="loss must be one of"):
+        fit_policy(model, rows, targets, np.arange(n), epochs=1, loss="huber")
+    from agents.hyperparams import get_hyperparams
+
+    assert get_hyperparams("dagger", ENV_ID, {"loss": "l1"})["loss"] == "l1"
+    with pytest.raises(ValueError, match="loss must be one of"):  # train.py: exit 2
+        get_hyperparams("dagger", ENV_ID, {"loss": "huber"})

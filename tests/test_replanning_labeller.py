@@ -145,3 +145,19 @@ def test_a_bounded_steering_step_keeps_the_drive_and_bounds_the_label():
     free = run_labeller("autopark/ParallelParking-v0", [5], BASE)
     stepped = run_labeller("autopark/ParallelParking-v0", [5], BASE, {"steer_step_rad": step})
     assert stepped[0]["success"] and stepped[0]["steps"] == free[0]["steps"]
+
+
+def test_standing_with_the_wheels_off_it_waits_or_creeps_off_as_configured():
+    env = _env("Parallel", localization_noise_m=0.0)
+    obs, _ = env.reset(seed=5)
+    target = ReplanningLabeller(env).label(obs)[1]
+    lock = -1.0 if target > 0 else 1.0  # the wheels at the other lock, the car standing
+    for _ in range(20):
+        obs, *_ = env.step(np.array([0.0, lock], dtype=np.float32))
+    assert abs(env.unwrapped.vehicle.speed) < 1e-6
+    waits = ReplanningLabeller(env).label(obs)
+    goes = ReplanningLabeller(env, {"wait_steer_rad": 10.0}).label(obs)
+    assert abs(waits[0]) < 1e-6  # stands while the wheels turn
+    assert abs(goes[0]) > 0.05  # creeps off while they turn
+    np.testing.assert_allclose(waits[1], goes[1], atol=1e-6)  # towards the same angle
+    env.close()
