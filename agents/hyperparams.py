@@ -202,6 +202,10 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
                 "steer_step_rad": 0.08,
                 "wait_steer_rad": 10.0,
             },
+            # The conditional median: at a standstill the clone sets off one way or the
+            # other instead of averaging them to "stand" (56 % -> 74 % of the evaluation
+            # seeds; models/README.md).
+            "loss": "l1",
             "policy_kwargs": {
                 "net_arch": [256, 256],
                 "features_extractor_kwargs": {"rectangles": 0, "goal_rays": 8},

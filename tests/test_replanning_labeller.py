@@ -161,3 +161,15 @@ def test_standing_with_the_wheels_off_it_waits_or_creeps_off_as_configured():
     assert abs(goes[0]) > 0.05  # creeps off while they turn
     np.testing.assert_allclose(waits[1], goes[1], atol=1e-6)  # towards the same angle
     env.close()
+
+
+def test_replan_standing_speed_plans_afresh_at_every_standing_step():
+    env = _env("Parallel", localization_noise_m=0.0)
+    obs, _ = env.reset(seed=5)
+    keeps = ReplanningLabeller(env)
+    afresh = ReplanningLabeller(env, {"replan_standing_speed": 0.03})
+    for _ in range(3):  # the car stands: one plan kept, or a plan per step
+        a, b = keeps.label(obs), afresh.label(obs)
+        np.testing.assert_allclose(a, b, atol=1e-6)  # the same plan of the same state
+    assert (keeps.plans, afresh.plans) == (1, 3)
+    env.close()
