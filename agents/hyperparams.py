@@ -203,7 +203,7 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
                 "wait_steer_rad": 10.0,
             },
             # The conditional median: at a standstill the clone sets off one way or the
-            # other instead of averaging them to "stand" (56 % -> 74 % of the evaluation
+            # other instead of averaging them to "stand" (56 % -> 79 % of the evaluation
             # seeds; models/README.md).
             "loss": "l1",
             "policy_kwargs": {
