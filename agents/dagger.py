@@ -90,6 +90,7 @@ __all__ = [
     "dagger_rollout",
     "dagger_env_config",
     "fit_rows",
+    "read_rounds",
     "refit_run",
     "smooth_acceleration_labels",
     "train_dagger",
@@ -664,6 +665,23 @@ def train_dagger(
     return data, history
 
 
+def read_rounds(run_dir: str | Path) -> list[RoundStats]:
+    """The rows of a run's ``dagger.csv`` (``ValueError`` without one)."""
+    import dataclasses
+
+    path = Path(run_dir) / "dagger.csv"
+    if not path.is_file():
+        raise ValueError(f"{run_dir}: no dagger.csv")
+    types = {f.name: f.type for f in dataclasses.fields(RoundStats)}
+    with path.open(newline="") as fh:
+        return [
+            RoundStats(
+                **{k: int(float(v)) if types[k] in (int, "int") else float(v) for k, v in r.items()}
+            )
+            for r in csv.DictReader(fh)
+        ]
+
+
 def _plot_rounds(history: list[RoundStats], out_png: Path, title: str) -> None:
     import matplotlib
 
@@ -1016,17 +1034,20 @@ def refit_run(
 def main(argv: list[str] | None = None) -> int:
     """``python -m agents.dagger select RUN_DIR``: the round selection of a finished run;
     ``python -m agents.dagger refit RUN_DIR --rounds K --out DIR [--from MODEL]``: a fit
-    on the run's rows scored after every epoch (:func:`refit_run`)."""
+    on the run's rows scored after every epoch (:func:`refit_run`);
+    ``python -m agents.dagger curve RUN_DIR [RUN_DIR ...] --out PNG``: the curve of a run
+    and its continuations (their ``dagger.csv`` in order)."""
     import argparse
 
     from agents.hyperparams import parse_overrides
 
     parser = argparse.ArgumentParser(description=main.__doc__)
-    parser.add_argument("command", choices=["select", "refit"])
+    parser.add_argument("command", choices=["select", "refit", "curve"])
     parser.add_argument("run_dir")
+    parser.add_argument("more_runs", nargs="*", help="curve: continuations of run_dir")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--rounds", type=int, help="refit: the first this many rounds' rows")
-    parser.add_argument("--out", help="refit: output folder")
+    parser.add_argument("--out", help="refit: output folder; curve: the PNG")
     parser.add_argument("--from", dest="start_model", help="refit: fine-tune this model")
     parser.add_argument("--epochs", type=int, default=5)
     parser.add_argument("--learning-rate", type=float, default=3e-4)
@@ -1035,6 +1056,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-episode-steps", type=int, default=None)
     ns = parser.parse_args(argv)
     run_dir = Path(ns.run_dir)
+    if ns.command == "curve":
+        if ns.out is None:
+            parser.error("curve needs --out")
+        try:
+            args, _ = _read_run(run_dir)
+            history = [h for run in [run_dir, *ns.more_runs] for h in read_rounds(run)]
+        except ValueError as exc:
+            parser.error(str(exc))
+        if not history:
+            parser.error(f"{run_dir}: no rounds in dagger.csv")
+        title = f"DAgger on {args['env']} ({history[-1].dataset_steps} labelled steps)"
+        _plot_rounds(history, Path(ns.out), title)
+        print(f"wrote {ns.out}")
+        return 0
     if ns.command == "refit":
         if ns.rounds is None or ns.out is None:
             parser.error("refit needs --rounds and --out")

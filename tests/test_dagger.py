@@ -392,6 +392,14 @@ def test_train_py_dagger_with_the_expert_writes_a_clone_model(tmp_path):
     assert load_model(out / "epoch_2.zip") is not None
     with pytest.raises(SystemExit):
         dagger_main(["refit", str(run), "--rounds", "5", "--out", str(out)])  # 2 rounds held
+    # The curve of a run and its continuation: rounds 0-1, then the continuation's 1.
+    from agents.dagger import read_rounds
+
+    assert [r.round for r in read_rounds(run) + read_rounds(cont)] == [0, 1, 1]
+    assert dagger_main(["curve", str(run), str(cont), "--out", str(tmp_path / "c.png")]) == 0
+    assert (tmp_path / "c.png").stat().st_size > 1000
+    with pytest.raises(SystemExit):
+        dagger_main(["curve", str(tmp_path / "refit"), "--out", str(tmp_path / "d.png")])
 
 
 def test_recorded_observations_drop_the_scan_block():
