@@ -447,6 +447,29 @@ def smooth_acceleration_labels(
     return out
 
 
+def launch_labels(labels: np.ndarray, speeds: np.ndarray, launch: float) -> np.ndarray:
+    """Acceleration-mode labels with each set-off from a standstill at least ``launch``.
+
+    A row stands when the car is slower than ``GEAR_CHANGE_SPEED`` (``speeds`` in m/s); its
+    label sets off when its acceleration is at least 0.05 either way, and that one gets
+    the magnitude ``max(|a|, launch)``, its sign kept. Why: the replanning labeller sets off
+    towards its creep speed with ``speed_gain * creep_speed``, 0.2 of full acceleration,
+    and a clone whose answer is 0.1 off then stands, or dithers between the gears (the
+    parallel clone's time-outs: 50-80 % of their steps standing while every label said
+    go; ``models/README.md``). A stronger set-off leaves the clone's sign far from 0; the
+    labeller's own labels take the speed back once the car moves. Returns a copy.
+    """
+    from autopark_env.dynamics import GEAR_CHANGE_SPEED
+
+    out = np.array(labels, dtype=np.float32, copy=True)
+    if launch <= 0.0 or len(out) == 0:
+        return out
+    a = out[:, 0]
+    sets_off = (np.abs(np.asarray(speeds)) < GEAR_CHANGE_SPEED) & (np.abs(a) >= 0.05)
+    out[sets_off, 0] = np.sign(a[sets_off]) * np.maximum(np.abs(a[sets_off]), launch)
+    return out
+
+
 def waiting_labels(labels: np.ndarray, speeds: np.ndarray, pedals_mode: bool) -> np.ndarray:
     """Rows whose label is the expert waiting, not driving: (N,) bool.
 
@@ -480,16 +503,20 @@ def fit_rows(
     smoothing_steps: int = 0,
     gear_lookahead_steps: int = 0,
     drop_waiting: bool = False,
+    launch_acceleration: float = 0.0,
 ) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray]:
     """The rows and targets a fit sees: the label transforms, then no waiting labels.
 
-    Acceleration mode: :func:`smooth_acceleration_labels` over ``smoothing_steps``; pedal
-    mode: :func:`anticipate_gear_changes` by ``gear_lookahead_steps``. With
-    ``drop_waiting`` the rows of :func:`waiting_labels` are left out (``max_speed`` [m/s]
-    turns the observed speed back into m/s). Returns ``(observations, targets, ids)``.
+    Acceleration mode: :func:`smooth_acceleration_labels` over ``smoothing_steps``, then
+    :func:`launch_labels` with ``launch_acceleration``; pedal mode:
+    :func:`anticipate_gear_changes` by ``gear_lookahead_steps``. With ``drop_waiting`` the
+    rows of :func:`waiting_labels` are left out. ``max_speed`` [m/s] turns the observed
+    speed back into m/s. Returns ``(observations, targets, ids)``.
     """
+    speeds = obs["observation"][:, _SPEED] * max_speed
     if not pedals_mode:
         targets = smooth_acceleration_labels(labels, ids, smoothing_steps)
+        targets = launch_labels(targets, speeds, launch_acceleration)
     elif gear_lookahead_steps > 0:
         targets = anticipate_gear_changes(
             labels, obs["observation"][:, _GEAR], ids, gear_lookahead_steps
@@ -498,7 +525,7 @@ def fit_rows(
         targets = labels
     if not drop_waiting:
         return obs, targets, ids
-    keep = ~waiting_labels(labels, obs["observation"][:, _SPEED] * max_speed, pedals_mode)
+    keep = ~waiting_labels(labels, speeds, pedals_mode)
     return {k: v[keep] for k, v in obs.items()}, targets[keep], ids[keep]
 
 
@@ -525,6 +552,8 @@ def train_dagger(
     resume_fit: str = "fresh",
     drop_waiting: bool = False,
     loss: str = "mse",
+    launch_acceleration: float = 0.0,
+    validation_split: str = "spread",
 ) -> tuple[DaggerData, list[RoundStats]]:
     """Run the DAgger rounds on ``env`` (a :func:`dagger_env_config` env); fit ``model``.
 
@@ -549,6 +578,10 @@ def train_dagger(
     ``drop_waiting``: the fits leave out the expert's waiting labels
     (:func:`waiting_labels`); ``data`` keeps them.
     ``loss``: the fits' regression loss (:func:`agents.imitation.fit_policy`).
+    ``launch_acceleration`` (acceleration mode): the fits see every set-off from a
+    standstill at least this strong (:func:`launch_labels`); ``data`` keeps the labels.
+    ``validation_split``: which episodes the fits hold out
+    (:func:`agents.imitation.held_out_episodes`; "last" was the newest rounds).
     """
     from agents.features import set_feature_statistics
 
@@ -577,6 +610,7 @@ def train_dagger(
             smoothing_steps=smoothing_steps,
             gear_lookahead_steps=gear_lookahead_steps,
             drop_waiting=drop_waiting,
+            launch_acceleration=launch_acceleration,
         )
 
     resumed = data is not None and len(data) > 0
@@ -601,6 +635,7 @@ def train_dagger(
             validation_fraction=0.1,
             seed=seed + start - 1,
             loss=loss,
+            validation_split=validation_split,
         )
     if resumed:
         rng = np.random.default_rng([seed, start])
@@ -638,6 +673,7 @@ def train_dagger(
             validation_fraction=0.1,
             seed=seed + k,
             loss=loss,
+            validation_split=validation_split,
         )
         steps = sum(o["steps"] for o in outcomes)
         stats = RoundStats(
@@ -813,6 +849,8 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             resume_fit=("warm" if hyperparams["init_fit"] else "none") if init_model else "fresh",
             drop_waiting=bool(hyperparams["drop_waiting_labels"]) and _expert_labels(hyperparams),
             loss=str(hyperparams["loss"]),
+            launch_acceleration=float(hyperparams["launch_acceleration"]),
+            validation_split=str(hyperparams["validation_split"]),
         )
     finally:
         env.close()
@@ -949,6 +987,9 @@ def refit_run(
     drop_waiting: bool = True,
     env_overrides: dict[str, Any] | None = None,
     max_episode_steps: int | None = None,
+    policy_kwargs: dict[str, Any] | None = None,
+    eval_every: int = 1,
+    launch_acceleration: float | None = None,
 ) -> list[dict[str, Any]]:
     """Fit a clone on the first ``rounds`` rounds of a run's rows, scored after every epoch.
 
@@ -957,7 +998,11 @@ def refit_run(
     ``episodes`` validation episodes (:data:`SELECT_SEED_BASE`, the run's env config with
     ``env_overrides``): early stopping on closed-loop success, which the action MSE does not
     predict here (``models/README.md``). ``drop_waiting`` applies to the paper's expert's
-    labels only (:func:`waiting_labels`). Writes ``epoch_<e>.zip`` and ``refit.csv`` to
+    labels only (:func:`waiting_labels`). ``policy_kwargs`` (from scratch only) replaces
+    the run's network and features: the rows hold whole observation vectors, so a clone
+    that reads other features is fitted on the same states. ``eval_every``: score (and save)
+    only every this many epochs, and the last. ``launch_acceleration``: the fit's
+    :func:`launch_labels` (None: the run's). Writes ``epoch_<e>.zip`` and ``refit.csv`` to
     ``out_dir``; returns the rows.
     """
     from agents.features import EgoFrameFeatures, set_feature_statistics
@@ -967,8 +1012,12 @@ def refit_run(
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     args, saved = _read_run(run_dir)
-    if epochs < 1 or episodes < 1:
-        raise ValueError(f"epochs and episodes must be >= 1, got {epochs}, {episodes}")
+    if epochs < 1 or episodes < 1 or eval_every < 1:
+        raise ValueError(
+            f"epochs, episodes and eval_every must be >= 1, got {epochs}, {episodes}, {eval_every}"
+        )
+    if policy_kwargs is not None and start_model is not None:
+        raise ValueError("policy_kwargs applies to a fit from scratch, not with start_model")
     hyper = saved["hyperparams"]
     config = {**saved["env_config"], **(env_overrides or {})}
     config["action_mode"] = hyper.get("action_mode", "acceleration")
@@ -977,7 +1026,9 @@ def refit_run(
     if start_model is not None:
         model = load_model(start_model)
     else:
-        kwargs = dict(hyper.get("policy_kwargs") or {})
+        if policy_kwargs is None:
+            policy_kwargs = hyper.get("policy_kwargs")
+        kwargs = dict(policy_kwargs or {})
         kwargs.setdefault("features_extractor_class", EgoFrameFeatures)
         vec = make_vec_env(args["env"], config, 1, int(args["seed"]), None)
         try:
@@ -994,6 +1045,11 @@ def refit_run(
         smoothing_steps=int(hyper.get("smoothing_steps", 0)),
         gear_lookahead_steps=int(hyper.get("gear_lookahead_steps", 0)),
         drop_waiting=drop_waiting and _expert_labels(hyper),
+        launch_acceleration=float(
+            hyper.get("launch_acceleration", 0.0)
+            if launch_acceleration is None
+            else launch_acceleration
+        ),
     )
     out_dir.mkdir(parents=True, exist_ok=True)
     seeds = validation_seeds(args["seed"], episodes)
@@ -1009,7 +1065,10 @@ def refit_run(
             learning_rate=learning_rate,
             seed=int(args["seed"]) + e,
             loss=str(hyper.get("loss", "mse")),
+            validation_split=str(hyper.get("validation_split", "last")),
         )
+        if e % eval_every and e != epochs:
+            continue
         model.save(out_dir / f"epoch_{e}.zip")
         result = evaluate_model(
             model, args["env"], config, seeds, max_episode_steps=max_episode_steps
@@ -1052,6 +1111,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--epochs", type=int, default=5)
     parser.add_argument("--learning-rate", type=float, default=3e-4)
     parser.add_argument("--keep-waiting", action="store_true", help="refit: keep waiting labels")
+    parser.add_argument(
+        "--policy-kwargs", help="refit from scratch: another network / features (a literal)"
+    )
+    parser.add_argument("--eval-every", type=int, default=1, help="refit: score every N epochs")
+    parser.add_argument(
+        "--launch-acceleration", type=float, help="refit: launch_labels (default: the run's)"
+    )
     parser.add_argument("--env-config", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--max-episode-steps", type=int, default=None)
     ns = parser.parse_args(argv)
@@ -1074,6 +1140,15 @@ def main(argv: list[str] | None = None) -> int:
         if ns.rounds is None or ns.out is None:
             parser.error("refit needs --rounds and --out")
         try:
+            policy_kwargs = None
+            if ns.policy_kwargs is not None:
+                policy_kwargs = parse_overrides([f"policy_kwargs={ns.policy_kwargs}"])[
+                    "policy_kwargs"
+                ]
+                if not isinstance(policy_kwargs, dict):
+                    raise ValueError(
+                        f"--policy-kwargs must be a dict literal, got {ns.policy_kwargs!r}"
+                    )
             refit_run(
                 run_dir,
                 ns.rounds,
@@ -1085,6 +1160,9 @@ def main(argv: list[str] | None = None) -> int:
                 drop_waiting=not ns.keep_waiting,
                 env_overrides=parse_overrides(ns.env_config),
                 max_episode_steps=ns.max_episode_steps,
+                policy_kwargs=policy_kwargs,
+                eval_every=ns.eval_every,
+                launch_acceleration=ns.launch_acceleration,
             )
         except ValueError as exc:
             parser.error(str(exc))

@@ -179,6 +179,13 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             # The fits' regression loss (agents.imitation.fit_policy): "mse" or "l1" (the
             # conditional median: one of two answers at a cusp, not their average).
             "loss": "mse",
+            # Acceleration mode: the fits see every set-off from a standstill at least this
+            # strong (agents/dagger.py launch_labels; 0: the labels as they are).
+            "launch_acceleration": 0.0,
+            # Episodes the fits validate on (agents.imitation.held_out_episodes): "spread"
+            # by id; "last" (before 2026-12-15, the shipped clones) held out the newest
+            # rounds, so each fit learned from the clone's latest mistakes rounds late.
+            "validation_split": "spread",
             "policy_kwargs": {
                 "net_arch": [256, 256],
                 "features_extractor_kwargs": {"rectangles": 0},
@@ -278,6 +285,16 @@ def _check_dagger(params: dict[str, Any]) -> None:
 
     if params.get("loss", "mse") not in FIT_LOSSES:
         raise ValueError(f"loss must be one of {FIT_LOSSES}, got {params.get('loss')!r}")
+    from agents.imitation import VALIDATION_SPLITS
+
+    if params.get("validation_split", "spread") not in VALIDATION_SPLITS:
+        raise ValueError(
+            f"validation_split must be one of {VALIDATION_SPLITS}, "
+            f"got {params.get('validation_split')!r}"
+        )
+    launch = params.get("launch_acceleration", 0.0)
+    if isinstance(launch, bool) or not isinstance(launch, (int, float)) or not 0 <= launch <= 1:
+        raise ValueError(f"launch_acceleration must be a number in [0, 1], got {launch!r}")
 
 
 # Constructor arguments that are valid overrides though absent from the defaults.

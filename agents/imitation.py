@@ -590,6 +590,36 @@ def train_bc(
 FIT_LOSSES = ("mse", "l1")
 """Regression losses of :func:`fit_policy`."""
 
+VALIDATION_SPLITS = ("last", "spread")
+"""Which episodes :func:`fit_policy` holds out: the last ones, or ones spread by their id."""
+
+
+def held_out_episodes(episodes: np.ndarray, fraction: float, split: str) -> np.ndarray:
+    """The episode ids of ``episodes`` (sorted, unique) that a fit validates on.
+
+    ``"last"``: the last ``fraction`` of them (at least one of two or more). Right for a
+    fixed set of demonstrations; wrong for DAgger, whose episodes are numbered in the order
+    they were driven: there the last tenth is the newest rounds, the clone's own latest
+    mistakes, which its fits then never learned from until three or four rounds later.
+    ``"spread"``: each episode is held out when a multiplicative hash of its id falls
+    below ``fraction``, so the share is the same in every round and an episode keeps its
+    side as the data set grows (at least one of two or more, the last, when none falls).
+    """
+    episodes = np.asarray(episodes)
+    if split not in VALIDATION_SPLITS:
+        raise ValueError(f"validation split must be one of {VALIDATION_SPLITS}, got {split!r}")
+    n = int(math.floor(fraction * len(episodes)))
+    if fraction > 0 and len(episodes) >= 2:
+        n = max(1, n)
+    if n == 0:
+        return episodes[:0]
+    if split == "last":
+        return episodes[len(episodes) - n :]
+    # Knuth's multiplicative hash of the id, as a fraction of 2^32.
+    u = (episodes.astype(np.uint64) * np.uint64(2654435761)) % np.uint64(2**32)
+    chosen = episodes[u.astype(np.float64) / 2.0**32 < fraction]
+    return chosen if len(chosen) else episodes[-1:]
+
 
 def fit_policy(
     model,
@@ -604,6 +634,7 @@ def fit_policy(
     seed: int = 0,
     progress: bool = False,
     loss: str = "mse",
+    validation_split: str = "last",
 ) -> dict[str, list[float]]:
     """Regress ``model``'s deterministic policy output on ``targets`` (N, A).
 
@@ -614,8 +645,9 @@ def fit_policy(
 
     ``targets`` are in the policy's own output units: [-1, 1] per action dimension for
     SAC/TQC (SB3 rescales to the action box afterwards), the Gaussian mean for PPO.
-    ``episode_ids`` (N,) group the rows into episodes for the validation split (see
-    :func:`train_bc`). Used by BC and by DAgger (:mod:`agents.dagger`).
+    ``episode_ids`` (N,) group the rows into episodes for the validation split
+    (``validation_split``, :func:`held_out_episodes`: "last" for BC, "spread" for DAgger).
+    Used by BC and by DAgger (:mod:`agents.dagger`).
     """
     import torch
 
@@ -631,11 +663,7 @@ def fit_policy(
         raise ValueError(f"episode_ids has {len(episode_ids)} rows, targets {len(targets)}")
     rng = np.random.default_rng(seed)
     torch.manual_seed(seed)
-    episodes = np.unique(episode_ids)
-    n_val_eps = int(math.floor(validation_fraction * len(episodes)))
-    if validation_fraction > 0 and len(episodes) >= 2:
-        n_val_eps = max(1, n_val_eps)
-    held_out = episodes[len(episodes) - n_val_eps :] if n_val_eps else episodes[:0]
+    held_out = held_out_episodes(np.unique(episode_ids), validation_fraction, validation_split)
     val_mask = np.isin(episode_ids, held_out)
     train_idx = np.flatnonzero(~val_mask)
     val_idx = np.flatnonzero(val_mask)

@@ -392,6 +392,19 @@ def test_train_py_dagger_with_the_expert_writes_a_clone_model(tmp_path):
     assert load_model(out / "epoch_2.zip") is not None
     with pytest.raises(SystemExit):
         dagger_main(["refit", str(run), "--rounds", "5", "--out", str(out)])  # 2 rounds held
+    # From scratch with other features (the rows hold whole observations), scored every 2.
+    other = "{'net_arch': [16], 'features_extractor_kwargs': {'rectangles': 0, 'goal_rays': 4}}"
+    args = ["refit", str(run), "--rounds", "2", "--out", str(tmp_path / "rays"), "--epochs", "3"]
+    args += ["--episodes", "1", "--max-episode-steps", "10", "--eval-every", "2"]
+    assert dagger_main([*args, "--policy-kwargs", other]) == 0
+    rows = (tmp_path / "rays" / "refit.csv").read_text().strip().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["epoch_2.zip", "epoch_3.zip"]
+    assert not (tmp_path / "rays" / "epoch_1.zip").exists()
+    extractor = load_model(tmp_path / "rays" / "epoch_3.zip").policy.actor.features_extractor
+    assert extractor.goal_rays == 4 and extractor.end == 12
+    for bad in (["--policy-kwargs", "[16]"], ["--policy-kwargs", other, "--from", "x.zip"]):
+        with pytest.raises(SystemExit):
+            dagger_main([*args, *bad])
     # The curve of a run and its continuation: rounds 0-1, then the continuation's 1.
     from agents.dagger import read_rounds
 
@@ -565,6 +578,33 @@ def test_waiting_labels_are_the_experts_centred_full_brake_while_the_car_rolls()
         True,
         False,
     ]
+
+
+def test_launch_labels_strengthen_set_offs_from_a_standstill_only():
+    from agents import hyperparams
+    from agents.dagger import fit_rows, launch_labels
+
+    # Standing set-off forward and back, standing stop, rolling creep, weak standing go.
+    acc = np.array([[0.2, 0.3], [-0.1, -0.5], [0.0, 0.1], [0.2, 0.0], [0.04, 0.0]], np.float32)
+    speeds = np.array([0.0, 0.02, 0.0, 0.3, 0.0])
+    out = launch_labels(acc, speeds, 0.5)
+    assert out[:, 0].tolist() == pytest.approx([0.5, -0.5, 0.0, 0.2, 0.04])
+    assert np.array_equal(out[:, 1], acc[:, 1]) and acc[0, 0] == pytest.approx(0.2)
+    assert launch_labels(acc, speeds, 0.1)[:, 0].tolist() == pytest.approx(
+        [0.2, -0.1, 0.0, 0.2, 0.04]
+    )
+    assert np.array_equal(launch_labels(acc, speeds, 0.0), acc)
+    # fit_rows applies it in acceleration mode, reading the speed from the observation.
+    max_speed = 2.0
+    obs = {"observation": np.zeros((5, 20), np.float32)}
+    obs["observation"][:, 4] = speeds / max_speed
+    ids = np.zeros(5, dtype=np.int64)
+    _, targets, _ = fit_rows(
+        obs, acc, ids, pedals_mode=False, max_speed=max_speed, launch_acceleration=0.5
+    )
+    assert targets[:, 0].tolist() == pytest.approx(out[:, 0].tolist())
+    with pytest.raises(ValueError, match="launch_acceleration"):
+        hyperparams.get_hyperparams("dagger", ENV_ID, {"launch_acceleration": 1.5})
 
 
 class VeeringClone:

@@ -353,3 +353,53 @@ def test_an_l1_fit_answers_one_of_two_labels_and_mse_their_mean():
     assert get_hyperparams("dagger", ENV_ID, {"loss": "l1"})["loss"] == "l1"
     with pytest.raises(ValueError, match="loss must be one of"):  # train.py: exit 2
         get_hyperparams("dagger", ENV_ID, {"loss": "huber"})
+
+
+def test_the_spread_validation_split_trains_on_the_newest_episodes():
+    """DAgger numbers its episodes in the order they were driven: "last" holds out the
+    newest rounds, "spread" the same share of every round, each episode keeping its side as
+    the data set grows."""
+    from agents.imitation import fit_policy, held_out_episodes
+
+    episodes = np.arange(600)
+    last = held_out_episodes(episodes, 0.1, "last")
+    assert last.tolist() == list(range(540, 600))
+    spread = held_out_episodes(episodes, 0.1, "spread")
+    per_round = [len(np.intersect1d(spread, np.arange(k, k + 30))) for k in range(0, 600, 30)]
+    assert 40 <= len(spread) <= 80 and min(per_round) >= 1 and max(per_round) <= 6, per_round
+    grown = held_out_episodes(np.arange(900), 0.1, "spread")
+    assert np.array_equal(grown[grown < 600], spread)
+    assert held_out_episodes(np.arange(3), 0.0, "spread").size == 0
+    assert held_out_episodes(np.arange(2), 0.1, "spread").size == 1
+    with pytest.raises(ValueError, match="validation split"):
+        held_out_episodes(episodes, 0.1, "first")
+    # The fit: with "last" the newest episode's label never reaches the policy.
+    vec = make_vec_env(ENV_ID, WIDE, 1, seed=0, monitor_dir=None)
+    obs = vec.reset()
+    vec.close()
+    n_eps, per_ep = 20, 10
+    rows = {k: np.repeat(np.asarray(v), n_eps * per_ep, axis=0) for k, v in obs.items()}
+    ids = np.repeat(np.arange(n_eps), per_ep)
+    targets = np.zeros((n_eps * per_ep, 2), dtype=np.float32)
+    targets[ids == n_eps - 1, 0] = 0.8  # only the newest episode says "go"
+    answers = {}
+    for split in ("last", "spread"):
+        model = build_bc_model("sac-her", vec, {"net_arch": [16]}, seed=0)
+        fit_policy(
+            model,
+            rows,
+            targets,
+            ids,
+            epochs=20,
+            batch_size=20,
+            learning_rate=3e-3,
+            validation_fraction=0.1,
+            validation_split=split,
+        )
+        answers[split] = model.predict({k: v[:1] for k, v in rows.items()}, deterministic=True)[0]
+    assert abs(answers["last"][0, 0]) < 0.02 and answers["spread"][0, 0] > 0.02, answers
+    from agents.hyperparams import get_hyperparams
+
+    assert get_hyperparams("dagger", ENV_ID)["validation_split"] == "spread"
+    with pytest.raises(ValueError, match="validation_split"):
+        get_hyperparams("dagger", ENV_ID, {"validation_split": "newest"})
