@@ -455,9 +455,10 @@ def launch_labels(labels: np.ndarray, speeds: np.ndarray, launch: float) -> np.n
     the magnitude ``max(|a|, launch)``, its sign kept. Why: the replanning labeller sets off
     towards its creep speed with ``speed_gain * creep_speed``, 0.2 of full acceleration,
     and a clone whose answer is 0.1 off then stands, or dithers between the gears (the
-    parallel clone's time-outs: 50-80 % of their steps standing while every label said
+    parallel clone's time-outs: 22-83 % of their steps standing while nearly every label said
     go; ``models/README.md``). A stronger set-off leaves the clone's sign far from 0; the
-    labeller's own labels take the speed back once the car moves. Returns a copy.
+    labeller's own labels take the speed back once the car moves. Measured on parallel: no
+    gain (72-78 % of validation; off by default, ``launch_acceleration=0``). Returns a copy.
     """
     from autopark_env.dynamics import GEAR_CHANGE_SPEED
 
