@@ -317,33 +317,35 @@ def test_dart_noise_perturbs_the_drive_but_not_the_labels():
     np.testing.assert_allclose(noisy.actions[:, 0], clean.actions[:, 0], atol=1e-4)
 
 
-def test_an_l1_fit_answers_one_of_two_labels_and_mse_their_mean():
-    """Two answers to one state (70 % "+0.5", 30 % "-0.5": set off forward or in reverse):
-    the MSE fit learns their mean, the L1 fit the median, the larger group's answer."""
+def _fit_on_one_state(targets: np.ndarray, episode_ids: np.ndarray, **fit_kwargs):
+    """A small SAC actor fitted on ``targets`` (N, 2), every row the same observation.
+
+    Returns its answer there, the model and the rows."""
     from agents.imitation import fit_policy
 
     vec = make_vec_env(ENV_ID, WIDE, 1, seed=0, monitor_dir=None)
     obs = vec.reset()
     vec.close()
+    rows = {k: np.repeat(np.asarray(v), len(targets), axis=0) for k, v in obs.items()}
+    model = build_bc_model("sac-her", vec, {"net_arch": [16]}, seed=0)
+    fit_policy(model, rows, targets, episode_ids, learning_rate=3e-3, **fit_kwargs)
+    answer = model.predict({k: v[:1] for k, v in rows.items()}, deterministic=True)[0]
+    return answer, model, rows
+
+
+def test_an_l1_fit_answers_one_of_two_labels_and_mse_their_mean():
+    """Two answers to one state (70 % "+0.5", 30 % "-0.5": set off forward or in reverse):
+    the MSE fit learns their mean, the L1 fit the median, the larger group's answer."""
+    from agents.imitation import fit_policy
+
     n = 200
-    rows = {k: np.repeat(np.asarray(v), n, axis=0) for k, v in obs.items()}
     targets = np.zeros((n, 2), dtype=np.float32)
     targets[:, 0] = np.where(np.arange(n) % 10 < 7, 0.5, -0.5)
     answers = {}
     for loss in ("mse", "l1"):
-        model = build_bc_model("sac-her", vec, {"net_arch": [16]}, seed=0)
-        fit_policy(
-            model,
-            rows,
-            targets,
-            np.arange(n),
-            epochs=30,
-            batch_size=50,
-            learning_rate=3e-3,
-            validation_fraction=0.0,
-            loss=loss,
+        answers[loss], model, rows = _fit_on_one_state(
+            targets, np.arange(n), epochs=30, batch_size=50, validation_fraction=0.0, loss=loss
         )
-        answers[loss] = model.predict({k: v[:1] for k, v in rows.items()}, deterministic=True)[0]
     assert abs(answers["mse"][0, 0] - 0.2) < 0.05, answers
     assert abs(answers["l1"][0, 0] - 0.5) < 0.05, answers
     with pytest.raises(ValueError, match="loss must be one of"):
@@ -359,7 +361,7 @@ def test_the_spread_validation_split_trains_on_the_newest_episodes():
     """DAgger numbers its episodes in the order they were driven: "last" holds out the
     newest rounds, "spread" the same share of every round, each episode keeping its side as
     the data set grows."""
-    from agents.imitation import fit_policy, held_out_episodes
+    from agents.imitation import held_out_episodes
 
     episodes = np.arange(600)
     last = held_out_episodes(episodes, 0.1, "last")
@@ -374,29 +376,15 @@ def test_the_spread_validation_split_trains_on_the_newest_episodes():
     with pytest.raises(ValueError, match="validation split"):
         held_out_episodes(episodes, 0.1, "first")
     # The fit: with "last" the newest episode's label never reaches the policy.
-    vec = make_vec_env(ENV_ID, WIDE, 1, seed=0, monitor_dir=None)
-    obs = vec.reset()
-    vec.close()
     n_eps, per_ep = 20, 10
-    rows = {k: np.repeat(np.asarray(v), n_eps * per_ep, axis=0) for k, v in obs.items()}
     ids = np.repeat(np.arange(n_eps), per_ep)
     targets = np.zeros((n_eps * per_ep, 2), dtype=np.float32)
     targets[ids == n_eps - 1, 0] = 0.8  # only the newest episode says "go"
     answers = {}
     for split in ("last", "spread"):
-        model = build_bc_model("sac-her", vec, {"net_arch": [16]}, seed=0)
-        fit_policy(
-            model,
-            rows,
-            targets,
-            ids,
-            epochs=20,
-            batch_size=20,
-            learning_rate=3e-3,
-            validation_fraction=0.1,
-            validation_split=split,
+        answers[split], _, _ = _fit_on_one_state(
+            targets, ids, epochs=20, batch_size=20, validation_fraction=0.1, validation_split=split
         )
-        answers[split] = model.predict({k: v[:1] for k, v in rows.items()}, deterministic=True)[0]
     assert abs(answers["last"][0, 0]) < 0.02 and answers["spread"][0, 0] > 0.02, answers
     from agents.hyperparams import get_hyperparams
 
