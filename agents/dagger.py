@@ -298,6 +298,7 @@ def dagger_rollout(
     steering_noise: float = 0.0,
     noise_hold_steps: int = 5,
     stall_steps: int = 0,
+    clone_steering_noise: float = 0.0,
 ) -> dict[str, Any]:
     """One episode on ``reset(seed)``: the expert labels every step, the mixture drives.
 
@@ -306,8 +307,11 @@ def dagger_rollout(
     ``beta`` must be 1). Per step the expert's label (its pedals as an acceleration, see
     :class:`PedalShadow`) is executed with probability ``beta``, else the clone's action;
     DART steering noise (fraction of full lock, held ``noise_hold_steps``) is added to the
-    expert's executed steering only. Every step appends (clone observation, label) to
-    ``data``. Returns the episode's outcome.
+    expert's executed steering only, and ``clone_steering_noise`` (the same, held as long)
+    to the clone's: with ``beta = 0`` the clone's own path is all the data, and the noise
+    shows the labeller the states just beside it, where a clone that drifts must recover
+    (DART, Laskey et al. 2017, applied to the learner). Every step appends (clone
+    observation, label) to ``data``. Returns the episode's outcome.
 
     ``stall_steps`` (0: off): once the clone has driven that many steps in a row without
     the car moving (below ``GEAR_CHANGE_SPEED``, and not parked: a parked car ends the
@@ -348,10 +352,12 @@ def dagger_rollout(
         if handover > 0:
             handover -= 1
             clone_drives = False
+        noisy = steering_noise
         if clone_drives:
             action, _ = policy.predict(rl, deterministic=True)
             action = np.asarray(action, dtype=np.float32)
             clone_steps += 1
+            noisy = clone_steering_noise
             moving = abs(env.unwrapped.vehicle.speed) >= GEAR_CHANGE_SPEED
             still = 0 if moving else still + 1
             if stall_steps > 0 and still >= stall_steps:
@@ -359,10 +365,10 @@ def dagger_rollout(
         else:
             still = 0
             action = expert_action.copy()
-            if steering_noise > 0.0:
-                if steps % noise_hold_steps == 0:
-                    noise = float(rng.normal(0.0, steering_noise))
-                action[steer_index] = np.clip(action[steer_index] + noise, -1.0, 1.0)
+        if noisy > 0.0:
+            if steps % noise_hold_steps == 0:
+                noise = float(rng.normal(0.0, 1.0))
+            action[steer_index] = np.clip(action[steer_index] + noisy * noise, -1.0, 1.0)
         for k in RL_OBS_KEYS:
             data.observations[k].append(rl[k])
         data.labels.append(label)
@@ -555,6 +561,7 @@ def train_dagger(
     loss: str = "mse",
     launch_acceleration: float = 0.0,
     validation_split: str = "spread",
+    clone_steering_noise: float = 0.0,
 ) -> tuple[DaggerData, list[RoundStats]]:
     """Run the DAgger rounds on ``env`` (a :func:`dagger_env_config` env); fit ``model``.
 
@@ -583,6 +590,8 @@ def train_dagger(
     standstill at least this strong (:func:`launch_labels`); ``data`` keeps the labels.
     ``validation_split``: which episodes the fits hold out
     (:func:`agents.imitation.held_out_episodes`; "last" was the newest rounds).
+    ``clone_steering_noise``: DART noise on the clone's executed steering
+    (:func:`dagger_rollout`).
     """
     from agents.features import set_feature_statistics
 
@@ -659,6 +668,7 @@ def train_dagger(
                 k,
                 steering_noise=steering_noise if beta > 0 else 0.0,
                 stall_steps=stall_steps,
+                clone_steering_noise=clone_steering_noise,
             )
             for s in seeds[bounds[k] : bounds[k + 1]]
         ]
@@ -810,7 +820,9 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
         if init_model:
             if init_data is None:
                 raise ValueError("init_model needs init_data (the rows it was fitted on or drove)")
-            _load_policy_weights(model, init_model)
+            _load_policy_weights(
+                model, init_model, init_data.first_rounds(1).arrays()[0]["observation"]
+            )
             # The starting point is a candidate of the round selection like the new rounds:
             # the fit of init_data's rounds, or (init_fit) of all but the last.
             fitted = init_data.n_rounds - (2 if hyperparams["init_fit"] else 1)
@@ -852,6 +864,7 @@ def train_dagger_run(args, hyperparams: dict[str, Any], env_config: dict[str, An
             loss=str(hyperparams["loss"]),
             launch_acceleration=float(hyperparams["launch_acceleration"]),
             validation_split=str(hyperparams["validation_split"]),
+            clone_steering_noise=float(hyperparams["clone_steering_noise"]),
         )
     finally:
         env.close()
@@ -891,20 +904,107 @@ def _initial_data(hyperparams: dict[str, Any]) -> DaggerData | None:
     return data if rounds is None else data.first_rounds(rounds)
 
 
-def _load_policy_weights(model, path: str | Path) -> None:
-    """Copy the policy of the SB3 zip ``path`` (weights and feature statistics) into ``model``."""
+def _load_policy_weights(model, path: str | Path, observations: np.ndarray | None = None) -> None:
+    """Copy the policy of the SB3 zip ``path`` (weights and feature statistics) into ``model``.
+
+    A policy whose features are a prefix of ``model``'s (fewer rays, the acceleration read)
+    is widened into it (:func:`widen_policy_weights`, the new features' statistics from
+    ``observations``).
+    """
     from agents.training import load_model
 
     if not Path(path).is_file():
         raise ValueError(f"init_model: no such model file: {path}")
-    source = load_model(path).policy.state_dict()
+    source = load_model(path)
     target = model.policy.state_dict()
     shapes = {k: tuple(v.shape) for k, v in target.items()}
-    if {k: tuple(v.shape) for k, v in source.items()} != shapes:
+    same_features = [(e.blocks, e.acceleration) for e in _extractors(source)] == [
+        (e.blocks, e.acceleration) for e in _extractors(model)
+    ]
+    if same_features and {k: tuple(v.shape) for k, v in source.policy.state_dict().items()} == (
+        shapes
+    ):
+        model.policy.load_state_dict(source.policy.state_dict())
+        return
+    if observations is None or not _extractors(source):
         raise ValueError(
             f"init_model {path}: its policy does not match this run's (net_arch, features)"
         )
-    model.policy.load_state_dict(source)
+    try:
+        widen_policy_weights(model, source, observations)
+    except ValueError as exc:
+        raise ValueError(f"init_model {path}: {exc}") from None
+
+
+def _extractors(model) -> list:
+    """The :class:`~agents.features.EgoFrameFeatures` of ``model``'s policy (actor,
+    critics); [] when it uses another extractor."""
+    from agents.features import EgoFrameFeatures
+
+    return [m for m in model.policy.modules() if isinstance(m, EgoFrameFeatures)]
+
+
+def widen_policy_weights(model, source, observations: np.ndarray) -> None:
+    """Start ``model`` as ``source`` (an SB3 model) does, reading more, or fewer, features.
+
+    ``source``'s features (:attr:`EgoFrameFeatures.blocks`) must be a prefix of
+    ``model``'s: the same observation slice and goal rays, with ego rays added, or the
+    acceleration entry turned off (``acceleration=False``), or both; its networks otherwise
+    the same. Every weight is copied; the first layer reading the features (actor and
+    critics) gets zero columns for the new features, so the widened policy acts exactly as
+    ``source`` until a fit moves them; the new features' statistics are fitted to
+    ``observations`` (:func:`set_feature_statistics`), the old ones kept (the acceleration
+    turned off reads as a constant 0 through ``source``'s statistics: the policy acts as
+    ``source`` does where the car's acceleration is 0, as at a standing start). A DAgger continuation can so keep a warm-fitted
+    clone and still change what it reads, where a fit from scratch starts about 20 points
+    lower (``models/README.md``).
+    """
+    import torch
+
+    from agents.features import set_feature_statistics
+
+    old, new = _extractors(source), _extractors(model)
+    if not old or len(old) != len(new):
+        raise ValueError("both policies need EgoFrameFeatures extractors (as many of them)")
+    for o, n in zip(old, new, strict=True):
+        prefix = tuple(n.blocks[: len(o.blocks)]) == tuple(o.blocks)
+        blinded = o.acceleration and not n.acceleration
+        if (
+            not prefix
+            or (len(n.blocks) == len(o.blocks) and not blinded)
+            or (n.acceleration and not o.acceleration)
+        ):
+            raise ValueError(
+                f"its features {list(o.blocks)} (acceleration {o.acceleration}) are not a "
+                f"strict prefix of this run's {list(n.blocks)} (acceleration {n.acceleration})"
+            )
+    old_dim, delta = old[0].features_dim, new[0].features_dim - old[0].features_dim
+    set_feature_statistics(model, observations)
+    src, tgt = source.policy.state_dict(), model.policy.state_dict()
+    if set(src) != set(tgt):
+        raise ValueError("its policy has other modules than this run's (algorithm, net_arch)")
+    out = {}
+    for key, t in tgt.items():
+        s = src[key]
+        if s.shape == t.shape:
+            out[key] = s.clone()
+        elif key.endswith(("features_extractor.mean", "features_extractor.std")):
+            out[key] = torch.cat([s, t[old_dim:]])  # the new features' fitted statistics
+        elif (
+            s.ndim == 2
+            and t.ndim == 2
+            and s.shape[0] == t.shape[0]
+            and (t.shape[1] - s.shape[1] == delta)
+        ):
+            # A first layer: [old features, new features, (critic: action)] inputs.
+            zeros = torch.zeros(s.shape[0], delta, dtype=s.dtype, device=s.device)
+            out[key] = torch.cat([s[:, :old_dim], zeros, s[:, old_dim:]], dim=1)
+        else:
+            raise ValueError(
+                f"its {key} has shape {tuple(s.shape)}, this run's {tuple(t.shape)} "
+                "(another net_arch?)"
+            )
+    model.policy.load_state_dict(out)
 
 
 SELECT_SEED_BASE = 3_000_000
@@ -999,9 +1099,10 @@ def refit_run(
     ``episodes`` validation episodes (:data:`SELECT_SEED_BASE`, the run's env config with
     ``env_overrides``): early stopping on closed-loop success, which the action MSE does not
     predict here (``models/README.md``). ``drop_waiting`` applies to the paper's expert's
-    labels only (:func:`waiting_labels`). ``policy_kwargs`` (from scratch only) replaces
-    the run's network and features: the rows hold whole observation vectors, so a clone
-    that reads other features is fitted on the same states. ``eval_every``: score (and save)
+    labels only (:func:`waiting_labels`). ``policy_kwargs`` replaces the run's network and
+    features: the rows hold whole observation vectors, so a clone that reads other
+    features is fitted on the same states; with ``start_model`` too, that model is widened
+    into it (:func:`widen_policy_weights`: more rays, the same network). ``eval_every``: score (and save)
     only every this many epochs, and the last. ``launch_acceleration``: the fit's
     :func:`launch_labels` (None: the run's). Writes ``epoch_<e>.zip`` and ``refit.csv`` to
     ``out_dir``; returns the rows.
@@ -1017,14 +1118,15 @@ def refit_run(
         raise ValueError(
             f"epochs, episodes and eval_every must be >= 1, got {epochs}, {episodes}, {eval_every}"
         )
-    if policy_kwargs is not None and start_model is not None:
-        raise ValueError("policy_kwargs applies to a fit from scratch, not with start_model")
     hyper = saved["hyperparams"]
     config = {**saved["env_config"], **(env_overrides or {})}
     config["action_mode"] = hyper.get("action_mode", "acceleration")
     data = DaggerData.load(run_dir / "data.npz").first_rounds(int(rounds))
     obs, labels, ids = data.arrays()
-    if start_model is not None:
+    if start_model is not None and not Path(start_model).is_file():
+        raise ValueError(f"--from: no such model file: {start_model}")
+    round0 = obs["observation"][np.array(data.rounds) == 0]
+    if start_model is not None and policy_kwargs is None:
         model = load_model(start_model)
     else:
         if policy_kwargs is None:
@@ -1036,7 +1138,10 @@ def refit_run(
             model = build_bc_model("sac-her", vec, kwargs, seed=int(args["seed"]))
         finally:
             vec.close()
-        set_feature_statistics(model, obs["observation"][np.array(data.rounds) == 0])
+        if start_model is None:
+            set_feature_statistics(model, round0)
+        else:
+            widen_policy_weights(model, load_model(start_model), round0)
     fit_obs, targets, fit_ids = fit_rows(
         obs,
         labels,
@@ -1108,12 +1213,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--rounds", type=int, help="refit: the first this many rounds' rows")
     parser.add_argument("--out", help="refit: output folder; curve: the PNG")
-    parser.add_argument("--from", dest="start_model", help="refit: fine-tune this model")
+    parser.add_argument(
+        "--from",
+        dest="start_model",
+        help="refit: fine-tune this model (widened, with --policy-kwargs)",
+    )
     parser.add_argument("--epochs", type=int, default=5)
     parser.add_argument("--learning-rate", type=float, default=3e-4)
     parser.add_argument("--keep-waiting", action="store_true", help="refit: keep waiting labels")
     parser.add_argument(
-        "--policy-kwargs", help="refit from scratch: another network / features (a literal)"
+        "--policy-kwargs",
+        help="refit: another network / features (a literal); with --from: more rays only",
     )
     parser.add_argument("--eval-every", type=int, default=1, help="refit: score every N epochs")
     parser.add_argument(

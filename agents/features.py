@@ -8,12 +8,12 @@ switching point of a manoeuvre) arrives as differences of 1e-3 in inputs of orde
 
 :class:`EgoFrameFeatures` keeps only ``observation[4:]``: speed, steering, gear,
 acceleration, the goal in the ego frame and the ego-frame rectangles (all, or the nearest
-few)
-(:mod:`autopark_env.observation` lists them), and standardises each with a mean and a
-standard deviation held as buffers. :func:`set_feature_statistics` fits those to a dataset
-(behaviour cloning and DAgger do it before their first update); the buffers are part of
-the policy's ``state_dict``, so a saved zip restores them. Until they are set the
-extractor is the identity on those entries.
+few; :mod:`autopark_env.observation` lists them), optionally the free distance along rays
+from the goal pose and from the car itself (:func:`ray_distances`), and standardises each
+with a mean and a standard deviation held as buffers. :func:`set_feature_statistics` fits
+those to a dataset (behaviour cloning and DAgger do it before their first update); the
+buffers are part of the policy's ``state_dict``, so a saved zip restores them. Until they
+are set the extractor is the identity on those entries.
 """
 
 from __future__ import annotations
@@ -23,10 +23,21 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
-__all__ = ["EgoFrameFeatures", "EGO_FRAME_START", "MIN_STD", "set_feature_statistics"]
+__all__ = [
+    "EgoFrameFeatures",
+    "EGO_FRAME_START",
+    "MIN_STD",
+    "ego_ray_distances",
+    "goal_ray_distances",
+    "ray_distances",
+    "set_feature_statistics",
+]
 
 EGO_FRAME_START = 4
 """``observation[:4]`` is the world-frame pose (x / s, y / s, cos yaw, sin yaw): dropped."""
+
+ACCELERATION_INDEX = 7
+"""``observation[7]``: the car's actual longitudinal acceleration (``acceleration=False``)."""
 
 MIN_STD = 1e-2
 """Floor of a feature's standard deviation (constant inputs: zero-padded rectangle rows)."""
@@ -36,30 +47,33 @@ GOAL_RAY_RANGE = 1.0
 """Longest goal-ray distance reported, in observation units (x ``position_scale_m``: 10 m)."""
 
 
-def goal_ray_distances(observation: torch.Tensor, n_rays: int) -> torch.Tensor:
-    """Free distance along ``n_rays`` rays from the goal rear axle to the nearest rectangle.
+def ray_distances(
+    observation: torch.Tensor,
+    origin: tuple[torch.Tensor, torch.Tensor],
+    heading: tuple[torch.Tensor, torch.Tensor],
+    n_rays: int,
+) -> torch.Tensor:
+    """Free distance along ``n_rays`` rays from a pose to the nearest obstacle rectangle.
 
     ``observation``: (B, D) vectors of :mod:`autopark_env.observation` (no scan block).
-    Ray k leaves the goal pose at angle ``2 pi k / n_rays`` from the goal heading (ray 0
-    ahead of the parked car, then counter-clockwise); each is cut by the slab test against
-    every valid obstacle rectangle (oriented boxes, all in the ego frame). Returns (B,
-    n_rays) distances in observation units, at most :data:`GOAL_RAY_RANGE`, 0 for a ray
-    that starts inside a rectangle. They are the slot's shape as the parked car would see
-    it: the room ahead and behind (parallel) or beside (perpendicular) the goal pose, what
-    the manoeuvre depends on, in a few numbers that do not depend on the order in which
-    the rectangles are listed.
+    ``origin`` (x, y) and ``heading`` (cos, sin): (B, 1) tensors in the ego frame, in
+    observation units. Ray k leaves the origin at angle ``2 pi k / n_rays`` from the
+    heading (ray 0 straight ahead, then counter-clockwise); each is cut by the slab test
+    against every valid obstacle rectangle (oriented boxes). Returns (B, n_rays) distances
+    in observation units, at most :data:`GOAL_RAY_RANGE`, 0 for a ray that starts inside a
+    rectangle; they do not depend on the order in which the rectangles are listed.
     """
     from autopark_env.observation import EGO_SIZE, RECT_SIZE
 
     b = observation.shape[0]
-    gx, gy = observation[:, 8:9], observation[:, 9:10]
-    gc, gs = observation[:, 10:11], observation[:, 11:12]
+    gx, gy = origin
+    gc, gs = heading
     rects = observation[:, EGO_SIZE:].reshape(b, -1, RECT_SIZE)
     cx, cy, rc, rs = rects[..., 0], rects[..., 1], rects[..., 2], rects[..., 3]
     hl, hw, valid = 0.5 * rects[..., 4], 0.5 * rects[..., 5], rects[..., 6] > 0.5
     phi = torch.arange(n_rays, dtype=observation.dtype, device=observation.device)
     phi = phi * (2.0 * torch.pi / n_rays)
-    # Ray directions in the ego frame: the goal heading (gc, gs) turned by phi.
+    # Ray directions in the ego frame: the heading (gc, gs) turned by phi.
     dx = gc * torch.cos(phi) - gs * torch.sin(phi)  # (B, R)
     dy = gs * torch.cos(phi) + gc * torch.sin(phi)
     # Everything in each rectangle's frame: (B, R, M).
@@ -80,22 +94,63 @@ def goal_ray_distances(observation: torch.Tensor, n_rays: int) -> torch.Tensor:
     return torch.clamp(dist.min(dim=2).values, max=GOAL_RAY_RANGE)
 
 
-class EgoFrameFeatures(BaseFeaturesExtractor):
-    """The ego-frame entries of the observation, and goal rays, standardised.
+def goal_ray_distances(observation: torch.Tensor, n_rays: int) -> torch.Tensor:
+    """:func:`ray_distances` from the goal rear axle, ray 0 along the goal heading.
 
-    Features: ``observation[4:end]`` (ego state, goal in the ego frame, the first
-    ``rectangles`` rectangles), then, with ``goal_rays > 0``, :func:`goal_ray_distances`
-    over all the observation's rectangles; each standardised by the buffers ``mean`` and
+    They are the slot's shape as the parked car would see it: the room ahead and behind
+    (parallel) or beside (perpendicular) the goal pose, what the manoeuvre depends on, in
+    a few numbers.
+    """
+    return ray_distances(
+        observation,
+        (observation[:, 8:9], observation[:, 9:10]),
+        (observation[:, 10:11], observation[:, 11:12]),
+        n_rays,
+    )
+
+
+def ego_ray_distances(observation: torch.Tensor, n_rays: int) -> torch.Tensor:
+    """:func:`ray_distances` from the car's own rear axle, ray 0 straight ahead.
+
+    The room around the car as it stands: the distance to the car ahead of it and behind
+    it in the slot, which decides which way a car standing deep in a parallel slot can
+    still go (the goal rays describe the slot around the goal, not around the car). The
+    rectangles are sensed relative to the true pose, so these carry no localisation noise.
+    """
+    zero = torch.zeros_like(observation[:, :1])
+    return ray_distances(observation, (zero, zero), (zero + 1.0, zero), n_rays)
+
+
+class EgoFrameFeatures(BaseFeaturesExtractor):
+    """The ego-frame entries of the observation, goal rays and ego rays, standardised.
+
+    Features, in this order (:attr:`blocks`): ``observation[4:end]`` (ego state, goal in
+    the ego frame, the first ``rectangles`` rectangles); with ``goal_rays > 0``,
+    :func:`goal_ray_distances`; with ``ego_rays > 0``, :func:`ego_ray_distances` (both over
+    all the observation's rectangles); each standardised by the buffers ``mean`` and
     ``std``.
 
     ``rectangles``: how many of the observation's nearest-first obstacle rectangles to
     keep (None: all). Fewer inputs leave a network trained on a few hundred scenes less to
     tell them apart by (the far rectangles change with the scene and rarely with the
-    manoeuvre); the goal rays describe the slot instead.
+    manoeuvre); the goal rays describe the slot instead, the ego rays the room around the
+    car.
+
+    ``acceleration=False``: the car's actual acceleration (``observation[7]``) reads as 0.
+    Through the pedal lag it is mostly the policy's own last command, and a clone that
+    reads it can copy its last answer instead of reading the scene: the "copycat" of
+    imitation learning (de Haan et al. 2019, "Causal confusion in imitation learning"),
+    which keeps a standing clone standing. The entry stays, constant, so that a policy
+    that read it can be carried over (:func:`agents.dagger.widen_policy_weights`).
     """
 
     def __init__(
-        self, observation_space: spaces.Dict, rectangles: int | None = None, goal_rays: int = 0
+        self,
+        observation_space: spaces.Dict,
+        rectangles: int | None = None,
+        goal_rays: int = 0,
+        ego_rays: int = 0,
+        acceleration: bool = True,
     ) -> None:
         from autopark_env.observation import EGO_SIZE, RECT_SIZE
 
@@ -112,22 +167,42 @@ class EgoFrameFeatures(BaseFeaturesExtractor):
             raise ValueError(f"not an autopark observation vector (size {total})")
         if rectangles is not None and not 0 <= rectangles <= available:
             raise ValueError(f"rectangles must lie in [0, {available}], got {rectangles}")
-        if isinstance(goal_rays, bool) or not isinstance(goal_rays, int) or goal_rays < 0:
-            raise ValueError(f"goal_rays must be an integer >= 0, got {goal_rays!r}")
+        for name, value in (("goal_rays", goal_rays), ("ego_rays", ego_rays)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+        if not isinstance(acceleration, bool):
+            raise ValueError(f"acceleration must be True or False, got {acceleration!r}")
         keep = available if rectangles is None else int(rectangles)
+        self.acceleration = acceleration
         self.end = EGO_SIZE + RECT_SIZE * keep
         self.goal_rays = int(goal_rays)
-        size = self.end - EGO_FRAME_START + self.goal_rays
+        self.ego_rays = int(ego_rays)
+        blocks = [(f"observation[{EGO_FRAME_START}:{self.end}]", self.end - EGO_FRAME_START)]
+        blocks += [
+            (name, n)
+            for name, n in (("goal_rays", self.goal_rays), ("ego_rays", self.ego_rays))
+            if n
+        ]
+        self.blocks: tuple[tuple[str, int], ...] = tuple(blocks)
+        """The features' blocks in order, (name, size): a policy whose blocks are a prefix
+        of another's can be widened into it (:func:`agents.dagger.widen_policy_weights`)."""
+        size = sum(n for _, n in blocks)
         super().__init__(observation_space, features_dim=size)
         self.register_buffer("mean", torch.zeros(size))
         self.register_buffer("std", torch.ones(size))
 
     def raw(self, observation: torch.Tensor) -> torch.Tensor:
         """The features before standardisation, from (B, D) observation vectors."""
-        x = observation[:, EGO_FRAME_START : self.end]
+        parts = [observation[:, EGO_FRAME_START : self.end]]
+        if not self.acceleration:
+            column = ACCELERATION_INDEX - EGO_FRAME_START
+            parts[0] = parts[0].clone()
+            parts[0][:, column] = 0.0
         if self.goal_rays:
-            x = torch.cat([x, goal_ray_distances(observation, self.goal_rays)], dim=1)
-        return x
+            parts.append(goal_ray_distances(observation, self.goal_rays))
+        if self.ego_rays:
+            parts.append(ego_ray_distances(observation, self.ego_rays))
+        return torch.cat(parts, dim=1)
 
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
         return (self.raw(observations["observation"]) - self.mean) / self.std

@@ -130,6 +130,8 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             "learning_rate": 1e-3,
             "beta_decay": 0.7,
             "steering_noise": 0.1,
+            # DART noise on the clone's own steering too (0: off; agents/dagger.py).
+            "clone_steering_noise": 0.0,
             # The clone's actions: "acceleration" (the expert's pedals converted at the
             # clone's state) or "pedals" (the expert's own; the engaged gear in the
             # observation then tells the clone which way the manoeuvre is going).
@@ -292,6 +294,9 @@ def _check_dagger(params: dict[str, Any]) -> None:
             f"validation_split must be one of {VALIDATION_SPLITS}, "
             f"got {params.get('validation_split')!r}"
         )
+    noise = params.get("clone_steering_noise", 0.0)
+    if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0 <= noise <= 1:
+        raise ValueError(f"clone_steering_noise must be a number in [0, 1], got {noise!r}")
     launch = params.get("launch_acceleration", 0.0)
     if isinstance(launch, bool) or not isinstance(launch, (int, float)) or not 0 <= launch <= 1:
         raise ValueError(f"launch_acceleration must be a number in [0, 1], got {launch!r}")

@@ -19,14 +19,16 @@ from agents.dagger import (
     beta_schedule,
     dagger_env_config,
     train_dagger,
+    widen_policy_weights,
 )
 from agents.features import (
     EGO_FRAME_START,
     EgoFrameFeatures,
+    ego_ray_distances,
     goal_ray_distances,
     set_feature_statistics,
 )
-from agents.imitation import _rl_obs, build_bc_model
+from agents.imitation import _rl_obs, build_bc_model, fit_policy
 from agents.training import load_model, make_vec_env
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -101,14 +103,19 @@ def test_pedal_mode_rounds_record_the_oracles_pedals():
     vec.close()
 
 
-def test_goal_rays_agree_with_shapely():
+@pytest.mark.parametrize("origin", ["goal", "ego"])
+def test_rays_agree_with_shapely(origin):
     shapely = pytest.importorskip("shapely.geometry")
     env = gym.make(ENV_ID, config=BASE)
     for seed in range(3):
         obs, _ = env.reset(seed=seed)
         o = obs["observation"]
-        rays = goal_ray_distances(torch.as_tensor(o[None]), 8).numpy()[0]
-        gx, gy, gc, gs = (float(v) for v in o[8:12])
+        if origin == "goal":
+            rays = goal_ray_distances(torch.as_tensor(o[None]), 8).numpy()[0]
+            gx, gy, gc, gs = (float(v) for v in o[8:12])
+        else:
+            rays = ego_ray_distances(torch.as_tensor(o[None]), 8).numpy()[0]
+            gx, gy, gc, gs = 0.0, 0.0, 1.0, 0.0  # the rear axle, in its own frame
         heading = np.arctan2(gs, gc)
         polys = []
         for r in o[12:].reshape(-1, 7):
@@ -120,14 +127,106 @@ def test_goal_rays_agree_with_shapely():
                 for a, b in ((1, 1), (1, -1), (-1, -1), (-1, 1))
             ]
             polys.append(shapely.Polygon(corners))
-        origin = shapely.Point(gx, gy)
+        start = shapely.Point(gx, gy)
         for k in range(8):
             a = heading + 2 * np.pi * k / 8
             ray = shapely.LineString([(gx, gy), (gx + np.cos(a), gy + np.sin(a))])
-            hits = [origin.distance(ray.intersection(p)) for p in polys if ray.intersects(p)]
+            hits = [start.distance(ray.intersection(p)) for p in polys if ray.intersects(p)]
             assert rays[k] == pytest.approx(min(hits, default=1.0), abs=1e-5)
-        assert rays.min() < 0.5  # something bounds the slot
+        assert rays.min() < 0.5  # something bounds the slot, and the car's surroundings
     env.close()
+
+
+def test_a_widened_policy_acts_as_its_source_until_a_fit_moves_it():
+    vec = make_vec_env(ENV_ID, BASE, 1, 0, None)
+    env = gym.make(ENV_ID, config=BASE)
+
+    def build(seed, **features):
+        kwargs = {"net_arch": [32, 32], "features_extractor_class": EgoFrameFeatures}
+        kwargs["features_extractor_kwargs"] = {"rectangles": 0, **features}
+        return build_bc_model("sac-her", vec, kwargs, seed=seed)
+
+    observations = [env.reset(seed=s)[0] for s in range(6)]
+    rows = np.stack([o["observation"] for o in observations])
+    narrow = build(0, goal_rays=4)
+    varied = rows.copy()
+    varied[:, 7] = np.linspace(-0.5, 0.3, len(rows))  # the car's acceleration
+    set_feature_statistics(narrow, varied)
+    wide = build(1, goal_rays=4, ego_rays=8)
+    widen_policy_weights(wide, narrow, rows)
+    assert wide.actor.features_extractor.blocks[-1] == ("ego_rays", 8)
+    for o in observations:
+        np.testing.assert_allclose(
+            wide.predict(o, deterministic=True)[0],
+            narrow.predict(o, deterministic=True)[0],
+            atol=1e-6,
+        )
+    tensors, _ = wide.policy.obs_to_tensor(observations[0])
+    action = torch.full((1, 2), 0.3)
+    with torch.no_grad():
+        for q_wide, q_narrow in zip(
+            wide.critic(tensors, action), narrow.critic(tensors, action), strict=True
+        ):
+            np.testing.assert_allclose(q_wide.numpy(), q_narrow.numpy(), atol=1e-6)
+    # The old features keep their statistics; the new ones get those of the rows.
+    extractor = wide.actor.features_extractor
+    np.testing.assert_allclose(extractor.mean[:-8], narrow.actor.features_extractor.mean)
+    rays = ego_ray_distances(torch.as_tensor(rows), 8).double().mean(dim=0).float()
+    np.testing.assert_allclose(extractor.mean[-8:], rays, atol=1e-6)
+    # The new inputs start with zero weights, and a fit moves them.
+    first = wide.actor.latent_pi[0].weight
+    old_dim = narrow.actor.features_extractor.features_dim
+    assert float(first[:, old_dim:].detach().abs().max()) == 0.0
+    obs_dict = {k: np.stack([o[k] for o in observations]) for k in observations[0]}
+    targets = np.tile([[0.5, -0.5]], (len(rows), 1)).astype(np.float32)
+    fit_policy(wide, obs_dict, targets, np.arange(len(rows)), epochs=2, batch_size=4)
+    assert float(wide.actor.latent_pi[0].weight[:, old_dim:].detach().abs().max()) > 0.0
+    # The acceleration turned off: the clone acts as before where the car's acceleration
+    # is 0 (a standing start), and no longer follows it elsewhere.
+    blind = build(4, goal_rays=4, ego_rays=8, acceleration=False)
+    widen_policy_weights(blind, narrow, rows)
+    np.testing.assert_array_equal(  # the acceleration's kept: 0 reads as it read before
+        blind.actor.features_extractor.mean[:4], narrow.actor.features_extractor.mean[:4]
+    )
+    standing = {k: v.copy() for k, v in observations[0].items()}
+    standing["observation"][7] = 0.0
+    np.testing.assert_allclose(
+        blind.predict(standing, deterministic=True)[0],
+        narrow.predict(standing, deterministic=True)[0],
+        atol=1e-5,
+    )
+    braking = {k: v.copy() for k, v in standing.items()}
+    braking["observation"][7] = -0.8
+    assert not np.allclose(
+        narrow.predict(braking, deterministic=True)[0],
+        narrow.predict(standing, deterministic=True)[0],
+    )
+    np.testing.assert_array_equal(
+        blind.predict(braking, deterministic=True)[0],
+        blind.predict(standing, deterministic=True)[0],
+    )
+    # What cannot be widened: other features, the same ones, the acceleration turned back
+    # on, another network.
+    with pytest.raises(ValueError, match="strict prefix"):
+        widen_policy_weights(build(5, goal_rays=4, ego_rays=8), blind, rows)
+    with pytest.raises(ValueError, match="strict prefix"):
+        widen_policy_weights(build(2, rectangles=2, ego_rays=8), narrow, rows)
+    with pytest.raises(ValueError, match="strict prefix"):
+        widen_policy_weights(build(2, goal_rays=4), narrow, rows)
+    other = build_bc_model(
+        "sac-her",
+        vec,
+        {
+            "net_arch": [16],
+            "features_extractor_class": EgoFrameFeatures,
+            "features_extractor_kwargs": {"rectangles": 0, "goal_rays": 4, "ego_rays": 8},
+        },
+        seed=3,
+    )
+    with pytest.raises(ValueError, match="net_arch"):
+        widen_policy_weights(other, narrow, rows)
+    env.close()
+    vec.close()
 
 
 def test_beta_schedule():
@@ -402,7 +501,18 @@ def test_train_py_dagger_with_the_expert_writes_a_clone_model(tmp_path):
     assert not (tmp_path / "rays" / "epoch_1.zip").exists()
     extractor = load_model(tmp_path / "rays" / "epoch_3.zip").policy.actor.features_extractor
     assert extractor.goal_rays == 4 and extractor.end == 12
-    for bad in (["--policy-kwargs", "[16]"], ["--policy-kwargs", other, "--from", "x.zip"]):
+    # Round 0's model widened to read ego rays too, then fine-tuned.
+    wider = "{'net_arch': [16], 'features_extractor_kwargs': {'ego_rays': 4}}"
+    args = ["refit", str(run), "--rounds", "2", "--out", str(tmp_path / "wide"), "--epochs", "1"]
+    args += ["--episodes", "1", "--max-episode-steps", "10", "--from", str(run / "round_0.zip")]
+    assert dagger_main([*args, "--policy-kwargs", wider]) == 0
+    extractor = load_model(tmp_path / "wide" / "epoch_1.zip").policy.actor.features_extractor
+    assert extractor.ego_rays == 4 and extractor.blocks[-1] == ("ego_rays", 4)
+    for bad in (
+        ["--policy-kwargs", "[16]"],
+        ["--policy-kwargs", other],  # the goal rays replace the rectangles: not a prefix
+        ["--policy-kwargs", wider, "--from", str(tmp_path / "x.zip")],
+    ):
         with pytest.raises(SystemExit):
             dagger_main([*args, *bad])
     # The curve of a run and its continuation: rounds 0-1, then the continuation's 1.
@@ -485,6 +595,38 @@ def test_a_stalled_clone_hands_the_car_to_the_expert():
     assert on["handovers"] >= 2 and on["clone_steps"] <= 60 - 10 * (on["handovers"] - 1)
     speeds = datas[1].arrays()[0]["observation"][:, 4]
     assert np.all(np.abs(speeds[:11]) < 1e-6) and np.abs(speeds[11:21]).min() > 0.0
+
+
+def test_clone_steering_noise_turns_the_clones_wheels_and_leaves_the_labels():
+    from agents.dagger import dagger_rollout
+
+    env = gym.make(ENV_ID, config=dagger_env_config(BASE, "pedals"), max_episode_steps=30)
+    steering = {}
+    for sigma in (0.0, 0.3):
+        data = DaggerData()
+        out = dagger_rollout(
+            env,
+            CountingOracle(),
+            FrozenClone(),
+            7,
+            0.0,
+            np.random.default_rng(0),
+            data,
+            1,
+            clone_steering_noise=sigma,
+        )
+        obs, labels, _ = data.arrays()
+        assert out["clone_steps"] == 30
+        np.testing.assert_allclose(labels[:, 3], np.arange(30) / 100.0, atol=1e-6)
+        steering[sigma] = obs["observation"][:, 5]
+    env.close()
+    assert np.all(steering[0.0] == 0.0)  # the frozen clone steers straight
+    assert np.abs(steering[0.3]).max() > 0.05
+    from agents import hyperparams
+
+    for bad in (-0.1, 2.0, True):
+        with pytest.raises(ValueError, match="clone_steering_noise"):
+            hyperparams.get_hyperparams("dagger", ENV_ID, {"clone_steering_noise": bad})
 
 
 def test_acceleration_labels_are_averaged_within_each_episode_only():
