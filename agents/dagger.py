@@ -1201,18 +1201,22 @@ def main(argv: list[str] | None = None) -> int:
     ``python -m agents.dagger refit RUN_DIR --rounds K --out DIR [--from MODEL]``: a fit
     on the run's rows scored after every epoch (:func:`refit_run`);
     ``python -m agents.dagger curve RUN_DIR [RUN_DIR ...] --out PNG``: the curve of a run
-    and its continuations (their ``dagger.csv`` in order)."""
+    and its continuations (their ``dagger.csv`` in order);
+    ``python -m agents.dagger merge RUN_DIR RUN_DIR [...] --out DIR``: one data set of the
+    runs' rows, for ``refit`` (:func:`agents.dagger_merge.merge_runs`)."""
     import argparse
 
     from agents.hyperparams import parse_overrides
 
     parser = argparse.ArgumentParser(description=main.__doc__)
-    parser.add_argument("command", choices=["select", "refit", "curve"])
+    parser.add_argument("command", choices=["select", "refit", "curve", "merge"])
     parser.add_argument("run_dir")
-    parser.add_argument("more_runs", nargs="*", help="curve: continuations of run_dir")
+    parser.add_argument(
+        "more_runs", nargs="*", help="curve: continuations of run_dir; merge: the runs to add"
+    )
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--rounds", type=int, help="refit: the first this many rounds' rows")
-    parser.add_argument("--out", help="refit: output folder; curve: the PNG")
+    parser.add_argument("--out", help="refit, merge: output folder; curve: the PNG")
     parser.add_argument(
         "--from",
         dest="start_model",
@@ -1246,6 +1250,19 @@ def main(argv: list[str] | None = None) -> int:
         title = f"DAgger on {args['env']} ({history[-1].dataset_steps} labelled steps)"
         _plot_rounds(history, Path(ns.out), title)
         print(f"wrote {ns.out}")
+        return 0
+    if ns.command == "merge":
+        from agents.dagger_merge import merge_runs
+
+        if ns.out is None:
+            parser.error("merge needs --out")
+        try:
+            report = merge_runs([run_dir, *ns.more_runs], ns.out)
+        except ValueError as exc:
+            parser.error(str(exc))
+        for row in report:
+            print(f"{row['run']}: {row['rows']} rows, {row['rounds']} rounds")
+        print(f"wrote {Path(ns.out) / 'data.npz'} ({sum(r['rows'] for r in report)} rows)")
         return 0
     if ns.command == "refit":
         if ns.rounds is None or ns.out is None:

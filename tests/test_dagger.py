@@ -563,25 +563,23 @@ class FrozenClone:
         return np.array([0.0, 70.0, 1.0, 0.0], dtype=np.float32), state
 
 
-def test_a_stalled_clone_hands_the_car_to_the_expert():
+def _frozen_clone_episode(env, **kwargs):
+    """One pure-clone episode (seed 7) of :class:`FrozenClone` labelled by
+    :class:`CountingOracle`: the outcome and the rows."""
     from agents.dagger import dagger_rollout
 
+    data = DaggerData()
+    rng = np.random.default_rng(0)
+    out = dagger_rollout(env, CountingOracle(), FrozenClone(), 7, 0.0, rng, data, 1, **kwargs)
+    return out, data
+
+
+def test_a_stalled_clone_hands_the_car_to_the_expert():
     config = dagger_env_config(BASE, "pedals")
     env = gym.make(ENV_ID, config=config, max_episode_steps=60)
     outcomes, datas = [], []
     for stall in (0, 10):
-        data = DaggerData()
-        out = dagger_rollout(
-            env,
-            CountingOracle(),
-            FrozenClone(),
-            7,
-            0.0,
-            np.random.default_rng(0),
-            data,
-            1,
-            stall_steps=stall,
-        )
+        out, data = _frozen_clone_episode(env, stall_steps=stall)
         outcomes.append(out)
         datas.append(data)
     env.close()
@@ -598,23 +596,10 @@ def test_a_stalled_clone_hands_the_car_to_the_expert():
 
 
 def test_clone_steering_noise_turns_the_clones_wheels_and_leaves_the_labels():
-    from agents.dagger import dagger_rollout
-
     env = gym.make(ENV_ID, config=dagger_env_config(BASE, "pedals"), max_episode_steps=30)
     steering = {}
     for sigma in (0.0, 0.3):
-        data = DaggerData()
-        out = dagger_rollout(
-            env,
-            CountingOracle(),
-            FrozenClone(),
-            7,
-            0.0,
-            np.random.default_rng(0),
-            data,
-            1,
-            clone_steering_noise=sigma,
-        )
+        out, data = _frozen_clone_episode(env, clone_steering_noise=sigma)
         obs, labels, _ = data.arrays()
         assert out["clone_steps"] == 30
         np.testing.assert_allclose(labels[:, 3], np.arange(30) / 100.0, atol=1e-6)
