@@ -208,30 +208,37 @@ class DaggerData:
         obs = {k: np.stack(v).astype(np.float32) for k, v in self.observations.items()}
         return obs, np.stack(self.labels).astype(np.float32), np.array(self.episode_ids)
 
-    @classmethod
-    def load(cls, path: str | Path) -> DaggerData:
-        """Read a ``data.npz`` written by :meth:`save` (``ValueError`` if it is not one)."""
+    @staticmethod
+    def read_arrays(path: str | Path) -> dict[str, np.ndarray]:
+        """The arrays of a ``data.npz`` written by :meth:`save`, under its keys
+        (``observations/<key>``, ``labels``, ``episode_ids``, ``rounds``); ``ValueError``
+        if it is not one."""
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"no such DAgger data file: {path}")
+        keys = [f"observations/{k}" for k in RL_OBS_KEYS] + ["labels", "episode_ids", "rounds"]
         with np.load(path, allow_pickle=False) as archive:
             try:
-                obs = {k: archive[f"observations/{k}"] for k in RL_OBS_KEYS}
-                labels = archive["labels"]
-                ids = archive["episode_ids"]
-                rounds = archive["rounds"]
+                arrays = {k: archive[k] for k in keys}
             except KeyError as exc:
                 raise ValueError(f"{path}: not a DAgger data file ({exc})") from None
-        n = len(labels)
-        if labels.ndim != 2 or any(len(a) != n for a in (*obs.values(), ids, rounds)):
+        n = len(arrays["labels"])
+        if arrays["labels"].ndim != 2 or any(len(a) != n for a in arrays.values()):
             raise ValueError(f"{path}: arrays of different lengths")
+        return arrays
+
+    @classmethod
+    def load(cls, path: str | Path) -> DaggerData:
+        """Read a ``data.npz`` written by :meth:`save` (``ValueError`` if it is not one)."""
+        arrays = cls.read_arrays(path)
+        ids = arrays["episode_ids"]
         data = cls()
         for k in RL_OBS_KEYS:
-            data.observations[k] = list(obs[k])
-        data.labels = list(labels)
+            data.observations[k] = list(arrays[f"observations/{k}"])
+        data.labels = list(arrays["labels"])
         data.episode_ids = [int(i) for i in ids]
-        data.rounds = [int(r) for r in rounds]
-        data.n_episodes = int(ids.max()) + 1 if n else 0
+        data.rounds = [int(r) for r in arrays["rounds"]]
+        data.n_episodes = int(ids.max()) + 1 if len(ids) else 0
         return data
 
     def first_rounds(self, rounds: int) -> DaggerData:
@@ -955,9 +962,9 @@ def widen_policy_weights(model, source, observations: np.ndarray) -> None:
     ``source`` until a fit moves them; the new features' statistics are fitted to
     ``observations`` (:func:`set_feature_statistics`), the old ones kept (the acceleration
     turned off reads as a constant 0 through ``source``'s statistics: the policy acts as
-    ``source`` does where the car's acceleration is 0, as at a standing start). A DAgger continuation can so keep a warm-fitted
-    clone and still change what it reads, where a fit from scratch starts about 20 points
-    lower (``models/README.md``).
+    ``source`` does where the car's acceleration is 0, as at a standing start). A DAgger
+    continuation can so keep a warm-fitted clone and still change what it reads, where a
+    fit from scratch starts about 20 points lower (``models/README.md``).
     """
     import torch
 
@@ -968,12 +975,10 @@ def widen_policy_weights(model, source, observations: np.ndarray) -> None:
         raise ValueError("both policies need EgoFrameFeatures extractors (as many of them)")
     for o, n in zip(old, new, strict=True):
         prefix = tuple(n.blocks[: len(o.blocks)]) == tuple(o.blocks)
+        reads_more = len(n.blocks) > len(o.blocks)
         blinded = o.acceleration and not n.acceleration
-        if (
-            not prefix
-            or (len(n.blocks) == len(o.blocks) and not blinded)
-            or (n.acceleration and not o.acceleration)
-        ):
+        unblinded = n.acceleration and not o.acceleration
+        if not prefix or unblinded or not (reads_more or blinded):
             raise ValueError(
                 f"its features {list(o.blocks)} (acceleration {o.acceleration}) are not a "
                 f"strict prefix of this run's {list(n.blocks)} (acceleration {n.acceleration})"
@@ -1125,7 +1130,6 @@ def refit_run(
     obs, labels, ids = data.arrays()
     if start_model is not None and not Path(start_model).is_file():
         raise ValueError(f"--from: no such model file: {start_model}")
-    round0 = obs["observation"][np.array(data.rounds) == 0]
     if start_model is not None and policy_kwargs is None:
         model = load_model(start_model)
     else:
@@ -1138,6 +1142,7 @@ def refit_run(
             model = build_bc_model("sac-her", vec, kwargs, seed=int(args["seed"]))
         finally:
             vec.close()
+        round0 = obs["observation"][np.array(data.rounds) == 0]
         if start_model is None:
             set_feature_statistics(model, round0)
         else:

@@ -22,11 +22,14 @@ and ``merge.json``, the rows each run gave.
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from agents.dagger import DaggerData, _read_run
 
 __all__ = ["MATCHED_KEYS", "merge_runs"]
 
@@ -34,18 +37,7 @@ MATCHED_KEYS = ("labeller", "labeller_config", "action_mode")
 """Hyperparameters every merged run must share (with the env id, env config and seed)."""
 
 
-def _arrays(path: Path) -> dict[str, np.ndarray]:
-    """The arrays of a ``data.npz`` as written by :meth:`agents.dagger.DaggerData.save`."""
-    from agents.dagger import DaggerData
-
-    DaggerData.load(path)  # its checks: a DAgger data file, arrays of one length
-    with np.load(path, allow_pickle=False) as archive:
-        return {k: archive[k] for k in archive.files}
-
-
 def _read(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    from agents.dagger import _read_run
-
     if not (run_dir / "data.npz").is_file():
         raise ValueError(f"{run_dir}: no data.npz")
     return _read_run(run_dir)
@@ -56,7 +48,7 @@ def _own_rows(run_dir: Path, hyper: dict[str, Any], arrays: dict[str, np.ndarray
     source, rounds = hyper.get("init_data"), hyper.get("init_rounds")
     if not source:
         return int(np.searchsorted(arrays["rounds"], 1, side="left"))
-    prefix = _arrays(Path(source))["rounds"]
+    prefix = DaggerData.read_arrays(source)["rounds"]
     n = len(prefix) if rounds is None else int(np.searchsorted(prefix, rounds, side="left"))
     if n > len(arrays["rounds"]):
         raise ValueError(f"{run_dir}: fewer rows than its init_data {source}")
@@ -92,7 +84,7 @@ def merge_runs(run_dirs: list[str | Path], out_dir: str | Path) -> list[dict[str
                 f"{run_dir} differs from {dirs[0]} in {differ}: "
                 + ", ".join(f"{k}={got[k]!r} against {want[k]!r}" for k in differ)
             )
-        arrays = _arrays(run_dir / "data.npz")
+        arrays = DaggerData.read_arrays(run_dir / "data.npz")
         start = 0 if i == 0 else _own_rows(run_dir, saved["hyperparams"], arrays)
         if (
             parts
@@ -118,7 +110,7 @@ def merge_runs(run_dirs: list[str | Path], out_dir: str | Path) -> list[dict[str
     out_dir.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out_dir / "data.npz", **merged)
     (out_dir / "args.json").write_text(json.dumps(base_args, indent=2))
-    saved = json.loads(json.dumps(base_saved))
+    saved = copy.deepcopy(base_saved)
     saved["hyperparams"]["validation_split"] = "spread"
     (out_dir / "hyperparams.json").write_text(json.dumps(saved, indent=2))
     (out_dir / "merge.json").write_text(json.dumps(report, indent=2))

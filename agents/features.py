@@ -202,7 +202,7 @@ class EgoFrameFeatures(BaseFeaturesExtractor):
             parts.append(goal_ray_distances(observation, self.goal_rays))
         if self.ego_rays:
             parts.append(ego_ray_distances(observation, self.ego_rays))
-        return torch.cat(parts, dim=1)
+        return parts[0] if len(parts) == 1 else torch.cat(parts, dim=1)
 
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
         return (self.raw(observations["observation"]) - self.mean) / self.std

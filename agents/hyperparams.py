@@ -185,8 +185,9 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
             # strong (agents/dagger.py launch_labels; 0: the labels as they are).
             "launch_acceleration": 0.0,
             # Episodes the fits validate on (agents.imitation.held_out_episodes): "spread"
-            # by id; "last" (before 2026-12-15, the shipped clones) held out the newest
-            # rounds, so each fit learned from the clone's latest mistakes rounds late.
+            # by id; "last" (before 2026-12-15: the perpendicular clone and the parallel
+            # round-17 clone) held out the newest rounds, so each fit learned from the
+            # clone's latest mistakes rounds late.
             "validation_split": "spread",
             "policy_kwargs": {
                 "net_arch": [256, 256],
