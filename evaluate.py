@@ -6,28 +6,31 @@
 
 Reads top to bottom: arguments -> the env config -> one task per (agent, env id, seed) ->
 the episodes (here, in worker processes, or on a Ray cluster; the seeds alone decide every
-result) -> a table, a JSON file, figures. The episode loop and the metrics live in
-:mod:`agents.evaluation`, the figures in :mod:`agents.plots`.
+result) -> a table, a JSON file, figures. The library is
+:mod:`agents.evaluation`: the episode loop (``episode``), the records and metrics
+(``records``, ``runner``), the scheduling (``parallel``), the table and JSON (``report``)
+and the figures (``plots``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+from agents.cli import dataclass_parser, parse_dataclass
+from agents.learning.envs import EVAL_SEED_BASE
+from agents.learning.hyperparams import parse_overrides
+from agents.policies.registry import AGENT_NAMES, LEARNED_AGENTS, check_model_file
 
 DEFAULT_ENV_IDS = ("autopark/ParallelParking-v0", "autopark/PerpendicularParking-v0")
 """Both kinds of the paper: parallel and perpendicular parking."""
 
-DEFAULT_SEED = 1_000_000
-"""First episode seed: the held-out range ``train.py`` evaluates on too (training envs are
-reset with small seeds), so learned agents are never scored on scenes they trained on."""
 
 REALISTIC_IMPERFECTIONS = {
     "steering_lag_s": 0.1,
@@ -51,8 +54,10 @@ class EvalArgs:
     """Registered env id (repeatable); default: both kinds."""
     episodes: int = 20
     """Episodes per env id (seeds seed, seed + 1, ...); every agent gets the same ones."""
-    seed: int = DEFAULT_SEED
-    """Seed of the first episode."""
+    seed: int = EVAL_SEED_BASE
+    """Seed of the first episode: the held-out range (training envs are reset with small seeds,
+    DAgger and BC learn from 2_000_000 on), so learned agents are never scored on scenes they
+    trained on."""
     start: str = "search"
     """'search': the car starts behind the row and must find the slot (the paper's task); 'near': near the start point."""
     perception: str = "lidar"
@@ -93,52 +98,18 @@ class EvalArgs:
             raise ValueError("--ray and --workers exclude each other (Ray schedules the episodes)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from agents.training import field_docs
-
-    docs = field_docs(EvalArgs)
-    parser = argparse.ArgumentParser(
+def parse_args(argv: Sequence[str]) -> tuple[EvalArgs, argparse.ArgumentParser]:
+    """The command line as :class:`EvalArgs` (a bad value: an argparse error, exit 2)."""
+    parser = dataclass_parser(
+        EvalArgs,
         prog="evaluate.py",
         description="Score agents on the same seeded parking episodes.",
     )
-    defaults = EvalArgs()
-    for f in fields(EvalArgs):
-        flag = "--" + f.name.replace("_", "-")
-        default = getattr(defaults, f.name)
-        if isinstance(default, bool):
-            parser.add_argument(
-                flag, action=argparse.BooleanOptionalAction, default=default, help=docs[f.name]
-            )
-        elif isinstance(default, list):
-            # None when not given, so the dataclass's default applies (argparse would
-            # append to a default list instead of replacing it).
-            shown = " ".join(default) if default else "none"
-            parser.add_argument(
-                flag, action="append", default=None, help=f"{docs[f.name]} (default: {shown})"
-            )
-        else:
-            kind = int if f.type in ("int", "int | None") else str
-            parser.add_argument(
-                flag, type=kind, default=default, help=f"{docs[f.name]} (default: {default})"
-            )
-    return parser
-
-
-def parse_args(argv: Sequence[str] | None = None) -> tuple[EvalArgs, argparse.ArgumentParser]:
-    parser = build_parser()
-    ns = parser.parse_args(argv)
-    # Unset options are None here, so the dataclass's defaults apply.
-    values = {k: v for k, v in vars(ns).items() if v is not None}
-    try:
-        return EvalArgs(**values), parser
-    except ValueError as exc:
-        parser.error(str(exc))
+    return parse_dataclass(parser, EvalArgs, argv), parser
 
 
 def env_config_of(args: EvalArgs) -> dict[str, Any]:
     """The env config every agent starts from (its ``env_overrides`` go on top)."""
-    from agents.hyperparams import parse_overrides
-
     config: dict[str, Any] = {"start": args.start, "perception": args.perception}
     if args.ideal:
         config.update({"steering_lag_s": 0.0, "pedal_lag_s": 0.0, "localization_noise_m": 0.0})
@@ -153,19 +124,11 @@ def validate(args: EvalArgs, parser: argparse.ArgumentParser) -> dict[str, Any]:
     import gymnasium as gym
 
     import autopark_env  # noqa: F401  (registers the envs)
-    from agents.registry import AGENT_NAMES, LEARNED_AGENTS, check_model_file
     from autopark_env.config import EnvConfig
 
     for name in args.agent:
         if name not in AGENT_NAMES:
             parser.error(f"unknown agent {name!r}; known agents: {', '.join(AGENT_NAMES)}")
-    if any(a.startswith("expert") for a in args.agent):
-        try:
-            import agents.expert  # noqa: F401
-        except ImportError as exc:
-            parser.error(
-                f"the expert agents need agents/expert.py, which cannot be imported: {exc}"
-            )
     learned = [a for a in args.agent if a in LEARNED_AGENTS]
     if len(args.model) != len(learned):
         parser.error(
@@ -194,221 +157,39 @@ def validate(args: EvalArgs, parser: argparse.ArgumentParser) -> dict[str, Any]:
     return config
 
 
-def make_tasks(args: EvalArgs, config: dict[str, Any]) -> list:
-    """One task per (agent, env id, seed), in the order the results are reported."""
-    from agents.evaluation import EpisodeTask
-    from agents.registry import LEARNED_AGENTS
-
-    models = iter(args.model)
-    agents = []
-    for name in args.agent:
-        model = str(Path(next(models))) if name in LEARNED_AGENTS else None
-        agents.append((name, model))
-    labels = _labels(agents)
-    tasks = []
-    for (name, model), label in zip(agents, labels, strict=True):
-        for env_id in args.env:
-            for k in range(args.episodes):
-                video = args.video if args.video is not None and k < args.video_episodes else None
-                tasks.append(
-                    EpisodeTask(
-                        env_id=env_id,
-                        env_config=dict(config),
-                        agent_name=name,
-                        seed=args.seed + k,
-                        model=model,
-                        label=label,
-                        record_video=video,
-                        max_steps=args.max_steps,
-                    )
-                )
-    return tasks
-
-
-def _labels(agents: list[tuple[str, str | None]]) -> list[str]:
-    """Agent names, made unique with the model file's name where one name repeats."""
-    names = [n for n, _ in agents]
-    out = []
-    for name, model in agents:
-        label = name if names.count(name) == 1 or model is None else f"{name}@{Path(model).stem}"
-        while label in out:
-            label += "'"
-        out.append(label)
-    return out
-
-
-def run_tasks(tasks: list, args: EvalArgs) -> list:
-    """All episodes; the records come back in the order of ``tasks`` whatever ran them."""
-    from tqdm import tqdm
-
-    from agents.evaluation import WORKER_THREAD_VARIABLES, run_task
-
-    if args.ray is not None:
-        from agents.ray_tools import ray_map
-
-        # One thread per task for the numerical libraries, as in the worker processes.
-        env_vars = {v: os.environ.get(v, "1") for v in WORKER_THREAD_VARIABLES}
-        return ray_map(
-            run_task,
-            [(t,) for t in tasks],
-            address=None if args.ray == "local" else args.ray,
-            runtime_env={"env_vars": env_vars},
-            progress=args.progress,
-        )  # its own progress bar; results in task order
-    bar = tqdm(
-        total=len(tasks), desc="episodes", unit="ep", disable=not args.progress, file=sys.stderr
-    )
-    results: list = [None] * len(tasks)
-    if args.workers == 1:
-        for i, task in enumerate(tasks):
-            results[i] = run_task(task)
-            bar.update()
-    else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        # spawn, not fork: torch and numba threads do not survive a fork cleanly. The
-        # children inherit the environment, read by each library at its import there;
-        # a thread count the user set stays.
-        for var in WORKER_THREAD_VARIABLES:
-            os.environ.setdefault(var, "1")
-        with ProcessPoolExecutor(
-            max_workers=args.workers, mp_context=mp.get_context("spawn")
-        ) as pool:
-            futures = {pool.submit(run_task, t): i for i, t in enumerate(tasks)}
-            for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                bar.update()
-    bar.close()
-    return results
-
-
-def scene_mismatches(records: list) -> list[str]:
-    """(env id, seed) pairs where agents saw different scenes: must be empty."""
-    seen: dict[tuple[str, int], tuple[str, list]] = {}
-    bad = []
-    for r in records:
-        if r.error is not None:
-            continue
-        key = (r.env_id, r.seed)
-        if key not in seen:
-            seen[key] = (r.agent, r.scene_key)
-        elif seen[key][1] != r.scene_key:
-            bad.append(
-                f"{r.env_id} seed {r.seed}: {seen[key][0]} and {r.agent} saw different slots"
-            )
-    return bad
-
-
-def _fmt(stat: dict, scale: float = 1.0, digits: int = 1) -> str:
-    if stat["median"] is None:
-        return "-"
-    return f"{scale * stat['median']:.{digits}f} ({scale * stat['p95']:.{digits}f})"
-
-
-def _rate(summary: dict, name: str) -> str:
-    rate, ci = summary[name], summary[f"{name}_ci95"]
-    if rate is None:
-        return "-"
-    return f"{100 * rate:.0f}% [{100 * ci[0]:.0f}-{100 * ci[1]:.0f}]"
-
-
-TABLE_COLUMNS = (
-    ("agent", None),
-    ("env", None),
-    ("n", None),
-    ("success [95% CI]", None),
-    ("collision [95% CI]", None),
-    ("pos err cm", ("final_position_error_m", 100.0, 1)),
-    ("heading err deg", ("final_heading_error_deg", 1.0, 2)),
-    ("max track err cm", ("max_tracking_error_m", 100.0, 1)),
-    ("time to park s", ("time_to_park_s", 1.0, 1)),
-    ("path m", ("path_length_m", 1.0, 1)),
-    ("gear shifts", ("gear_shifts", 1.0, 0)),
-    ("planning s", ("planning_time_s", 1.0, 2)),
-    ("decision ms", ("decision_time_ms", 1.0, 2)),
-)
-"""Columns of the results table: median (95th percentile) for the metrics."""
-
-
-def format_table(results: dict) -> str:
-    """The results table (markdown), one row per agent and env id."""
-    head = [c for c, _ in TABLE_COLUMNS]
-    rows = []
-    for agent, summary in results["agents"].items():
-        for env_id, s in summary["by_env"].items():
-            row = [
-                agent,
-                env_id.split("/")[-1],
-                str(s["episodes_count"]),
-                _rate(s, "success_rate"),
-                _rate(s, "collision_rate"),
-            ]
-            row += [_fmt(s[m], scale, d) for _, spec in TABLE_COLUMNS[5:] for m, scale, d in [spec]]
-            if s["errors"]:
-                row[2] += f" ({s['errors']} errors)"
-            rows.append(row)
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
-
-    def line(cells: list[str]) -> str:
-        return "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)) + " |"
-
-    out = [line(head), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
-    out += [line(r) for r in rows]
-    out.append(
-        "Metrics: median (95th percentile) over the episodes where they apply; "
-        "time to park over parked episodes, tracking error over episodes with a plan."
-    )
-    return "\n".join(out)
-
-
-def collect(
-    records: list, args: EvalArgs, config: dict[str, Any], wall_s: float, argv: Sequence[str]
-) -> dict:
-    """The JSON document: the run's settings, and per agent its summary, per-env summaries
-    and every episode."""
-    from agents.evaluation import summarize
-    from agents.plots import video_backend
-
-    by_agent: dict[str, list] = {}
-    for r in records:
-        by_agent.setdefault(r.agent, []).append(r)
-    agents = {}
-    for agent, recs in by_agent.items():
-        summary = summarize(recs, include_series=args.series)
-        summary["by_env"] = {}
-        for env_id in args.env:
-            sub = summarize([r for r in recs if r.env_id == env_id], include_series=False)
-            sub.pop("episodes")
-            summary["by_env"][env_id] = sub
-        agents[agent] = summary
-    return {
-        "command": ["evaluate.py", *argv],
-        "args": asdict(args),
-        "env_config": config,
-        "env_ids": list(args.env),
-        "seeds": [args.seed + k for k in range(args.episodes)],
-        "wall_time_s": wall_s,
-        "video_format": video_backend() if args.video is not None else None,
-        "scene_mismatches": scene_mismatches(records),
-        "agents": agents,
-    }
-
-
 def main(argv: Sequence[str] | None = None) -> int:
+    from agents.evaluation.parallel import run_tasks
+    from agents.evaluation.plots import video_backend
+    from agents.evaluation.report import format_table, make_tasks, results_document
+
     argv = list(sys.argv[1:] if argv is None else argv)
     args, parser = parse_args(argv)
     config = validate(args, parser)
-    tasks = make_tasks(args, config)
+    models = iter(args.model)
+    agents = [(a, str(Path(next(models))) if a in LEARNED_AGENTS else None) for a in args.agent]
+    seeds = [args.seed + k for k in range(args.episodes)]
+    tasks = make_tasks(
+        agents, args.env, seeds, config, args.video, args.video_episodes, args.max_steps
+    )
     print(
         f"evaluate.py: {len(args.agent)} agent(s) x {len(args.env)} env(s) x "
-        f"{args.episodes} episode(s), seeds {args.seed}..{args.seed + args.episodes - 1}, "
-        f"config {config}",
+        f"{args.episodes} episode(s), seeds {seeds[0]}..{seeds[-1]}, config {config}",
         file=sys.stderr,
     )
     t0 = time.perf_counter()
-    records = run_tasks(tasks, args)
-    results = collect(records, args, config, time.perf_counter() - t0, argv)
+    ray = args.ray
+    records = run_tasks(tasks, workers=args.workers, ray_address=ray, progress=args.progress)
+    results = results_document(
+        records,
+        args.env,
+        include_series=args.series,
+        command=["evaluate.py", *argv],
+        args=asdict(args),
+        env_config=config,
+        seeds=seeds,
+        wall_time_s=time.perf_counter() - t0,
+        video_format=video_backend() if args.video is not None else None,
+    )
 
     print(format_table(results))
     for r in records:
@@ -425,7 +206,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         path.write_text(json.dumps(results, allow_nan=False))
         print(f"wrote {path}", file=sys.stderr)
     if args.plots is not None:
-        from agents.plots import make_all_plots
+        from agents.evaluation.plots import make_all_plots
 
         by_agent: dict[str, list] = {}
         for r in records:  # the records, not the JSON: it may hold no series

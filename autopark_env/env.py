@@ -365,11 +365,22 @@ class ParkingEnv(gym.Env):
             return None
         if self.scene is None:
             raise RuntimeError("call reset() before render()")
-        if self._renderer is None:
-            from autopark_env.render import Renderer
+        from autopark_env.render import Renderer, Snapshot
 
+        if self._renderer is None:
             self._renderer = Renderer(self.config, self.render_mode)
-        return self._renderer.render(self)
+        lidar_perception = self.config.perception == "lidar"
+        snapshot = Snapshot(
+            scene=self.scene,
+            vehicle=self.vehicle,
+            time=self.time,
+            info=self._info(),
+            trail=self.trail,
+            display_path=self.display_path,
+            perceived_rectangles=self._rects if lidar_perception else None,
+            detected_slot=self._detected_slot if lidar_perception else None,
+        )
+        return self._renderer.render(snapshot)
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -1,6 +1,7 @@
-"""Top-down pygame rendering of a :class:`~autopark_env.env.ParkingEnv` (imported lazily).
+"""Top-down pygame rendering of a parking scene (pygame imported lazily).
 
-Draws the lot (asphalt, sidewalk, kerb, walls, markings), the parked cars (body, cabin,
+The env hands the renderer a :class:`Snapshot` of what to draw; the renderer knows nothing
+of the env. Draws the lot (asphalt, sidewalk, kerb, walls, markings), the parked cars (body, cabin,
 wheels), trees and poles, the free slot and the goal footprint, the ego car with its
 steered front wheels, its trail, and the path an agent handed to ``set_display_path``;
 with LiDAR perception also the perceived rectangles and the detected slot (yellow).
@@ -11,7 +12,9 @@ from __future__ import annotations
 
 import math
 import os
-from typing import TYPE_CHECKING
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -19,9 +22,10 @@ from autopark_env.config import EnvConfig
 from autopark_env.geometry import rectangle_polygon
 
 if TYPE_CHECKING:
-    from autopark_env.env import ParkingEnv
+    from autopark_env.ego_vehicle import EgoVehicle
+    from autopark_env.scene import Scene
 
-__all__ = ["Renderer"]
+__all__ = ["Renderer", "Snapshot"]
 
 ASPHALT = (72, 74, 78)
 SIDEWALK = (168, 166, 158)
@@ -51,6 +55,29 @@ PALETTE = [
     (100, 100, 160),
     (235, 235, 235),
 ]
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """What the renderer draws at one instant; the env builds one per ``render()``."""
+
+    scene: Scene
+    """The lot: boxes, parked cars, cylinders, the free slot and the goal pose."""
+    vehicle: EgoVehicle
+    """The ego car (body centre, yaw, steering angle, speed, params)."""
+    time: float
+    """Episode time [s]."""
+    info: Mapping[str, Any]
+    """The env's step info; the HUD shows its errors, collision and success."""
+    trail: Sequence[tuple[float, float]] = ()
+    """Past positions (x, y) [m] of the ego, oldest first."""
+    display_path: np.ndarray | None = None
+    """An agent's path, rear-axle poses, shape (N, 3) [m, m, rad], or None."""
+    perceived_rectangles: np.ndarray | None = None
+    """Perceived obstacles (x, y, yaw, length, width), shape (M, 5) [m, rad], world frame;
+    None where perception is ground truth (nothing perceived to draw)."""
+    detected_slot: Mapping[str, Any] | None = None
+    """The slot the LiDAR perception found (``center``, ``length``, ``depth``), or None."""
 
 
 def _shade(color, factor: float):
@@ -86,10 +113,10 @@ class Renderer:
             self.font = None
         self._view_scene = None
         self._fps = config.policy_frequency
+        self._vehicle_params = config.vehicle
 
     # View -----------------------------------------------------------------------------
-    def _fit_view(self, env: ParkingEnv) -> None:
-        scene = env.scene
+    def _fit_view(self, scene: Scene) -> None:
         row = [c for c in scene.cars if c.y < scene.row_depth]
         xs = [float(c.polygon()[:, 0].min()) for c in row] + [
             float(c.polygon()[:, 0].max()) for c in row
@@ -165,9 +192,8 @@ class Renderer:
                 self.surface, (250, 240, 200), self._px((hx, hy))[0], max(1, int(0.1 * self.scale))
             )
 
-    def _draw_static(self, env: ParkingEnv) -> None:
+    def _draw_static(self, scene: Scene) -> None:
         pg = self.pygame
-        scene = env.scene
         surf = self.surface
         surf.fill(ASPHALT)
         x_far0, x_far1 = self.x0 - 100.0, self.x0 + 1000.0
@@ -184,7 +210,7 @@ class Renderer:
         self._poly(self.overlay, (*SLOT, 60), scene.slot.polygon())
         surf.blit(self.overlay, (0, 0))
         self._poly(surf, SLOT, scene.slot.polygon(), 2)
-        v = env.config.vehicle
+        v = self._vehicle_params
         d = v.center_offset
         gx, gy, gyaw = scene.goal
         goal_body = rectangle_polygon(
@@ -220,30 +246,31 @@ class Renderer:
                 pg.draw.circle(self.overlay, (30, 90, 40, 180), center, radius, 1)
         surf.blit(self.overlay, (0, 0))
 
-    def render(self, env: ParkingEnv):
+    def render(self, snap: Snapshot):
+        """Draw ``snap``; an RGB image, shape (H, W, 3) uint8, in ``rgb_array`` mode, else None."""
         pg = self.pygame
-        if env.scene is not self._view_scene:
-            self._fit_view(env)
-        self._draw_static(env)
+        scene = snap.scene
+        if scene is not self._view_scene:
+            self._fit_view(scene)
+        self._draw_static(scene)
         surf = self.surface
-        if len(env.trail) > 1:
-            pg.draw.lines(surf, TRAIL, False, self._px(list(env.trail)), 2)
-        if env.display_path is not None and len(env.display_path) > 1:
-            pts = self._px(env.display_path[:, :2])
+        if len(snap.trail) > 1:
+            pg.draw.lines(surf, TRAIL, False, self._px(list(snap.trail)), 2)
+        path = snap.display_path
+        if path is not None and len(path) > 1:
+            pts = self._px(path[:, :2])
             pg.draw.lines(surf, PATH, False, pts, 2)
             for p in pts[:: max(1, len(pts) // 40)]:
                 pg.draw.circle(surf, PATH, p, 3)
-        if env.config.perception == "lidar":
-            # What the car perceives (world frame, held between scans) and the slot it found.
-            for rect in env._rects:
+        # What the car perceives (world frame, held between scans) and the slot it found.
+        if snap.perceived_rectangles is not None:
+            for rect in snap.perceived_rectangles:
                 self._poly(surf, PERCEIVED, rectangle_polygon(*rect), 2)
-            if env._detected_slot is not None:
-                d = env._detected_slot
-                cx, cy, yaw = d["center"]
-                self._poly(
-                    surf, PERCEIVED, rectangle_polygon(cx, cy, yaw, d["length"], d["depth"]), 1
-                )
-        veh = env.vehicle
+        if snap.detected_slot is not None:
+            d = snap.detected_slot
+            cx, cy, yaw = d["center"]
+            self._poly(surf, PERCEIVED, rectangle_polygon(cx, cy, yaw, d["length"], d["depth"]), 1)
+        veh = snap.vehicle
         v = veh.params
         cx, cy = veh.position
         self._draw_car(
@@ -261,9 +288,9 @@ class Renderer:
         )
         pg.draw.circle(surf, (255, 255, 255), self._px((veh.x, veh.y))[0], 3)
         if self.font is not None:
-            info = env._info()
+            info = snap.info
             text = (
-                f"{env.scene.kind}  t={env.time:5.1f}s  v={veh.speed:+.2f} m/s  "
+                f"{scene.kind}  t={snap.time:5.1f}s  v={veh.speed:+.2f} m/s  "
                 f"steer={math.degrees(veh.steering_angle):+5.1f} deg  "
                 f"err={info['position_error_m']:.2f} m / {info['heading_error_deg']:.1f} deg"
             )

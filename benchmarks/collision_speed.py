@@ -14,19 +14,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 
+import numpy as np
+import shapely
+
+from autopark_env.geometry import footprint_polygons
+from planners import CollisionChecker
+from planners.tpcap import load_case
+
 _HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
-
-import numpy as np  # noqa: E402
-import shapely  # noqa: E402
-
-from autopark_env.geometry import footprint_polygons  # noqa: E402
-from planners import CollisionChecker  # noqa: E402
-from planners.tpcap import load_case  # noqa: E402
-
 DEFAULT_CASES = os.path.normpath(os.path.join(_HERE, "..", "..", "shared", "benchmarks", "tpcap"))
 
 

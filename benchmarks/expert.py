@@ -17,18 +17,9 @@ import argparse
 import ast
 import json
 import math
-import os
-import sys
-import time
 from concurrent.futures import ProcessPoolExecutor
 
-# Run as a file, this script's folder comes first on sys.path, where benchmarks/planners.py
-# would shadow the ``planners`` package: put the repository root there instead.
-_HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
-sys.path.insert(0, os.path.dirname(_HERE))
-
-import numpy as np  # noqa: E402
+import numpy as np
 
 ENV_IDS = {
     "parallel": "autopark/ParallelParking-v0",
@@ -42,7 +33,8 @@ def run(
     import gymnasium as gym
 
     import autopark_env  # noqa: F401
-    from agents.expert import ExpertAgent
+    from agents.evaluation.episode import rollout
+    from agents.policies.expert import ExpertAgent
 
     config = {
         "start": start,
@@ -53,28 +45,23 @@ def run(
     }
     agent = ExpertAgent(config, planner=planner, config=expert_config)
     env = gym.make(ENV_IDS[kind], config={**config, **agent.env_overrides})
-    obs, info = env.reset(seed=seed)
-    agent.reset(seed)
     max_track = 0.0
-    t_predict = t_env = 0.0
-    steps = 0
     collided = False
-    while True:
-        t0 = time.perf_counter()
-        action, _ = agent.predict(obs, episode_start=np.array([steps == 0]))
-        t1 = time.perf_counter()
-        obs, _, terminated, truncated, info = env.step(action)
-        t2 = time.perf_counter()
-        t_predict += t1 - t0
-        t_env += t2 - t1
-        steps += 1
+
+    def watch(step) -> None:
+        nonlocal max_track, collided
+        info = step.info
         collided = collided or bool(info["collision"]) or bool(info.get("out_of_bounds"))
         path = agent.planned_path
         if path is not None:
             pose = np.asarray(info["rear_axle_pose"])
             max_track = max(max_track, float(np.min(np.hypot(*(path[:, :2] - pose[:2]).T))))
-        if terminated or truncated:
-            break
+
+    outcome = rollout(env, agent, seed, on_step=watch)
+    env.close()
+    info, steps = outcome.final_info, outcome.steps
+    t_predict = sum(outcome.decision_times_s)
+    t_env = outcome.wall_time_s - t_predict  # the env's steps and reset
     goal = np.asarray(info["goal"], dtype=float)
     est = agent.estimate
     est_pos = est_head = math.nan

@@ -27,24 +27,18 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-# Run as a script, this folder comes first on sys.path, and benchmarks/planners.py would
-# shadow the planners package.
-_here = str(Path(__file__).resolve().parent)
-sys.path[:] = [p for p in sys.path if str(Path(p or ".").resolve()) != _here]
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from autopark_env.lidar import HDL32E, LidarConfig  # noqa: E402
-from autopark_env.perception import PerceptionConfig, perceive  # noqa: E402
-from autopark_env.perception.slots import detect_slots  # noqa: E402
-from autopark_env.scenarios import generate_scene  # noqa: E402
-from autopark_env.vehicle_params import DEFAULT_CAR  # noqa: E402
-from planners.slot_geometry import min_parallel_slot, min_perpendicular_slot  # noqa: E402
+from autopark_env.lidar import HDL32E, LidarConfig
+from autopark_env.perception import PerceptionConfig, perceive
+from autopark_env.perception.slots import detect_slots
+from autopark_env.scenarios import generate_scene
+from autopark_env.vehicle_params import DEFAULT_CAR
+from planners.slot_geometry import min_parallel_slot, min_perpendicular_slot
 
 METHODS = ("l_shape", "min_area")
 KINDS = ("parallel", "perpendicular")

@@ -27,22 +27,17 @@ import json
 import math
 import os
 import statistics
-import sys
 import time
 
-# Run as a file, this script's own folder comes first on sys.path and its name would
-# shadow nothing, but ``benchmarks/planners.py`` would shadow the ``planners`` package.
+import numpy as np
+import shapely
+
+from autopark_env.geometry import footprint_polygons, wrap_angle
+from planners import CollisionChecker, Plan, PlanningProblem
+from planners.reeds_shepp import reeds_shepp_paths, sample_segments
+from planners.tpcap import load_case_with_origin
+
 _HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
-
-import numpy as np  # noqa: E402
-import shapely  # noqa: E402
-
-from autopark_env.geometry import footprint_polygons, wrap_angle  # noqa: E402
-from planners import CollisionChecker, Plan, PlanningProblem  # noqa: E402
-from planners.reeds_shepp import reeds_shepp_paths, sample_segments  # noqa: E402
-from planners.tpcap import load_case_with_origin  # noqa: E402
-
 DEFAULT_CASES = os.path.normpath(os.path.join(_HERE, "..", "..", "shared", "benchmarks", "tpcap"))
 REFERENCE = {
     "PythonRobotics HybridA* (90 s cap)": "15/20, median ~11 s",

@@ -20,27 +20,20 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
-# Run as a script, this folder comes first on sys.path, and its planners.py (the planners'
-# benchmark) would shadow the planners package.
-_HERE = Path(__file__).resolve().parent
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != _HERE]
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from autopark_env import DEFAULT_CAR  # noqa: E402
-from controllers.simulation import (  # noqa: E402
+from autopark_env import DEFAULT_CAR
+from controllers.simulation import (
     SimulationConfig,
     as_polyline_path,
     random_path,
     simulate_tracking,
 )
-from controllers.tracking import TRACKING_METHODS, TrackerConfig  # noqa: E402
-from planners.reeds_shepp import reeds_shepp_shortest  # noqa: E402
+from controllers.tracking import TRACKING_METHODS, TrackerConfig
+from planners.reeds_shepp import reeds_shepp_shortest
 
 
 @dataclass

@@ -54,7 +54,7 @@ from scipy.sparse.csgraph import dijkstra
 from autopark_env.geometry import wrap_angle
 from planners.collision import CollisionChecker
 from planners.problem import Plan, PlanningProblem
-from planners.reeds_shepp import _CODES, _lengths_to, reeds_shepp_paths
+from planners.reeds_shepp import WORD_CODES, lengths_to, reeds_shepp_paths
 
 __all__ = ["HybridAStar", "Lattice"]
 
@@ -293,7 +293,7 @@ class _Search:
         h_holo = self.holo.lookup(poses[:, :2])
         h_rs = np.empty(poses.shape[0])
         t = self.target
-        _lengths_to(np.ascontiguousarray(poses), t[0], t[1], t[2], self.radius, _CODES, h_rs)
+        lengths_to(np.ascontiguousarray(poses), t[0], t[1], t[2], self.radius, WORD_CODES, h_rs)
         return self.p.heuristic_weight * np.maximum(h_holo, h_rs)
 
     def _word_cost(self, path, gear0: int) -> float:
@@ -392,7 +392,7 @@ class _Search:
         cand = np.array([other.nodes[j].pose for j in near])
         d = np.empty(len(near))
         # Reeds-Shepp distance is symmetric, so one call measures node -> each candidate.
-        _lengths_to(cand, node.pose[0], node.pose[1], node.pose[2], self.radius, _CODES, d)
+        lengths_to(cand, node.pose[0], node.pose[1], node.pose[2], self.radius, WORD_CODES, d)
         fwd, rev = (self, other) if not self.flip else (other, self)
         for j in np.argsort(d, kind="stable")[: self.p.meet_candidates]:
             m = near[int(j)]

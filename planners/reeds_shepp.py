@@ -14,8 +14,8 @@ other words follow from three symmetries of the problem:
 The formula numbers below are those of the paper, section 8; where the printed formula is
 wrong (8.3/8.4 and 8.11 carry typos, as later implementations note) the corrected form is
 used. Every candidate is re-integrated and dropped unless it reaches the goal to 1e-6, so a
-numerical slip can cost optimality but never give a wrong path; ``tests/test_reeds_shepp.py``
-checks that none is dropped.
+numerical slip can cost optimality but never give a wrong path;
+``tests/planners/test_reeds_shepp.py`` checks that none is dropped.
 
 Lengths are signed: positive drives forward, negative in reverse. The candidate generator
 is compiled with numba so that Hybrid A* can use :func:`reeds_shepp_length` as a heuristic.
@@ -265,10 +265,10 @@ def _candidates(x, y, phi, words, lens):
 
 
 # Letter codes of each word, for the compiled integrator: 1 = L, 0 = S, -1 = R, 9 = none.
-_CODES = np.full((len(WORDS), 5), 9, dtype=np.int64)
+WORD_CODES = np.full((len(WORDS), 5), 9, dtype=np.int64)
 for _i, _w in enumerate(WORDS):
     for _j, _ch in enumerate(_w):
-        _CODES[_i, _j] = {"L": 1, "S": 0, "R": -1}[_ch]
+        WORD_CODES[_i, _j] = {"L": 1, "S": 0, "R": -1}[_ch]
 
 
 @njit(cache=True)
@@ -329,7 +329,9 @@ def _shortest_length(sx, sy, syaw, gx, gy, gyaw, radius, codes):
 
 
 @njit(cache=True)
-def _lengths_to(poses, gx, gy, gyaw, radius, codes, out):
+def lengths_to(poses, gx, gy, gyaw, radius, codes, out):
+    """Shortest Reeds-Shepp length [m] from each of ``poses`` (M, 3) to ``(gx, gy, gyaw)``
+    with turning ``radius`` [m], written into ``out`` (M,); ``codes`` is :data:`WORD_CODES`."""
     for m in range(poses.shape[0]):
         out[m] = _shortest_length(
             poses[m, 0], poses[m, 1], poses[m, 2], gx, gy, gyaw, radius, codes
@@ -427,7 +429,7 @@ def reeds_shepp_paths(start, goal, radius: float) -> list[ReedsSheppPath]:
     """
     s, g = _check_inputs(start, goal, radius)
     x, y, phi = _normalise(s[0], s[1], s[2], g[0], g[1], g[2], float(radius))
-    words, lens, _ = _valid_candidates(x, y, phi, _CODES)
+    words, lens, _ = _valid_candidates(x, y, phi, WORD_CODES)
     paths = []
     seen = set()
     for w, ls in zip(words, lens, strict=True):
@@ -456,5 +458,5 @@ def reeds_shepp_length(starts, goal, radius: float):
     g = np.asarray(goal, dtype=float)
     _check_inputs(arr[0] if len(arr) else g, g, radius)
     out = np.empty(arr.shape[0])
-    _lengths_to(arr, float(g[0]), float(g[1]), float(g[2]), float(radius), _CODES, out)
+    lengths_to(arr, float(g[0]), float(g[1]), float(g[2]), float(radius), WORD_CODES, out)
     return float(out[0]) if single else out

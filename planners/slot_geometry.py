@@ -26,8 +26,8 @@ arrives driving ``+u``, passes the slot and reverses in. The paper plans the dri
 (parking is reversible) and drives it backwards; the functions here build that drive-out.
 
 Every minimum below is a *graze*: with it, the exit manoeuvre touches an obstacle corner
-and does not cross it; ``tests/test_slot_geometry.py`` sweeps the footprint along the exit
-(exact polygons, shapely) and shows that each minimum is free and 2 cm less is not.
+and does not cross it; ``tests/planners/test_slot_geometry.py`` sweeps the footprint along the
+exit (exact polygons, shapely) and shows that each minimum is free and 2 cm less is not.
 """
 
 from __future__ import annotations

@@ -65,7 +65,9 @@ def _canonical(cx, cy, yaw, a, b) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def _extents(xy, theta):
+def rotated_extents(xy, theta):
+    """``(u_min, u_max, v_min, v_max)`` of the points ``xy`` (N, 2) [m] in a frame turned by
+    ``theta`` [rad] (u along ``theta``)."""
     c = math.cos(theta)
     s = math.sin(theta)
     u0 = np.inf
@@ -85,7 +87,7 @@ def _extents(xy, theta):
 def _box_at(xy: np.ndarray, theta: float) -> np.ndarray:
     """Bounding rectangle of ``xy`` with sides along ``theta`` and ``theta + 90 deg``."""
     c, s = math.cos(theta), math.sin(theta)
-    u0, u1, v0, v1 = _extents(xy, theta)
+    u0, u1, v0, v1 = rotated_extents(xy, theta)
     um, vm = (u0 + u1) / 2, (v0 + v1) / 2
     return _canonical(um * c - vm * s, um * s + vm * c, theta, u1 - u0, v1 - v0)
 
@@ -121,7 +123,7 @@ def _monotone_chain(pts):
 
 
 @numba.njit(cache=True)
-def _hull_unsorted(xy):
+def hull_unsorted(xy):
     """Hull of any points (N, 2): sort by (x, y), drop duplicates, monotone chain."""
     # Akl-Toussaint: the extreme points in 8 directions, in angular order, bound a convex
     # polygon inside the hull; points strictly inside it cannot be hull vertices. It
@@ -187,11 +189,11 @@ def convex_hull(xy) -> np.ndarray:
 
     Collinear points are left out; one or two distinct points return themselves.
     """
-    return _hull_unsorted(np.ascontiguousarray(_check_xy(xy, "convex_hull")))
+    return hull_unsorted(np.ascontiguousarray(_check_xy(xy, "convex_hull")))
 
 
 @numba.njit(cache=True)
-def _min_area_angle(hull):
+def min_area_angle(hull):
     """Heading of the hull edge whose bounding rectangle has the least area."""
     h = hull.shape[0]
     best = np.inf
@@ -229,7 +231,7 @@ def min_area_rectangle(xy) -> np.ndarray:
     hull = convex_hull(xy)
     if hull.shape[0] == 1:
         return np.array([hull[0, 0], hull[0, 1], 0.0, 0.0, 0.0])
-    return _box_at(hull, float(_min_area_angle(hull)))
+    return _box_at(hull, float(min_area_angle(hull)))
 
 
 @numba.njit(cache=True)

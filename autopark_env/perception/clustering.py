@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from autopark_env.perception.boxes import _extents, _hull_unsorted, _min_area_angle
+from autopark_env.perception.boxes import hull_unsorted, min_area_angle, rotated_extents
 
 __all__ = ["ClusteringResult", "euclidean_clustering", "merge_fragments"]
 
@@ -256,17 +256,17 @@ def _is_fragment_of(thin: np.ndarray, other: np.ndarray) -> bool:
     if thin.shape[0] < 2:
         return True
     theta = (
-        _min_area_angle(thin)
+        min_area_angle(thin)
         if thin.shape[0] > 2
         else math.atan2(thin[1, 1] - thin[0, 1], thin[1, 0] - thin[0, 0])
     )
-    u0, u1, v0, v1 = _extents(thin, theta)
+    u0, u1, v0, v1 = rotated_extents(thin, theta)
     if u1 - u0 < v1 - v0:
         theta += math.pi / 2
-        u0, u1, v0, v1 = _extents(thin, theta)
+        u0, u1, v0, v1 = rotated_extents(thin, theta)
     if v1 - v0 > FRAGMENT_WIDTH:
         return False
-    o0, o1, _, _ = _extents(other, theta)
+    o0, o1, _, _ = rotated_extents(other, theta)
     return min(u1, o1) - max(u0, o0) >= 0.5 * (u1 - u0)
 
 
@@ -296,7 +296,7 @@ def merge_fragments(
             raise ValueError(f"merge_fragments {where} must be a finite number >= 0, got {value!r}")
     pts = np.asarray(xy, dtype=np.float64)
     k = len(clusters)
-    hulls = [_hull_unsorted(pts[c]) for c in clusters]
+    hulls = [hull_unsorted(pts[c]) for c in clusters]
     if k < 2 or merge_tolerance == 0:
         return (list(clusters), 0, hulls) if return_hulls else (list(clusters), 0)
     lo = np.array([h.min(axis=0) for h in hulls])
@@ -331,8 +331,8 @@ def merge_fragments(
             _is_fragment_of(hulls[a], group_hull[rb]) or _is_fragment_of(hulls[b], group_hull[ra])
         ):
             continue
-        hull = _hull_unsorted(np.vstack((group_hull[ra], group_hull[rb])))
-        u0, u1, v0, v1 = _extents(hull, _min_area_angle(hull))
+        hull = hull_unsorted(np.vstack((group_hull[ra], group_hull[rb])))
+        u0, u1, v0, v1 = rotated_extents(hull, min_area_angle(hull))
         length, width = max(u1 - u0, v1 - v0), min(u1 - u0, v1 - v0)
         if length <= max_length and width <= max_width:
             keep, drop = min(ra, rb), max(ra, rb)

@@ -1,0 +1,1 @@
+"""What learns: training envs, the transitions dataset, BC, DAgger, SB3 RL, hyperparameters, sweeps."""

@@ -1,0 +1,868 @@
+"""DAgger (Ross, Gordon & Bagnell 2011): behaviour cloning on the states the clone visits.
+
+Plain BC (:mod:`agents.learning.bc`) learns from the demonstrator's own states only; a clone
+that drifts a few cm at the switching point of a manoeuvre meets states it never saw and
+compounds the error. DAgger lets the clone drive and asks a labeller, at every state the
+clone reaches, what it would do there; the aggregated data set is refitted after every
+round.
+
+The labeller is :class:`agents.policies.teacher.ReplanningLabeller`: it plans a Hybrid A*
+path from whatever state the clone reached (the scene's obstacles privileged) and answers
+in the clone's ``"acceleration"`` mode, so its answer is the label as it is. A round's
+episodes run through the one episode loop (:func:`~agents.evaluation.episode.rollout`) with
+:class:`DaggerMixture` as the agent: per step it executes the labeller's action with
+probability ``beta`` (:class:`BetaSchedule`; 1 in round 0, with DART steering noise so
+that the first clone has seen recoveries) and the clone's otherwise, and keeps the label
+of the step. A clone that stands still (at a cusp) would fill the data set with that one
+state: after ``stall_steps`` still steps the labeller drives for as long. The rows of a seed
+are the same from run to run as long as the labeller's plans finish within its
+``planner_time_s`` (a plan cut short by the wall clock under load can differ).
+
+The policy reads the ego-frame observation standardised
+(:class:`agents.policies.features.EgoFrameFeatures`), the statistics fitted on round 0's
+rows and kept. The model is an ordinary SB3 SAC zip (the actor does the driving;
+``evaluate.py --agent dagger --model PATH`` loads it).
+
+Files a run writes (``train.py --algo dagger``, :func:`train_dagger`): ``dagger.csv`` (one
+row per round), ``curve.png`` (clone success and loss per round), ``data.npz`` (the labelled
+rows, :class:`~agents.learning.dataset.Transitions`), ``round_<k>.zip`` (each round's fit),
+``last.zip``, ``select.csv`` (every round's clone alone on validation seeds,
+:func:`select_round`) and ``model.zip`` (the best of them).
+
+``python -m agents.learning.dagger {select,refit,merge,curve}`` works on finished runs;
+``... teacher`` drives the labeller alone (:func:`main`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.evaluation.episode import Step, rollout
+from agents.evaluation.plots import Line, Panel, plot_curves
+from agents.evaluation.records import summarize, to_jsonable
+from agents.evaluation.runner import evaluate
+from agents.learning.bc import FIT_LOSSES, build_bc_model, fit_policy
+from agents.learning.dataset import EpisodeRecorder, Transitions
+from agents.learning.envs import (
+    EVAL_SEED_BASE,
+    make_rollout_env,
+    make_vec_env,
+    rl_observation,
+    training_seeds,
+    validation_seeds,
+)
+from agents.learning.hyperparams import parse_overrides
+from agents.policies.features import EgoFrameFeatures, set_feature_statistics
+from agents.policies.sb3 import SB3Agent, load_model
+from agents.policies.teacher import ReplanningConfig, ReplanningLabeller
+from autopark_env.config_utils import check_range, dataclass_from_dict
+from autopark_env.dynamics import GEAR_CHANGE_SPEED
+
+__all__ = [
+    "BetaSchedule",
+    "DaggerConfig",
+    "DaggerMixture",
+    "NOISE_HOLD_STEPS",
+    "RoundStats",
+    "main",
+    "merge",
+    "plot_rounds",
+    "read_rounds",
+    "read_run",
+    "refit",
+    "run_rounds",
+    "run_teacher",
+    "select_round",
+    "train_dagger",
+]
+
+NOISE_HOLD_STEPS = 5
+"""Steps a DART steering perturbation is held (0.5 s at 10 Hz)."""
+
+
+def _default_labeller_config() -> ReplanningConfig:
+    # A steering answer at most 0.08 rad from the wheels' angle: the same drive, and a
+    # label continuous in the observed angle.
+    return ReplanningConfig(steer_step_rad=0.08)
+
+
+def _default_policy_kwargs() -> dict[str, Any]:
+    return {"net_arch": [256, 256], "features_extractor_kwargs": {"rectangles": 0}}
+
+
+@dataclass(frozen=True)
+class DaggerConfig:
+    """Hyperparameters of ``train.py --algo dagger`` (``--config KEY=VALUE`` sets them)."""
+
+    rounds: int = 12
+    """Rounds, round 0 (the labeller driving) included."""
+    first_round_episodes: int = 80
+    """Episodes of round 0."""
+    episodes_per_round: int = 40
+    """Episodes of each later round."""
+    epochs: int = 20
+    """Epochs of each round's fit on all the rows so far (warm: from the last fit's weights)."""
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    beta_decay: float = 0.7
+    """The labeller's share of round k is ``beta_decay**k`` (:class:`BetaSchedule`)."""
+    steering_noise: float = 0.1
+    """DART noise on the labeller's executed steering (fraction of full lock, held 0.5 s)."""
+    stall_steps: int = 20
+    """The labeller takes over for as long from a clone that has not moved for this many
+    steps (0: never)."""
+    select_episodes: int = 100
+    """Validation episodes per round's model after the run; the best becomes model.zip
+    (0: the last round's)."""
+    labeller_config: ReplanningConfig = field(default_factory=_default_labeller_config)
+    """The labeller's tuning (:class:`ReplanningConfig` keys)."""
+    loss: str = "mse"
+    """The fits' regression loss (:func:`agents.learning.bc.fit_policy`): "mse" or "l1"."""
+    policy_kwargs: dict[str, Any] = field(default_factory=_default_policy_kwargs)
+    """SB3 policy keyword arguments; the features extractor is ``EgoFrameFeatures``."""
+
+    def __post_init__(self) -> None:
+        for name, low in (
+            ("rounds", 1),
+            ("first_round_episodes", 1),
+            ("episodes_per_round", 1),
+            ("epochs", 1),
+            ("batch_size", 1),
+            ("stall_steps", 0),
+            ("select_episodes", 0),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise ValueError(f"DaggerConfig.{name} must be an integer >= {low}, got {value!r}")
+        check_range("DaggerConfig.learning_rate", self.learning_rate, 0.0, low_inclusive=False)
+        check_range("DaggerConfig.beta_decay", self.beta_decay, 0.0, 1.0, True, False)
+        check_range("DaggerConfig.steering_noise", self.steering_noise, 0.0, 1.0)
+        if self.loss not in FIT_LOSSES:
+            raise ValueError(f"DaggerConfig.loss must be one of {FIT_LOSSES}, got {self.loss!r}")
+        if not isinstance(self.policy_kwargs, dict):
+            raise ValueError(
+                f"DaggerConfig.policy_kwargs must be a dict, got {self.policy_kwargs!r}"
+            )
+        if not isinstance(self.labeller_config, ReplanningConfig):
+            object.__setattr__(
+                self, "labeller_config", ReplanningConfig.from_dict(self.labeller_config)
+            )
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any] | None) -> DaggerConfig:
+        """``cls(**values)``; an unknown key (here or in ``labeller_config``) is a
+        ``ValueError`` naming it."""
+        return dataclass_from_dict(cls, values, "DaggerConfig")
+
+    @property
+    def episodes(self) -> int:
+        """Episodes of all the rounds."""
+        return self.first_round_episodes + (self.rounds - 1) * self.episodes_per_round
+
+
+@dataclass(frozen=True)
+class BetaSchedule:
+    """The labeller's share of the steps of round k: ``decay**k``, 0 once that is below
+    ``cutoff`` (round 0: 1, the labeller alone)."""
+
+    decay: float
+    cutoff: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.decay < 1.0:
+            raise ValueError(f"decay must lie in [0, 1), got {self.decay}")
+
+    def __call__(self, round_index: int) -> float:
+        return beta if (beta := self.decay**round_index) >= self.cutoff else 0.0
+
+
+class DaggerMixture:
+    """The agent of a DAgger round: the labeller labels every step, the mixture drives.
+
+    ``predict`` asks the labeller (kept as :attr:`label`) and returns, with probability
+    ``beta``, the labeller's action with DART steering noise (``steering_noise``, a fraction
+    of full lock, drawn every ``NOISE_HOLD_STEPS`` steps), else the clone's action on the
+    observation as the clone sees it. Once the clone has driven ``stall_steps`` steps in a
+    row without the car moving (below ``GEAR_CHANGE_SPEED``), the labeller drives the next
+    ``stall_steps`` steps (0: never).
+
+    :param env: the driven env (its observation layout, the car's true speed)
+    :param labeller: an acceleration-mode agent with ``reset`` and ``predict``
+    :param clone: an SB3 model, or None in round 0 (then ``beta`` must be 1)
+    :param beta: the labeller's share of the steps
+    :param rng: draws the mixing and the noise (shared by all the episodes of a run)
+    """
+
+    def __init__(
+        self,
+        env,
+        labeller,
+        clone,
+        beta: float,
+        rng: np.random.Generator,
+        steering_noise: float = 0.0,
+        stall_steps: int = 0,
+    ) -> None:
+        if clone is None and beta < 1.0:
+            raise ValueError("a round without a clone must have beta = 1")
+        self.env = env
+        self.labeller = labeller
+        self.clone = clone
+        self.beta = beta
+        self.rng = rng
+        self.steering_noise = steering_noise
+        self.stall_steps = stall_steps
+        self.label: np.ndarray | None = None
+        """The labeller's answer at the last step."""
+        self._new_episode()
+
+    def _new_episode(self) -> None:
+        self.clone_steps = 0  # steps of the episode the clone drove
+        self.handovers = 0  # times the labeller took over from a stalled clone
+        self._step = self._still = self._handover = 0
+        self._noise = 0.0
+
+    def reset(self, seed: int | None = None) -> None:
+        self.labeller.reset(seed)
+        self._new_episode()
+
+    def step_label(self, step: Step) -> np.ndarray:
+        """The label of the step just taken (for an :class:`EpisodeRecorder`)."""
+        return self.label
+
+    def predict(self, observation, state=None, episode_start=None, deterministic=True):
+        label, _ = self.labeller.predict(observation, deterministic=True)
+        self.label = np.asarray(label, dtype=np.float32)
+        clone_drives = self.clone is not None and self.rng.random() >= self.beta
+        if self._handover > 0:
+            self._handover -= 1
+            clone_drives = False
+        if clone_drives:
+            seen = rl_observation(observation, self.env.unwrapped.layout)
+            action = np.asarray(self.clone.predict(seen, deterministic=True)[0], dtype=np.float32)
+            self.clone_steps += 1
+            moving = abs(self.env.unwrapped.vehicle.speed) >= GEAR_CHANGE_SPEED
+            self._still = 0 if moving else self._still + 1
+            if self.stall_steps > 0 and self._still >= self.stall_steps:
+                self._handover, self._still = self.stall_steps, 0
+                self.handovers += 1
+        else:
+            self._still = 0
+            action = self.label.copy()
+            if self.steering_noise > 0.0:
+                if self._step % NOISE_HOLD_STEPS == 0:
+                    self._noise = float(self.rng.normal(0.0, 1.0))
+                action[1] = np.clip(action[1] + self.steering_noise * self._noise, -1.0, 1.0)
+        self._step += 1
+        return action, state
+
+
+@dataclass
+class RoundStats:
+    """One DAgger round: who drove, how the episodes ended, the fit."""
+
+    round: int
+    beta: float
+    episodes: int
+    steps: int
+    clone_step_fraction: float
+    handovers: int
+    success_rate: float
+    collision_rate: float
+    median_final_error_m: float
+    dataset_steps: int
+    train_loss: float
+    val_loss: float
+    wall_time_s: float
+
+
+def run_rounds(
+    config: DaggerConfig,
+    model,
+    labeller,
+    env,
+    seeds: Sequence[int],
+    *,
+    seed: int = 0,
+    max_minutes: float | None = None,
+    on_round: Callable[[int, Any, RoundStats, Transitions], None] | None = None,
+    metadata: dict[str, Any] | None = None,
+) -> tuple[Transitions, list[RoundStats]]:
+    """The DAgger rounds of ``config`` on ``env``; fits ``model`` after each.
+
+    :param model: the clone (an SB3 model with ``EgoFrameFeatures``), fitted in place
+    :param labeller: labels every step (:class:`ReplanningLabeller` of ``env``)
+    :param env: an acceleration-mode env, all observation keys kept
+    :param seeds: at least ``config.episodes`` episode seeds, used in order
+    :param seed: seeds the mixing, the noise and the fits
+    :param max_minutes: stop after the round during which this much wall time passed
+    :param on_round: called as ``on_round(k, model, stats, data)`` after round k's fit
+    :param metadata: the rows' metadata
+    :return: the rows of all the rounds run, and their stats
+    """
+    seeds = list(seeds)
+    if len(seeds) < config.episodes:
+        raise ValueError(f"need {config.episodes} seeds, got {len(seeds)}")
+    counts = [config.first_round_episodes] + [config.episodes_per_round] * (config.rounds - 1)
+    bounds = np.concatenate([[0], np.cumsum(counts)])
+    schedule = BetaSchedule(config.beta_decay)
+    rng = np.random.default_rng(seed)
+    data: Transitions | None = None
+    history: list[RoundStats] = []
+    t0 = time.monotonic()
+    for k in range(config.rounds):
+        t_round = time.monotonic()
+        beta = schedule(k)
+        mixture = DaggerMixture(
+            env,
+            labeller,
+            model if k > 0 else None,
+            beta,
+            rng,
+            steering_noise=config.steering_noise if beta > 0 else 0.0,
+            stall_steps=config.stall_steps,
+        )
+        recorder = EpisodeRecorder(env.unwrapped.layout, mixture.step_label)
+        episodes, outcomes = [], []
+        for s in seeds[bounds[k] : bounds[k + 1]]:
+            outcome = rollout(env, mixture, s, on_step=recorder)
+            episodes.append(recorder.episode(outcome, round_index=k))
+            outcomes.append((outcome, mixture.clone_steps, mixture.handovers))
+        data = Transitions.concatenate([*([] if data is None else [data]), *episodes], metadata)
+        if k == 0:
+            set_feature_statistics(model, data.observations["observation"])
+        fit = fit_policy(
+            model,
+            data,
+            epochs=config.epochs,
+            batch_size=config.batch_size,
+            learning_rate=config.learning_rate,
+            validation_fraction=0.1,
+            seed=seed + k,
+            loss=config.loss,
+        )
+        steps = sum(o.steps for o, _, _ in outcomes)
+        stats = RoundStats(
+            round=k,
+            beta=beta,
+            episodes=len(outcomes),
+            steps=steps,
+            clone_step_fraction=sum(c for _, c, _ in outcomes) / max(steps, 1),
+            handovers=sum(h for _, _, h in outcomes),
+            success_rate=float(np.mean([o.success for o, _, _ in outcomes])),
+            collision_rate=float(np.mean([o.collision for o, _, _ in outcomes])),
+            median_final_error_m=float(
+                np.nanmedian(
+                    [o.final_info.get("position_error_m", math.nan) for o, _, _ in outcomes]
+                )
+            ),
+            dataset_steps=len(data),
+            train_loss=float(fit["train_loss"][-1]),
+            val_loss=float(fit["val_loss"][-1]),
+            wall_time_s=round(time.monotonic() - t_round, 1),
+        )
+        history.append(stats)
+        if on_round is not None:
+            on_round(k, model, stats, data)
+        if max_minutes is not None and time.monotonic() - t0 > 60.0 * max_minutes:
+            break
+    return data, history
+
+
+def train_dagger(
+    config: DaggerConfig,
+    env_id: str,
+    env_config: dict[str, Any],
+    run_dir: Path,
+    *,
+    seed: int = 0,
+    device: str = "cpu",
+    progress: bool = False,
+    max_episode_steps: int | None = None,
+    eval_max_episode_steps: int | None = None,
+    max_minutes: float | None = None,
+):
+    """``train.py --algo dagger``: the rounds, the round selection, the files of the module
+    docstring in ``run_dir``.
+
+    :param env_config: the training env config (acceleration mode)
+    :param max_episode_steps: time limit of the rounds' episodes (None: the registry's)
+    :param eval_max_episode_steps: time limit of the selection's episodes
+    :return: ``(model, model_path, n_transitions)``
+    """
+    env_config = {**env_config, "action_mode": "acceleration"}
+    env = make_rollout_env(env_id, env_config, max_episode_steps)
+    policy_env = make_vec_env(env_id, env_config, 1, seed)
+    log_path = run_dir / "dagger.csv"
+    names = [f.name for f in dataclasses.fields(RoundStats)]
+    with log_path.open("w", newline="") as fh:
+        csv.writer(fh).writerow(names)
+
+    def on_round(k: int, model, stats: RoundStats, data: Transitions) -> None:
+        model.save(run_dir / f"round_{k}.zip")
+        data.save(run_dir / "data.npz")  # after every round: a stopped run keeps its rows
+        with log_path.open("a", newline="") as fh:
+            csv.writer(fh).writerow([getattr(stats, n) for n in names])
+        if progress:
+            print(
+                f"round {k}: beta {stats.beta:.2f}, clone share {stats.clone_step_fraction:.2f}, "
+                f"success {stats.success_rate:.2f}, collisions {stats.collision_rate:.2f}, "
+                f"data {stats.dataset_steps}, val MSE {stats.val_loss:.4f}, "
+                f"{stats.wall_time_s:.0f} s",
+                flush=True,
+            )
+
+    try:
+        policy_kwargs = {"features_extractor_class": EgoFrameFeatures, **config.policy_kwargs}
+        model = build_bc_model("sac-her", policy_env, policy_kwargs, seed=seed, device=device)
+        labeller = ReplanningLabeller(env, config.labeller_config)
+        data, history = run_rounds(
+            config,
+            model,
+            labeller,
+            env,
+            training_seeds(seed, config.episodes),
+            seed=seed,
+            max_minutes=max_minutes,
+            on_round=on_round,
+            metadata={
+                "env_id": env_id,
+                "env_config": env_config,
+                "labeller": "ReplanningLabeller",
+                "labeller_config": dataclasses.asdict(config.labeller_config),
+            },
+        )
+    finally:
+        env.close()
+        policy_env.close()
+    plot_rounds(history, run_dir / "curve.png", f"DAgger on {env_id} ({len(data)} labelled steps)")
+    model.save(run_dir / "last.zip")
+    best = "last.zip"
+    if config.select_episodes > 0:
+        seeds = validation_seeds(seed, config.select_episodes)
+        best = select_round(run_dir, env_id, env_config, seeds, eval_max_episode_steps)[0]["file"]
+    model_path = run_dir / "model.zip"
+    shutil.copyfile(run_dir / best, model_path)
+    return load_model(model_path), model_path, len(data)
+
+
+# --------------------------------------------------------------------------------------
+# Finished runs
+
+
+def _score(model, env_id: str, env_config: dict[str, Any], seeds, max_steps) -> dict[str, Any]:
+    """The summary of ``model`` driving alone on ``seeds`` (the evaluation's records)."""
+    records = evaluate(SB3Agent(model), env_id, env_config, seeds, max_steps=max_steps)
+    return summarize(records, include_series=False)
+
+
+def read_run(run_dir: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``args.json`` and ``hyperparams.json`` of a ``train.py`` run folder (``ValueError``)."""
+    run_dir = Path(run_dir)
+    try:
+        args = json.loads((run_dir / "args.json").read_text())
+        saved = json.loads((run_dir / "hyperparams.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{run_dir} is not a train.py run folder ({exc})") from None
+    return args, saved
+
+
+def select_round(
+    run_dir: str | Path,
+    env_id: str,
+    env_config: dict[str, Any],
+    seeds: Sequence[int],
+    max_episode_steps: int | None = None,
+) -> list[dict[str, Any]]:
+    """Score every ``round_<k>.zip`` of a run, the clone driving alone, on ``seeds``.
+
+    DAgger's rounds do not improve monotonically (each refit sees new, harder states), so
+    the run keeps the round that parks most often on validation seeds (ties: fewer
+    collisions, then the later round), as SB3's ``EvalCallback`` keeps a best model.
+    Writes ``select.csv`` and returns its rows, best first.
+    """
+    run_dir = Path(run_dir)
+    files = sorted(run_dir.glob("round_*.zip"), key=lambda p: int(p.stem.split("_")[1]))
+    if not files:
+        raise ValueError(f"{run_dir}: no round_<k>.zip to select from")
+    rows = []
+    for path in files:
+        result = _score(load_model(path), env_id, env_config, seeds, max_episode_steps)
+        rows.append(
+            {
+                "file": path.name,
+                "round": int(path.stem.split("_")[1]),
+                "success_rate": result["success_rate"],
+                "collision_rate": result["collision_rate"],
+                "median_final_position_error_m": result["final_position_error_m"]["median"],
+            }
+        )
+    rows.sort(key=lambda r: (-r["success_rate"], r["collision_rate"], -r["round"]))
+    with (run_dir / "select.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return rows
+
+
+def refit(
+    run_dir: str | Path,
+    rounds: int,
+    out_dir: str | Path,
+    *,
+    start_model: str | Path | None = None,
+    epochs: int = 5,
+    learning_rate: float = 3e-4,
+    episodes: int = 100,
+    env_overrides: dict[str, Any] | None = None,
+    max_episode_steps: int | None = None,
+    eval_every: int = 1,
+) -> list[dict[str, Any]]:
+    """Fit a clone on the rows of a run's first ``rounds`` rounds, scored after each epoch.
+
+    From ``start_model`` (a model reading the same features: fine-tuning) or from scratch
+    (the run's policy, feature statistics of its round 0). Every ``eval_every`` epochs, and
+    after the last, the clone alone drives ``episodes`` validation episodes
+    (:func:`~agents.learning.envs.validation_seeds`, the run's env config with
+    ``env_overrides``): early stopping on closed-loop success, which the action MSE does
+    not predict. Writes ``epoch_<e>.zip`` and ``refit.csv`` to ``out_dir``; returns the rows.
+    """
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    args, saved = read_run(run_dir)
+    if epochs < 1 or episodes < 1 or eval_every < 1:
+        raise ValueError(
+            f"epochs, episodes and eval_every must be >= 1, got {epochs}, {episodes}, {eval_every}"
+        )
+    config = DaggerConfig.from_dict(saved["hyperparams"])
+    env_config = {**saved["env_config"], **(env_overrides or {}), "action_mode": "acceleration"}
+    data = Transitions.load(run_dir / "data.npz").first_rounds(int(rounds))
+    seed = int(args["seed"])
+    if start_model is not None:
+        model = load_model(start_model)
+        size = model.observation_space["observation"].shape[0]
+        if size != data.observations["observation"].shape[1]:
+            raise ValueError(
+                f"{start_model} reads observation vectors of size {size}, the rows have "
+                f"{data.observations['observation'].shape[1]}"
+            )
+    else:
+        vec = make_vec_env(args["env"], env_config, 1, seed)
+        try:
+            kwargs = {"features_extractor_class": EgoFrameFeatures, **config.policy_kwargs}
+            model = build_bc_model("sac-her", vec, kwargs, seed=seed)
+        finally:
+            vec.close()
+        set_feature_statistics(model, data.first_rounds(1).observations["observation"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    seeds = validation_seeds(seed, episodes)
+    rows = []
+    for e in range(1, epochs + 1):
+        fit = fit_policy(
+            model,
+            data,
+            epochs=1,
+            batch_size=config.batch_size,
+            learning_rate=learning_rate,
+            seed=seed + e,
+            loss=config.loss,
+        )
+        if e % eval_every and e != epochs:
+            continue
+        model.save(out_dir / f"epoch_{e}.zip")
+        result = _score(model, args["env"], env_config, seeds, max_episode_steps)
+        rows.append(
+            {
+                "file": f"epoch_{e}.zip",
+                "epoch": e,
+                "val_mse": fit["val_loss"][-1],
+                "success_rate": result["success_rate"],
+                "collision_rate": result["collision_rate"],
+            }
+        )
+        print(rows[-1], flush=True)
+    with (out_dir / "refit.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    return rows
+
+
+def _signature(args: dict[str, Any], saved: dict[str, Any]) -> dict[str, Any]:
+    """What runs must share to be merged: their rows then label one task the same way."""
+    labeller = DaggerConfig.from_dict(saved["hyperparams"]).labeller_config
+    return {
+        "env": args["env"],
+        "seed": args["seed"],
+        "env_config": saved["env_config"],
+        "labeller_config": dataclasses.asdict(labeller),
+    }
+
+
+def merge(run_dirs: Sequence[str | Path], out_dir: str | Path) -> list[dict[str, Any]]:
+    """One DAgger data set from the rows of several runs, for :func:`refit`.
+
+    DAgger's data set is the aggregate of the states its policies visit; runs of one env,
+    env config, seed and labeller config that differ in the fit or the rollouts drove
+    different clones, so each adds states the others never reached, labelled the same way.
+    The first run gives all its rows; every further run the rounds after its round 0 (the
+    labeller alone, on the seeds every run of a seed shares). Rounds and episodes are
+    renumbered after the rows before them, in order. A ``ValueError`` names what differs
+    between the runs. ``out_dir`` gets ``data.npz``, the first run's ``args.json`` and
+    ``hyperparams.json``, and ``merge.json``: per run, the rows and rounds it gave (also
+    returned).
+    """
+    dirs = [Path(d) for d in run_dirs]
+    if len(dirs) < 2:
+        raise ValueError("merge needs at least two run folders")
+    out_dir = Path(out_dir)
+    if out_dir.resolve() in {d.resolve() for d in dirs}:
+        raise ValueError(f"--out {out_dir} is one of the merged runs")
+    runs = []
+    for run_dir in dirs:
+        if not (run_dir / "data.npz").is_file():
+            raise ValueError(f"{run_dir}: no data.npz")
+        runs.append(read_run(run_dir))
+    want = _signature(*runs[0])
+    parts: list[Transitions] = []
+    report = []
+    next_round = 0
+    for i, (run_dir, run) in enumerate(zip(dirs, runs, strict=True)):
+        got = _signature(*run)
+        differ = sorted(k for k in want if got[k] != want[k])
+        if differ:
+            raise ValueError(
+                f"{run_dir} differs from {dirs[0]} in {differ}: "
+                + ", ".join(f"{k}={got[k]!r} against {want[k]!r}" for k in differ)
+            )
+        data = Transitions.load(run_dir / "data.npz")
+        own = data if i == 0 else data.select(data.episode_rounds >= 1)
+        if len(own):
+            _, rounds = np.unique(own.rounds, return_inverse=True)
+            own = dataclasses.replace(own, rounds=rounds + next_round)
+            next_round = int(own.rounds[-1]) + 1
+            parts.append(own)
+        report.append({"run": str(run_dir), "rows": len(own), "rounds": len(np.unique(own.rounds))})
+    metadata = {**parts[0].metadata, "merged_from": [str(d) for d in dirs]}
+    Transitions.concatenate(parts, metadata=metadata).save(out_dir / "data.npz")
+    for name, value in (("args", runs[0][0]), ("hyperparams", runs[0][1]), ("merge", report)):
+        (out_dir / f"{name}.json").write_text(json.dumps(to_jsonable(value), indent=2) + "\n")
+    return report
+
+
+def read_rounds(run_dir: str | Path) -> list[RoundStats]:
+    """The rows of a run's ``dagger.csv`` (``ValueError`` without one)."""
+    path = Path(run_dir) / "dagger.csv"
+    if not path.is_file():
+        raise ValueError(f"{run_dir}: no dagger.csv")
+    types = {f.name: f.type for f in dataclasses.fields(RoundStats)}
+    with path.open(newline="") as fh:
+        return [
+            RoundStats(
+                **{k: int(float(v)) if types[k] in (int, "int") else float(v) for k, v in r.items()}
+            )
+            for r in csv.DictReader(fh)
+        ]
+
+
+def plot_rounds(history: Sequence[RoundStats], out_png: str | Path, title: str) -> Path:
+    """Per round: how the episodes ended and the clone's share of the steps; the fit's losses."""
+    k = [h.round for h in history]
+    outcomes = Panel(
+        "fraction of the round's episodes",
+        [
+            Line("success", k, [h.success_rate for h in history], "o-"),
+            Line("collision", k, [h.collision_rate for h in history], "s-"),
+            Line("clone's share of steps", k, [h.clone_step_fraction for h in history], "^--"),
+        ],
+        xlabel="round",
+        ylim=(-0.05, 1.05),
+    )
+    losses = Panel(
+        "action MSE after the round's fit",
+        [
+            Line("train", k, [h.train_loss for h in history], "o-"),
+            Line("validation", k, [h.val_loss for h in history], "s-"),
+        ],
+        xlabel="round",
+        log_y=True,
+    )
+    return plot_curves([outcomes, losses], out_png, title=title, columns=True)
+
+
+def run_teacher(
+    env_id: str,
+    seeds: Sequence[int],
+    env_config: dict[str, Any] | None = None,
+    config: dict[str, Any] | ReplanningConfig | None = None,
+    max_episode_steps: int | None = None,
+) -> list[dict[str, Any]]:
+    """Drive :class:`ReplanningLabeller` alone on ``seeds``; one row per episode."""
+    env = make_rollout_env(
+        env_id, {**(env_config or {}), "action_mode": "acceleration"}, max_episode_steps
+    )
+    labeller = ReplanningLabeller(env, config)
+    rows = []
+    try:
+        for seed in seeds:
+            outcome = rollout(env, labeller, seed)
+            info = outcome.final_info
+            rows.append(
+                {
+                    "seed": outcome.seed,
+                    "success": outcome.success,
+                    "collision": outcome.collision,
+                    "steps": outcome.steps,
+                    "position_error_m": float(info["position_error_m"]),
+                    "heading_error_deg": float(info["heading_error_deg"]),
+                    "plans": labeller.plans,
+                    "failed_plans": labeller.failed_plans,
+                    "planning_s": labeller.planning_time_s,
+                    "wall_s": outcome.wall_time_s,
+                }
+            )
+    finally:
+        env.close()
+    return rows
+
+
+# --------------------------------------------------------------------------------------
+# Command line
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m agents.learning.dagger", description="DAgger runs after training."
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    select = commands.add_parser("select", help="score every round of a run; best -> model.zip")
+    select.add_argument("run_dir")
+    select.add_argument("--episodes", type=int, default=100, help="validation episodes")
+    select.add_argument("--max-episode-steps", type=int, default=None)
+    fit = commands.add_parser("refit", help="fit on a run's first K rounds, scored per epoch")
+    fit.add_argument("run_dir")
+    fit.add_argument("--rounds", type=int, required=True, help="the first this many rounds' rows")
+    fit.add_argument("--out", required=True, help="output folder")
+    fit.add_argument("--from", dest="start_model", help="fine-tune this model (same features)")
+    fit.add_argument("--epochs", type=int, default=5)
+    fit.add_argument("--learning-rate", type=float, default=3e-4)
+    fit.add_argument("--episodes", type=int, default=100, help="validation episodes")
+    fit.add_argument("--eval-every", type=int, default=1, help="score every N epochs")
+    fit.add_argument("--env-config", action="append", default=[], metavar="KEY=VALUE")
+    fit.add_argument("--max-episode-steps", type=int, default=None)
+    join = commands.add_parser("merge", help="one data set of several runs' rows")
+    join.add_argument("run_dirs", nargs="+")
+    join.add_argument("--out", required=True, help="output folder")
+    curve = commands.add_parser("curve", help="the round curve of runs, one after the other")
+    curve.add_argument("run_dirs", nargs="+")
+    curve.add_argument("--out", required=True, help="the PNG")
+    teacher = commands.add_parser("teacher", help="the labeller alone on N seeds")
+    teacher.add_argument("--env", default="autopark/PerpendicularParking-v0")
+    teacher.add_argument("--episodes", type=int, default=20)
+    teacher.add_argument("--seed-base", type=int, default=EVAL_SEED_BASE)
+    teacher.add_argument(
+        "--env-config",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="env config entries over start='near', localization_noise_m=0.03",
+    )
+    teacher.add_argument(
+        "--config", action="append", default=[], metavar="KEY=VALUE", help="ReplanningConfig"
+    )
+    teacher.add_argument("--max-episode-steps", type=int, default=None)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m agents.learning.dagger COMMAND ...`` (``--help`` lists the commands)."""
+    parser = _parser()
+    values = vars(parser.parse_args(argv))
+    try:
+        return _COMMANDS[values.pop("command")](**values)
+    except ValueError as exc:
+        parser.error(str(exc))
+
+
+def _select(run_dir: str, episodes: int, max_episode_steps: int | None) -> int:
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    run_dir = Path(run_dir)
+    args, saved = read_run(run_dir)
+    config = {**saved["env_config"], "action_mode": "acceleration"}
+    seeds = validation_seeds(args["seed"], episodes)
+    rows = select_round(run_dir, args["env"], config, seeds, max_episode_steps)
+    for row in rows:
+        print(row)
+    shutil.copyfile(run_dir / rows[0]["file"], run_dir / "model.zip")
+    print(f"model.zip <- {rows[0]['file']}")
+    return 0
+
+
+def _refit(run_dir: str, out: str, env_config: list[str], **options: Any) -> int:
+    refit(run_dir, out_dir=out, env_overrides=parse_overrides(env_config), **options)
+    return 0
+
+
+def _merge(run_dirs: list[str], out: str) -> int:
+    report = merge(run_dirs, out)
+    for row in report:
+        print(f"{row['run']}: {row['rows']} rows, {row['rounds']} rounds")
+    print(f"wrote {Path(out) / 'data.npz'} ({sum(r['rows'] for r in report)} rows)")
+    return 0
+
+
+def _curve(run_dirs: list[str], out: str) -> int:
+    args, _ = read_run(run_dirs[0])
+    history = [h for run in run_dirs for h in read_rounds(run)]
+    if not history:
+        raise ValueError(f"{run_dirs[0]}: no rounds in dagger.csv")
+    title = f"DAgger on {args['env']} ({history[-1].dataset_steps} labelled steps)"
+    plot_rounds(history, out, title)
+    print(f"wrote {out}")
+    return 0
+
+
+def _teacher(
+    env: str,
+    episodes: int,
+    seed_base: int,
+    env_config: list[str],
+    config: list[str],
+    max_episode_steps: int | None,
+) -> int:
+    if episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {episodes}")
+    overrides = {"start": "near", "localization_noise_m": 0.03, **parse_overrides(env_config)}
+    seeds = range(seed_base, seed_base + episodes)
+    rows = run_teacher(env, seeds, overrides, parse_overrides(config), max_episode_steps)
+    for row in rows:
+        print(json.dumps({k: round(v, 4) if isinstance(v, float) else v for k, v in row.items()}))
+    parked = sum(r["success"] for r in rows)
+    hit = sum(r["collision"] for r in rows)
+    print(f"{env}: parked {parked} / {len(rows)}, collisions {hit} / {len(rows)}")
+    return 0
+
+
+_COMMANDS: dict[str, Callable[..., int]] = {
+    "select": _select,
+    "refit": _refit,
+    "merge": _merge,
+    "curve": _curve,
+    "teacher": _teacher,
+}
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

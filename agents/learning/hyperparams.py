@@ -1,0 +1,181 @@
+"""Hyperparameters of the learned baselines, per algorithm and env: the one place to read them.
+
+``HYPERPARAMS[algo]["default"]``, then ``HYPERPARAMS[algo][env_id]`` over it, then the
+``--config KEY=VALUE`` overrides of ``train.py`` (values are Python literals:
+``--config learning_rate=3e-4 --config "policy_kwargs={'net_arch': [64, 64]}"``).
+SAC/TQC/PPO entries are keyword arguments of the SB3 / sb3-contrib class
+(``replay_buffer_kwargs`` go to :class:`stable_baselines3.HerReplayBuffer`, ``policy_kwargs``
+to the policy). BC and DAgger entries are fields of :class:`agents.learning.bc.BCConfig`
+and :class:`agents.learning.dagger.DaggerConfig`: those dataclasses hold their defaults
+(with a docstring per field) and reject an unknown key, so their tables list only what
+differs per env.
+
+Starting point: rl-baselines3-zoo's ``parking-v0`` entry for TQC + HER
+(``hyperparams/tqc.yml``), with a smaller network and batch for one CPU core and a discount
+for this env's 10 Hz policy.
+"""
+
+from __future__ import annotations
+
+import ast
+import copy
+from typing import Any
+
+__all__ = [
+    "ALGOS",
+    "CONFIG_ALGOS",
+    "HYPERPARAMS",
+    "DEFAULT_TIMESTEPS",
+    "get_hyperparams",
+    "parse_overrides",
+    "default_timesteps",
+]
+
+ALGOS: tuple[str, ...] = ("sac-her", "tqc-her", "ppo", "bc", "dagger")
+"""Algorithm names accepted by ``train.py --algo``."""
+
+_HER = {"goal_selection_strategy": "future", "n_sampled_goal": 4}
+
+_OFF_POLICY_BASE: dict[str, Any] = {
+    "policy": "MultiInputPolicy",
+    "buffer_size": 300_000,
+    "batch_size": 256,
+    # zoo's 0.95 at highway-env's 5 Hz; this policy runs at 10 Hz.
+    "gamma": 0.97,
+    "learning_rate": 1e-3,
+    "tau": 0.05,
+    # HER relabels finished episodes only: drive a few before the first update.
+    "learning_starts": 1_000,
+    "train_freq": 1,
+    "gradient_steps": 1,
+    "replay_buffer_kwargs": dict(_HER),
+    # zoo's [512, 512, 512] with batch 1024 runs a few gradient steps/s on one core.
+    "policy_kwargs": {"net_arch": [256, 256]},
+}
+
+HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
+    "sac-her": {
+        "default": copy.deepcopy(_OFF_POLICY_BASE),
+    },
+    "tqc-her": {
+        "default": {
+            **copy.deepcopy(_OFF_POLICY_BASE),
+            "top_quantiles_to_drop_per_net": 2,
+            "policy_kwargs": {"net_arch": [256, 256], "n_critics": 2},
+        },
+    },
+    "ppo": {
+        # No HER for on-policy PPO: it learns from the dense distance reward alone.
+        "default": {
+            "policy": "MultiInputPolicy",
+            "n_envs": 4,
+            "n_steps": 512,
+            "batch_size": 256,
+            "n_epochs": 10,
+            "gamma": 0.98,
+            "gae_lambda": 0.95,
+            "learning_rate": 3e-4,
+            "clip_range": 0.2,
+            "ent_coef": 0.0,
+            "policy_kwargs": {"net_arch": {"pi": [256, 256], "vf": [256, 256]}},
+        },
+    },
+    "bc": {
+        "default": {},
+    },
+    "dagger": {
+        "default": {},
+        "autopark/ParallelParking-v0": {
+            "first_round_episodes": 60,
+            "episodes_per_round": 30,
+            # Never wait standing for the wheels (wait_steer_rad above the steering range):
+            # a clone whose steering lags the label's would stand where the labeller waits.
+            "labeller_config": {
+                "goal_position_m": 0.15,
+                "steer_step_rad": 0.08,
+                "wait_steer_rad": 10.0,
+            },
+            # The conditional median: at a standstill the clone sets off one way or the
+            # other instead of averaging the two to "stand".
+            "loss": "l1",
+            "policy_kwargs": {
+                "net_arch": [256, 256],
+                "features_extractor_kwargs": {"rectangles": 0, "goal_rays": 8},
+            },
+        },
+    },
+}
+"""``HYPERPARAMS[algo][env_id or "default"]``: an env-specific entry replaces keys of the default."""
+
+DEFAULT_TIMESTEPS: dict[str, int] = {
+    "sac-her": 400_000,
+    "tqc-her": 300_000,
+    "ppo": 2_000_000,
+    # BC's budget is its epochs over the demonstrations, DAgger's its rounds.
+    "bc": 0,
+    "dagger": 0,
+}
+"""Environment steps of a run when ``train.py --total-timesteps`` is not given."""
+
+CONFIG_ALGOS = ("bc", "dagger")
+"""Algorithms whose hyperparameters are the fields of a config dataclass, which checks the
+keys itself."""
+
+
+def get_hyperparams(
+    algo: str, env_id: str, overrides: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The hyperparameters of ``algo`` on ``env_id``: default, env entry, then ``overrides``.
+
+    Raises ``ValueError`` for an unknown algorithm or, for SAC/TQC/PPO, an override key the
+    algorithm does not have (a misspelled key must not be silently ignored; the BC and
+    DAgger configs check theirs).
+    """
+    if algo not in HYPERPARAMS:
+        raise ValueError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
+    table = HYPERPARAMS[algo]
+    params = copy.deepcopy(table["default"])
+    params.update(copy.deepcopy(table.get(env_id, {})))
+    for key, value in (overrides or {}).items():
+        if algo not in CONFIG_ALGOS and key not in params and key not in _EXTRA_KEYS[algo]:
+            raise ValueError(
+                f"unknown hyperparameter {key!r} for {algo}; known: {sorted(params)} "
+                f"(and {sorted(_EXTRA_KEYS[algo])})"
+            )
+        params[key] = copy.deepcopy(value)
+    return params
+
+
+# Constructor arguments that are valid overrides though absent from the defaults.
+_EXTRA_KEYS: dict[str, tuple[str, ...]] = {
+    "sac-her": ("ent_coef", "target_entropy", "use_sde", "target_update_interval"),
+    "tqc-her": ("ent_coef", "target_entropy", "use_sde", "target_update_interval"),
+    "ppo": ("vf_coef", "max_grad_norm", "use_sde", "normalize_advantage", "target_kl"),
+}
+
+
+def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """Parse ``["key=value", ...]``; values are Python literals, else kept as strings.
+
+    >>> parse_overrides(["learning_rate=3e-4", "policy_kwargs={'net_arch': [64, 64]}"])
+    {'learning_rate': 0.0003, 'policy_kwargs': {'net_arch': [64, 64]}}
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"--config expects KEY=VALUE, got {item!r}")
+        try:
+            value = ast.literal_eval(raw.strip())
+        except (ValueError, SyntaxError):
+            value = raw.strip()
+        out[key] = value
+    return out
+
+
+def default_timesteps(algo: str) -> int:
+    """The documented training budget of ``algo`` (steps), used when none is given."""
+    if algo not in DEFAULT_TIMESTEPS:
+        raise ValueError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
+    return DEFAULT_TIMESTEPS[algo]

@@ -1,0 +1,135 @@
+"""The expert's tuning: one frozen dataclass, validated on construction."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from autopark_env.config_utils import check_choice, check_range, dataclass_from_dict
+
+__all__ = ["ExpertConfig", "PLANNERS"]
+
+PLANNERS = ("improved_rrt", "hybrid_astar")
+"""The parking planners the expert can run."""
+
+_POSITIVE = (
+    "plan_half_length",
+    "one_move_time_s",
+    "cusp_clearance",
+    "default_aisle",
+    "lookahead_min",
+    "search_speed",
+    "confirm_distance",
+    "end_of_row",
+    "planner_time_s",
+    "nudge_distance",
+    "max_deviation",
+    "final_position",
+    "final_heading_deg",
+    "kerb_depth",
+    "max_search_time_s",
+)
+_CLEARANCES = (
+    "search_gap",
+    "safety",
+    "start_lateral_extra",
+    "start_lateral_window",
+    "obstacle_inflation",
+    "planner_margin",
+)
+_COUNTS = ("detect_every", "confirmations", "plan_attempts", "corrections", "redraws")
+
+
+@dataclass(frozen=True)
+class ExpertConfig:
+    """Tuning of :class:`agents.policies.expert.ExpertAgent` (SI units)."""
+
+    search_speed: float = 1.2
+    """Speed along the aisle while looking for a slot [m/s]."""
+    search_gap: float = 0.8
+    """Least lateral gap between the car's right flank and the parked row while searching [m]."""
+    detect_every: int = 3
+    """Steps between two slot detections on the map while searching."""
+    confirmations: int = 3
+    """Consecutive agreeing measurements of a slot before it is taken."""
+    confirm_distance: float = 0.1
+    """Two measurements of a slot whose goals lie within this distance [m] agree."""
+    end_of_row: float = 5.0
+    """Stop searching when the front bumper is this far past the last object of the row [m]."""
+    safety: float = 0.2
+    """Safety distance l_s of the slot geometry (paper eq 1-18) [m]."""
+    start_lateral_extra: float = 0.3
+    """Extra lateral offset of the start point away from the row, over the paper's [m]
+    (the paper's E leaves only l_s to the parked cars beside it)."""
+    start_lateral_window: float = 0.6
+    """The start point may lie up to this much further out [m], where the car already is."""
+    obstacle_inflation: float = 0.05
+    """Growth of every detected rectangle on each side before planning [m]."""
+    plan_half_length: float = 12.0
+    """The planners' area reaches this far along the row either side of the slot [m]."""
+    default_aisle: float = 8.0
+    """Aisle width assumed where nothing is seen across it [m]."""
+    planner_margin: float = 0.05
+    """Clearance the planners keep around the car's body, on top of the inflation [m]."""
+    kerb_depth: float = 0.5
+    """Depth of the kerb obstacle behind its face line [m]."""
+    planner_time_s: float = 3.0
+    """Time cap of one planner call [s]."""
+    one_move_time_s: float = 0.5
+    """Time cap of the first, forward-only drive-out draw of the improved RRT [s]."""
+    plan_attempts: int = 4
+    """Planner calls for one parking manoeuvre before giving up."""
+    nudge_distance: float = 0.8
+    """How far the car moves before planning again when no path was found [m]."""
+    max_deviation: float = 0.35
+    """Further than this from the path [m], the car stops and plans again."""
+    final_position: float = 0.10
+    """Parked further than this from its goal estimate [m], the car corrects."""
+    final_heading_deg: float = 2.0
+    """Parked with a heading error above this [deg], the car corrects."""
+    corrections: int = 2
+    """Correction manoeuvres allowed after the first parking."""
+    pose_gain: float = 0.15
+    """Weight of one localisation fix against odometry in :class:`PoseFilter` (with noise)."""
+    max_search_time_s: float = 80.0
+    """Give up searching after this much simulated time [s]."""
+    min_last_move: float = 0.4
+    """A plan whose last move (after its last cusp) is shorter than this [m] is drawn
+    again (improved RRT), up to ``redraws`` times."""
+    cusp_clearance: float = 0.3
+    """A plan that stops to change gear closer than this to the goal [m] (and within 5 deg)
+    is drawn again: the env would take that stop for parked."""
+    redraws: int = 4
+    """Extra planner draws for a failed plan or one with a too short last move."""
+    tracking_method: str = "rear_wheel_feedback"
+    """Steering law of the path tracker (see :mod:`controllers.tracking`)."""
+    lookahead_min: float = 0.9
+    """Pure pursuit: look-ahead distance at standstill [m]."""
+    approach_speed: float = 0.2
+    """Crawl speed of the tracker toward a cusp or the end of the path [m/s]."""
+    stop_delay_s: float = 0.12
+    """Latency from the decision to stop to full braking, for the tracker's stopping
+    distance [s] (half a control period plus the pedal lag's effective delay)."""
+    stop_deceleration: float = 2.5
+    """Deceleration of the full brake in the tracker's stopping distance [m/s^2]."""
+
+    def __post_init__(self) -> None:
+        for name in _POSITIVE:
+            check_range(f"ExpertConfig.{name}", getattr(self, name), 0.0, low_inclusive=False)
+        for name in _CLEARANCES:
+            check_range(f"ExpertConfig.{name}", getattr(self, name), 0.0, 5.0)
+        check_choice(
+            "ExpertConfig.tracking_method",
+            self.tracking_method,
+            ("pure_pursuit", "rear_wheel_feedback"),
+        )
+        check_range("ExpertConfig.pose_gain", self.pose_gain, 0.0, 1.0, low_inclusive=False)
+        for name in _COUNTS:
+            value = getattr(self, name)
+            least = 0 if name == "corrections" else 1
+            if isinstance(value, bool) or not isinstance(value, int) or value < least:
+                raise ValueError(f"ExpertConfig.{name} must be a positive integer, got {value!r}")
+
+    @classmethod
+    def from_dict(cls, values: dict | ExpertConfig | None) -> ExpertConfig:
+        """``cls(**values)``; an unknown key is a ``ValueError`` naming it."""
+        return dataclass_from_dict(cls, values, "ExpertConfig")

@@ -1,0 +1,60 @@
+"""One step's sensing: the observation decoded, the pose filtered, the scan added to the map.
+
+The expert reads only what the car senses (``expose_scan="observation"``): its localised
+(noisy) pose, speed and steering angle, and the raw LiDAR scan with the sensor's pose.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from agents.policies.expert.episode import Episode
+from autopark_env.geometry import wrap_angle
+
+__all__ = ["sense", "MAPPING_PHASES"]
+
+MAPPING_PHASES = ("search", "approach", "plan", "nudge")
+"""Phases in which the scans go into the map (not while parking: the slot is measured)."""
+
+
+def sense(ep: Episode, observation: Any) -> None:
+    """Advance the clock, filter the pose, read speed, acceleration and steering."""
+    dec = ep.setup.layout.decode(observation)
+    dt = ep.setup.dt
+    if ep.steps > 0:
+        ep.time_s += dt
+    ep.steps += 1
+    ep.pose = ep.pose_filter.update(dec.ego_pose, dec.speed, dec.steer, dt)
+    ep.accel = (dec.speed - ep.speed) / dt if ep.steps > 1 else 0.0
+    ep.speed = dec.speed
+    ep.steer = dec.steer
+    if ep.phase in MAPPING_PHASES:
+        add_scan(ep, dec)
+
+
+def add_scan(ep: Episode, dec) -> None:
+    """Add the decoded observation's scan to the map, once, through the filtered pose."""
+    sp = dec.sensor_pose
+    if sp is None or len(dec.lidar_points) == 0:
+        return
+    if ep.last_sensor is not None and np.allclose(sp, ep.last_sensor, atol=1e-9):
+        return  # the same scan as last step (LiDAR slower than the policy)
+    ep.last_sensor = np.array(sp)
+    lc = ep.setup.lidar
+    # Was the scan taken at this step's pose? Then re-anchor it on the filtered pose.
+    ox, oy, oyaw = dec.ego_pose
+    c, s = math.cos(oyaw), math.sin(oyaw)
+    expect = (ox + c * lc.mount_x - s * lc.mount_y, oy + s * lc.mount_x + c * lc.mount_y)
+    if math.hypot(sp[0] - expect[0], sp[1] - expect[1]) < 1e-3:
+        x, y, yaw = ep.pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        sp = (
+            x + c * lc.mount_x - s * lc.mount_y,
+            y + s * lc.mount_x + c * lc.mount_y,
+            sp[2],
+            wrap_angle(yaw + math.radians(lc.mount_yaw_deg)),
+        )
+    ep.map.add_scan(dec.lidar_points, sp)

@@ -1,0 +1,319 @@
+"""A detected slot measured in the row frame: the kerb line, the neighbours, the bay lines.
+
+:func:`estimate_slot` turns a slot found by :func:`autopark_env.perception.detect_slots` on
+the map's rectangles into a :class:`SlotEstimate`: the slot spans the free space from the
+kerb face (:func:`fit_kerb_line`) to the row's aisle edge, between the facing edges of its two
+neighbours; perpendicular bays are as deep as their painted lines
+(:func:`bay_depth_from_markings`) when those are seen.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from agents.policies.expert.faces import face_position
+from agents.policies.expert.lidar_map import LidarMap, RowFrame
+from autopark_env.geometry import pose_from_body_center, rectangle_polygon, wrap_angle
+from autopark_env.scene import Slot
+from autopark_env.vehicle_params import VehicleParams
+
+__all__ = [
+    "SlotEstimate",
+    "estimate_slot",
+    "fit_kerb_line",
+    "bay_depth_from_markings",
+    "line_end",
+]
+
+
+def fit_kerb_line(
+    points: np.ndarray,
+    yaw_hint: float,
+    weights: np.ndarray | None = None,
+    rng: np.random.Generator | None = None,
+    iterations: int = 200,
+    inlier_distance: float = 0.2,
+    min_inliers: int = 40,
+) -> tuple[float, float, float] | None:
+    """The kerb's face line from kerb cells: ``(x0, y0, yaw)`` of a point on it and its direction.
+
+    RANSAC over point pairs, restricted to directions within 20 deg of ``yaw_hint`` (the
+    row's rough direction), then a total-least-squares refit of the inliers. The face (the
+    side toward the aisle, on the left of ``yaw_hint``) is found by :func:`~.faces.face_position`
+    on the inliers' offsets weighted by their return counts (``weights``), because the
+    kerb's top shows as a 0.3 m wide band behind it.
+
+    Returns None with fewer than ``min_inliers`` supporting cells.
+    """
+    pts = np.asarray(points, dtype=float)
+    if len(pts) < min_inliers:
+        return None
+    w = np.ones(len(pts)) if weights is None else np.asarray(weights, dtype=float)
+    best, best_count = _ransac_line(
+        pts, yaw_hint, rng or np.random.default_rng(0), iterations, inlier_distance
+    )
+    if best is None or best_count < min_inliers:
+        return None
+    p0, normal = best
+    keep = np.abs((pts - p0) @ normal) < inlier_distance
+    inliers, wi = pts[keep], w[keep]
+    centre = inliers.mean(axis=0)
+    _, _, vt = np.linalg.svd(inliers - centre, full_matrices=False)
+    direction = vt[0]
+    if direction @ np.array([math.cos(yaw_hint), math.sin(yaw_hint)]) < 0:
+        direction = -direction
+    yaw = math.atan2(direction[1], direction[0])
+    left = np.array([-direction[1], direction[0]])
+    offsets = (inliers - centre) @ left
+    face = face_position(offsets, wi)
+    origin = centre + face * left
+    return float(origin[0]), float(origin[1]), yaw
+
+
+def _ransac_line(
+    pts: np.ndarray,
+    yaw_hint: float,
+    rng: np.random.Generator,
+    iterations: int,
+    inlier_distance: float,
+) -> tuple[tuple[np.ndarray, np.ndarray] | None, int]:
+    """The line through two of ``pts`` (n, 2), at least 1 m apart and within 20 deg of
+    ``yaw_hint``, with the most points within ``inlier_distance``: ``((point, unit
+    normal), count)``, or ``(None, 0)``."""
+    best = None
+    best_count = 0
+    n = len(pts)
+    for _ in range(iterations):
+        a, b = rng.integers(0, n, size=2)
+        d = pts[b] - pts[a]
+        norm = math.hypot(d[0], d[1])
+        if norm < 1.0:
+            continue
+        yaw = math.atan2(d[1], d[0])
+        dyaw = (yaw - yaw_hint + math.pi / 2) % math.pi - math.pi / 2
+        if abs(dyaw) > math.radians(20.0):
+            continue
+        normal = np.array([-d[1], d[0]]) / norm
+        dist = np.abs((pts - pts[a]) @ normal)
+        count = int(np.count_nonzero(dist < inlier_distance))
+        if count > best_count:
+            best_count, best = count, (pts[a], normal)
+    return best, best_count
+
+
+@dataclass(frozen=True)
+class SlotEstimate:
+    """A detected slot measured in the row frame, and the goal pose it implies.
+
+    ``slot`` spans the free space from the kerb (``v = 0``) to the row's aisle edge, between
+    the facing edges of its two neighbours, as the env's scenes define a slot; the goal is
+    the rear-axle pose of the car body centred in it (parallel: heading along the row;
+    perpendicular: reversed in, nose toward the aisle).
+    """
+
+    slot: Slot
+    goal: np.ndarray
+    """Rear-axle goal pose (x, y, yaw), shape (3,) [m, m, rad]."""
+    row: RowFrame
+    kerb_seen: bool
+    """Whether the kerb line was fitted (else the neighbours' far edges stand in for it)."""
+    bay_depth: float | None
+    """Perpendicular: the bay depth read off the painted bay lines [m], when seen."""
+    before: np.ndarray
+    """Rectangle (5,) of the neighbour behind the slot (smaller u)."""
+    after: np.ndarray
+    """Rectangle (5,) of the neighbour ahead of the slot."""
+
+
+def _uv_extents(rects: np.ndarray, row: RowFrame) -> tuple[np.ndarray, np.ndarray]:
+    """(k, 2) extents along u and along v of each rectangle's corners in the row frame."""
+    corners = np.array([rectangle_polygon(*r) for r in rects]).reshape(-1, 4, 2)
+    uv = row.to_row(corners)
+    u, v = uv[..., 0], uv[..., 1]
+    return np.stack([u.min(axis=1), u.max(axis=1)], 1), np.stack([v.min(axis=1), v.max(axis=1)], 1)
+
+
+def line_end(values: np.ndarray, weights: np.ndarray, bin_size: float = 0.01) -> float:
+    """Far end [m] of a painted line from its returns' positions along it (n,) and counts.
+
+    A line is a filled strip: its returns are spread evenly along it and blurred at the end
+    by the noise, so the end is where the return density falls to half of the line's
+    (median over the inner part), found on ``bin_size`` bins smoothed over 5 cm.
+    """
+    values = np.asarray(values, dtype=float)
+    weights = np.asarray(weights, dtype=float)
+    lo, hi = float(values.min()), float(values.max())
+    n = max(int(math.ceil((hi - lo) / bin_size)) + 1, 2)
+    hist = np.bincount(((values - lo) / bin_size).astype(int), weights=weights, minlength=n)
+    kernel = np.ones(5) / 5.0
+    smooth = np.convolve(hist, kernel, mode="same")
+    inner = smooth[: max(int(0.7 * len(smooth)), 1)]
+    level = 0.5 * float(np.median(inner[inner > 0])) if np.any(inner > 0) else 0.0
+    above = np.flatnonzero(smooth >= level)
+    return lo + (float(above[-1]) + 0.5) * bin_size if len(above) else hi
+
+
+def bay_depth_from_markings(
+    points: np.ndarray,
+    counts: np.ndarray,
+    row: RowFrame,
+    u_range: tuple[float, float],
+    v_max: float,
+) -> float | None:
+    """Depth of perpendicular bays from their painted lines [m], or None.
+
+    Bay lines run across the row from the kerb; the aisle end of each line (:func:`line_end`
+    of its returns along ``v``) is the bay's depth. Lines are told apart along ``u``
+    (clustering with a 0.15 m link); a cluster counts as a bay line when it is narrow along
+    the row (< 0.4 m) and at least 0.8 m long across it. The median of their ends is returned.
+    """
+    if len(points) == 0:
+        return None
+    from autopark_env.perception import euclidean_clustering
+
+    uv = row.to_row(points)
+    keep = (uv[:, 0] > u_range[0]) & (uv[:, 0] < u_range[1]) & (uv[:, 1] > 0.3) & (uv[:, 1] < v_max)
+    uv, w = uv[keep], np.asarray(counts, dtype=float)[keep]
+    if len(uv) < 5:
+        return None
+    result = euclidean_clustering(uv[:, :1], tolerance=0.15, min_size=5, max_size=len(uv))
+    ends = []
+    for idx in result.clusters:
+        line = uv[idx]
+        if np.ptp(line[:, 0]) < 0.4 and np.ptp(line[:, 1]) > 0.8:
+            ends.append(line_end(line[:, 1], w[idx]))
+    return float(np.median(ends)) if ends else None
+
+
+def estimate_slot(
+    lidar_map: LidarMap,
+    rectangles: np.ndarray,
+    detected: Slot,
+    vehicle: VehicleParams,
+    min_parallel_depth: float | None = None,
+    rng: np.random.Generator | None = None,
+) -> SlotEstimate:
+    """Measure ``detected`` (a ``detect_slots`` slot) in the row frame; see :class:`SlotEstimate`.
+
+    Parameters
+    ----------
+    lidar_map : LidarMap
+        The accumulated returns (kerb and marking layers are read).
+    rectangles : array, shape (k, 5)
+        Obstacle rectangles of the map, world frame.
+    detected : Slot
+        The slot found by the perception library (its centre, row direction, length).
+    vehicle : VehicleParams
+    min_parallel_depth : float or None
+        A parallel slot is taken at least this deep [m] (default: the car's width plus
+        0.15 m on each side), when its neighbours are narrower.
+    rng : numpy.random.Generator or None
+        For the kerb line's RANSAC (:func:`fit_kerb_line`).
+
+    Raises
+    ------
+    ValueError
+        When the slot's two neighbours are not both among the rectangles.
+    """
+    rects = np.asarray(rectangles, dtype=float).reshape(-1, 5)
+    row, kerb_seen = _row_frame(lidar_map, detected, rng)
+    u_slot = float(row.to_row(np.array([detected.x, detected.y]))[0])
+    ue, ve = _uv_extents(rects, row)
+    in_row, b, a = _neighbours(rects, ue, ve, u_slot, detected)
+    s0, s1 = float(ue[b, 1]), float(ue[a, 0])
+    bay = None
+    if detected.kind == "parallel":
+        depth = max(float(ve[b, 1]), float(ve[a, 1]))
+        floor = vehicle.width + 0.3 if min_parallel_depth is None else min_parallel_depth
+        depth = max(depth, floor)
+        yaw = row.yaw
+    else:
+        depth, bay = _bay_depth(lidar_map, row, ue, ve, in_row, u_slot, b, a)
+        yaw = row.yaw + math.pi / 2
+    centre = row.to_world(np.array([(s0 + s1) / 2, depth / 2]))
+    goal = pose_from_body_center((float(centre[0]), float(centre[1]), yaw), vehicle)
+    slot = Slot(float(centre[0]), float(centre[1]), float(row.yaw), s1 - s0, depth, detected.kind)
+    return SlotEstimate(
+        slot=slot,
+        goal=goal,
+        row=row,
+        kerb_seen=kerb_seen,
+        bay_depth=bay,
+        before=rects[b].copy(),
+        after=rects[a].copy(),
+    )
+
+
+def _row_frame(
+    lidar_map: LidarMap, detected: Slot, rng: np.random.Generator | None
+) -> tuple[RowFrame, bool]:
+    """The row frame and whether it is the kerb line (within 8 deg of the slot's direction);
+    else the detected slot's far edge stands in for the kerb."""
+    c, s = math.cos(detected.yaw), math.sin(detected.yaw)
+    far_edge = np.array([detected.x + s * detected.depth / 2, detected.y - c * detected.depth / 2])
+    guess = RowFrame(float(far_edge[0]), float(far_edge[1]), float(detected.yaw))
+    kerb_pts, kerb_counts = lidar_map.kerb_points()
+    kerb = None
+    if len(kerb_pts):
+        uv = guess.to_row(kerb_pts)
+        near = (np.abs(uv[:, 0]) < 25.0) & (uv[:, 1] > -3.0) & (uv[:, 1] < 1.0)
+        kerb = fit_kerb_line(kerb_pts[near], detected.yaw, kerb_counts[near], rng=rng)
+    if kerb is not None and abs(wrap_angle(kerb[2] - detected.yaw)) < math.radians(8.0):
+        return RowFrame(*kerb), True
+    return guess, False
+
+
+def _neighbours(
+    rects: np.ndarray, ue: np.ndarray, ve: np.ndarray, u_slot: float, detected: Slot
+) -> tuple[np.ndarray, int, int]:
+    """Which rectangles are car-sized and stand in the row (k,) bool, and the indices of
+    the slot's neighbours behind and ahead: the row's obstacles nearest the slot on either
+    side, overlapping its ends by at most 0.5 m."""
+    s0, s1 = u_slot - detected.length / 2, u_slot + detected.length / 2
+    carlike = (rects[:, 3] > 3.0) & (rects[:, 3] < 6.5) & (rects[:, 4] > 1.3) & (rects[:, 4] < 2.6)
+    in_row = carlike & (ve[:, 0] > -0.5) & (ve[:, 0] < 2.0) & (ve[:, 1] < 7.5)
+    top = float(ve[in_row, 1].max()) if np.any(in_row) else detected.depth
+    overlap = np.minimum(ve[:, 1], top - 0.2) - np.maximum(ve[:, 0], 0.2)
+    row_obstacle = (overlap > 0.2) & (rects[:, 3] < 8.0)
+    centre_u = ue.mean(axis=1)
+    before_idx = np.flatnonzero(row_obstacle & (centre_u < u_slot) & (ue[:, 1] < s0 + 0.5))
+    after_idx = np.flatnonzero(row_obstacle & (centre_u > u_slot) & (ue[:, 0] > s1 - 0.5))
+    if len(before_idx) == 0 or len(after_idx) == 0:
+        raise ValueError("the slot's two neighbours are not both among the rectangles")
+    b = before_idx[int(np.argmax(ue[before_idx, 1]))]
+    a = after_idx[int(np.argmin(ue[after_idx, 0]))]
+    return in_row, b, a
+
+
+def _bay_depth(
+    lidar_map: LidarMap,
+    row: RowFrame,
+    ue: np.ndarray,
+    ve: np.ndarray,
+    in_row: np.ndarray,
+    u_slot: float,
+    b: int,
+    a: int,
+) -> tuple[float, float | None]:
+    """Perpendicular bays: their depth [m] (the row's cars within 20 m, parts of cars that
+    reach the row's front, the painted bay lines) and the depth from the bay lines alone."""
+    centre_u = ue.mean(axis=1)
+    near_row = in_row & (np.abs(centre_u - u_slot) < 20.0)
+    depth = float(ve[near_row, 1].max()) if np.any(near_row) else float(max(ve[b, 1], ve[a, 1]))
+    # Parts of cars (seen from afar or cut by the view) reach the row's front too.
+    part = (
+        (np.abs(centre_u - u_slot) < 20.0)
+        & (np.minimum(ve[:, 1], depth) - np.maximum(ve[:, 0], 0.5) > 0.5)
+        & (ve[:, 1] < depth + 1.0)
+    )
+    if np.any(part):
+        depth = max(depth, float(ve[part, 1].max()))
+    bay = bay_depth_from_markings(
+        *lidar_map.marking_points(), row, (u_slot - 20.0, u_slot + 20.0), depth + 1.0
+    )
+    if bay is not None:
+        depth = max(depth, bay)
+    return depth, bay

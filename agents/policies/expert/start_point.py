@@ -1,0 +1,108 @@
+"""The paper's start point for the slot taken, and the path of the 'approach' phase to it.
+
+The start point is E plus its run of one car length (eq 12-13 for parallel, 16-18 for
+perpendicular slots; :func:`planners.slot_geometry.parallel_parking_poses`,
+:func:`~planners.slot_geometry.perpendicular_parking_poses`), moved ``start_lateral_extra``
+further from the row. The car drives there along a smooth lane change (a quintic lateral
+offset), else a Reeds-Shepp path, and stops.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agents.policies.expert.episode import Episode, Setup
+from agents.policies.expert.obstacles import collides
+from agents.policies.expert.paths import quintic_lane_change
+from agents.policies.expert.slot_estimate import SlotEstimate
+from agents.policies.expert.track import set_path
+from autopark_env.geometry import wrap_angle
+
+__all__ = ["parallel_park", "start_pose", "begin_approach"]
+
+
+def parallel_park(setup: Setup, estimate: SlotEstimate) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Start point, the paper's parking point S, and whether S may move onto the goal.
+
+    The paper's S sits at the rear of the slot (eq 10), the env's goal at its centre.
+    When the slot is long enough for the two-arc drive-out to start from the goal itself
+    (its front edge at least the one-manoeuvre minimum ahead of the shifted S, with the
+    planners' inflation and margin), S and the start point move forward onto the goal;
+    otherwise the car parks at S and pulls forward to the goal.
+    """
+    from planners.slot_geometry import parallel_parking_poses
+
+    cfg, slot = setup.config, estimate.slot
+    ux, uy = math.cos(slot.yaw), math.sin(slot.yaw)
+    start, park = parallel_parking_poses(slot, setup.vehicle, cfg.safety)
+    shift = float((estimate.goal[0] - park[0]) * ux + (estimate.goal[1] - park[1]) * uy)
+    grow = 2.0 * (cfg.obstacle_inflation + cfg.planner_margin)
+    room = slot.length - setup.min_slot_length["parallel"] - grow - 0.1
+    if 0.0 < shift <= room:
+        return start + np.array([shift * ux, shift * uy, 0.0]), estimate.goal.copy(), True
+    return start, park, False
+
+
+def start_pose(setup: Setup, estimate: SlotEstimate) -> np.ndarray:
+    """The paper's start point (E plus its run of L) for the estimated slot, (3,).
+
+    Parallel: see :func:`parallel_park`. Perpendicular: S and the goal lie on the same
+    line out of the bay, so the start point serves both.
+    """
+    from planners.slot_geometry import perpendicular_parking_poses
+
+    slot = estimate.slot
+    ux, uy = math.cos(slot.yaw), math.sin(slot.yaw)
+    if slot.kind == "parallel":
+        start, _, _ = parallel_park(setup, estimate)
+    else:
+        start, _ = perpendicular_parking_poses(slot, setup.vehicle, setup.config.safety)
+    extra = setup.config.start_lateral_extra
+    return np.array([start[0] - uy * extra, start[1] + ux * extra, wrap_angle(start[2])])
+
+
+def begin_approach(ep: Episode) -> None:
+    """Set the path to the start point (phase 'approach'), or go straight to 'plan' when
+    the car is there already or no free path leads there."""
+    start = _start_from_lane(ep)
+    pose = ep.pose
+    ep.phase = "plan"
+    if math.hypot(*(start[:2] - pose[:2])) < 0.3 and abs(wrap_angle(start[2] - pose[2])) < 0.05:
+        return
+    path = _path_to(ep, start)
+    if path is None:
+        return
+    if collides(ep, path[0]):
+        ep.event("approach path blocked: planning from here")
+        return
+    set_path(ep, *path, "approach")
+    ep.phase = "approach"
+
+
+def _start_from_lane(ep: Episode) -> np.ndarray:
+    """The start point, moved out to the car's lane where the car already drives a little
+    further from the row (up to ``start_lateral_window``): no lane change for that."""
+    start = start_pose(ep.setup, ep.estimate)
+    yaw = ep.estimate.slot.yaw
+    nx, ny = -math.sin(yaw), math.cos(yaw)
+    out = float((ep.pose[0] - start[0]) * nx + (ep.pose[1] - start[1]) * ny)
+    out = min(max(out, 0.0), ep.setup.config.start_lateral_window)
+    return start + np.array([out * nx, out * ny, 0.0])
+
+
+def _path_to(ep: Episode, start: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Poses (N, 3) and directions (N,) from the car to ``start``: the quintic lane change
+    when its curvature stays within 0.6 of the car's, else the shortest Reeds-Shepp path
+    on 1.3 times the least turning radius (None when there is none)."""
+    vehicle = ep.setup.vehicle
+    path = quintic_lane_change(ep.pose, start)
+    if path is not None and path[2] <= 0.6 * vehicle.max_curvature:
+        return path[0], path[1]
+    from planners.reeds_shepp import reeds_shepp_shortest
+
+    rs = reeds_shepp_shortest(ep.pose, start, 1.3 * vehicle.min_turning_radius)
+    if rs is None:
+        return None
+    return rs.sample(ep.pose, 0.05)
