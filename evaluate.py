@@ -23,9 +23,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from agents.cli import dataclass_parser, parse_dataclass
+from agents.cli import dataclass_parser, parse_dataclass, parse_overrides
 from agents.learning.envs import EVAL_SEED_BASE
-from agents.learning.hyperparams import parse_overrides
 from agents.policies.registry import AGENT_NAMES, LEARNED_AGENTS, check_model_file
 
 DEFAULT_ENV_IDS = ("autopark/ParallelParking-v0", "autopark/PerpendicularParking-v0")

@@ -17,7 +17,6 @@ for this env's 10 Hz policy.
 
 from __future__ import annotations
 
-import ast
 import copy
 from typing import Any
 
@@ -27,7 +26,6 @@ __all__ = [
     "HYPERPARAMS",
     "DEFAULT_TIMESTEPS",
     "get_hyperparams",
-    "parse_overrides",
     "default_timesteps",
 ]
 
@@ -152,26 +150,6 @@ _EXTRA_KEYS: dict[str, tuple[str, ...]] = {
     "tqc-her": ("ent_coef", "target_entropy", "use_sde", "target_update_interval"),
     "ppo": ("vf_coef", "max_grad_norm", "use_sde", "normalize_advantage", "target_kl"),
 }
-
-
-def parse_overrides(items: list[str] | tuple[str, ...]) -> dict[str, Any]:
-    """Parse ``["key=value", ...]``; values are Python literals, else kept as strings.
-
-    >>> parse_overrides(["learning_rate=3e-4", "policy_kwargs={'net_arch': [64, 64]}"])
-    {'learning_rate': 0.0003, 'policy_kwargs': {'net_arch': [64, 64]}}
-    """
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, raw = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise ValueError(f"--config expects KEY=VALUE, got {item!r}")
-        try:
-            value = ast.literal_eval(raw.strip())
-        except (ValueError, SyntaxError):
-            value = raw.strip()
-        out[key] = value
-    return out
 
 
 def default_timesteps(algo: str) -> int:

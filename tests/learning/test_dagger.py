@@ -17,10 +17,10 @@ from agents.learning.dagger import (
     BetaSchedule,
     DaggerConfig,
     DaggerMixture,
-    main,
     read_rounds,
     run_rounds,
 )
+from agents.learning.dagger_runs import main
 from agents.learning.dataset import EpisodeRecorder, Transitions
 from agents.learning.envs import make_vec_env
 from agents.learning.hyperparams import get_hyperparams

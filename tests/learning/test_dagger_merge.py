@@ -1,4 +1,4 @@
-"""agents/learning/dagger.py merge: one DAgger data set from several runs' rows."""
+"""agents/learning/dagger_runs.py merge: one DAgger data set from several runs' rows."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from agents.learning.dagger import main, merge
+from agents.learning.dagger_runs import main, merge
 from agents.learning.dataset import Transitions
 
 OBS = 19  # EGO_SIZE + one rectangle row

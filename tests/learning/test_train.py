@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 import autopark_env  # noqa: F401  (registers the envs)
+from agents.cli import parse_overrides
 from agents.learning.envs import make_env_config, make_vec_env
-from agents.learning.hyperparams import get_hyperparams, parse_overrides
+from agents.learning.hyperparams import get_hyperparams
 from agents.learning.rl import build_model
 from agents.learning.runs import TrainConfig
 from agents.learning.sweeps import parse_grid

@@ -1,5 +1,5 @@
 """agents/policies/teacher.py: the memoryless Hybrid A* labeller of DAgger (driven alone by
-``python -m agents.learning.dagger teacher``)."""
+``python -m agents.learning.dagger_runs teacher``)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ import pytest
 
 import autopark_env  # noqa: F401
 from agents.evaluation.episode import rollout
-from agents.learning.dagger import DaggerMixture, main, run_teacher
+from agents.learning.dagger import DaggerMixture
+from agents.learning.dagger_runs import main, run_teacher
 from agents.learning.dataset import EpisodeRecorder
 from agents.policies.teacher import ReplanningConfig, ReplanningLabeller, first_move
 
