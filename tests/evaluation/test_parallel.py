@@ -14,18 +14,6 @@ pytestmark = pytest.mark.skipif(
 ENV_ID = "autopark/ParallelParking-v0"
 
 
-@pytest.fixture(scope="module")
-def local_ray():
-    import ray
-
-    started = not ray.is_initialized()
-    if started:
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
-    yield ray
-    if started:
-        ray.shutdown()
-
-
 def test_ray_map_keeps_job_order_and_both_job_forms(local_ray):
     # Functions of importable modules: Ray workers import them by name (a function of this
     # test module would not import on a worker, nor on a cluster).

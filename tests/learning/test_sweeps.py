@@ -17,18 +17,6 @@ pytestmark = pytest.mark.skipif(
 ENV_ID = "autopark/ParallelParking-v0"
 
 
-@pytest.fixture(scope="module")
-def local_ray():
-    import ray
-
-    started = not ray.is_initialized()
-    if started:
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
-    yield ray
-    if started:
-        ray.shutdown()
-
-
 def test_sweep_over_two_seeds_trains_one_run_each(local_ray, tmp_path):
     from agents.learning.sweeps import run_sweep
 
