@@ -59,6 +59,13 @@ def check_range(
     return value
 
 
+def check_count(where: str, value: Any, low: int = 0) -> int:
+    """Check an integer (not a bool) of at least ``low``; return it."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{where} must be an integer >= {low}, got {value!r}")
+    return value
+
+
 def check_interval(
     where: str, value: Any, low: float | None = None, high: float | None = None
 ) -> tuple[float, float]:

@@ -53,7 +53,7 @@ from agents.learning.envs import RL_OBS_KEYS, make_rollout_env, make_vec_env, tr
 from agents.policies.registry import make_agent
 from agents.policies.sb3 import algo_class
 from autopark_env.config import EnvConfig
-from autopark_env.config_utils import check_range, dataclass_from_dict
+from autopark_env.config_utils import check_count, check_range, dataclass_from_dict
 
 __all__ = [
     "BCConfig",
@@ -102,9 +102,7 @@ class BCConfig:
         if self.target not in TARGETS:
             raise ValueError(f"BCConfig.target must be one of {TARGETS}, got {self.target!r}")
         for name in ("epochs", "batch_size", "demo_episodes"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"BCConfig.{name} must be an integer >= 1, got {value!r}")
+            check_count(f"BCConfig.{name}", getattr(self, name), 1)
         check_range("BCConfig.learning_rate", self.learning_rate, 0.0, low_inclusive=False)
         check_range("BCConfig.weight_decay", self.weight_decay, 0.0)
         check_range("BCConfig.validation_fraction", self.validation_fraction, 0.0, 1.0, True, False)

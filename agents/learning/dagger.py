@@ -63,7 +63,7 @@ from agents.learning.envs import (
 from agents.policies.features import EgoFrameFeatures, set_feature_statistics
 from agents.policies.sb3 import SB3Agent, load_model
 from agents.policies.teacher import ReplanningConfig, ReplanningLabeller
-from autopark_env.config_utils import check_range, dataclass_from_dict
+from autopark_env.config_utils import check_count, check_range, dataclass_from_dict
 from autopark_env.dynamics import GEAR_CHANGE_SPEED
 
 __all__ = [
@@ -136,9 +136,7 @@ class DaggerConfig:
             ("stall_steps", 0),
             ("select_episodes", 0),
         ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise ValueError(f"DaggerConfig.{name} must be an integer >= {low}, got {value!r}")
+            check_count(f"DaggerConfig.{name}", getattr(self, name), low)
         check_range("DaggerConfig.learning_rate", self.learning_rate, 0.0, low_inclusive=False)
         check_range("DaggerConfig.beta_decay", self.beta_decay, 0.0, 1.0, True, False)
         check_range("DaggerConfig.steering_noise", self.steering_noise, 0.0, 1.0)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from autopark_env.config_utils import check_choice, check_range, dataclass_from_dict
+from autopark_env.config_utils import check_choice, check_count, check_range, dataclass_from_dict
 
 __all__ = ["ExpertConfig", "PLANNERS"]
 
@@ -124,10 +124,8 @@ class ExpertConfig:
         )
         check_range("ExpertConfig.pose_gain", self.pose_gain, 0.0, 1.0, low_inclusive=False)
         for name in _COUNTS:
-            value = getattr(self, name)
             least = 0 if name == "corrections" else 1
-            if isinstance(value, bool) or not isinstance(value, int) or value < least:
-                raise ValueError(f"ExpertConfig.{name} must be a positive integer, got {value!r}")
+            check_count(f"ExpertConfig.{name}", getattr(self, name), least)
 
     @classmethod
     def from_dict(cls, values: dict | ExpertConfig | None) -> ExpertConfig:
