@@ -3,8 +3,9 @@
 Reads top to bottom: the command line is parsed once into :class:`Args` (a dataclass with a
 docstring per field), turned into a :class:`agents.learning.runs.TrainConfig`, and handed
 to one run (:func:`agents.learning.runs.train`) or a Ray Tune sweep
-(:func:`agents.learning.sweeps.run_sweep`). A bad value is a usage error (exit 2) before
-any run folder is made. A run writes ``<runs_dir>/<run_name>/``: ``args.json``, the model,
+(:func:`agents.learning.sweeps.run_sweep`). A bad value (a config or env config key, a
+value that is not a Python literal where one is needed, a --run-name folder that exists
+without --resume) is a usage error (exit 2) before any run folder is made. A run writes ``<runs_dir>/<run_name>/``: ``args.json``, the model,
 ``eval.json`` (final evaluation on held-out seeds) and ``curve.png``; see
 :mod:`agents.learning.runs`.
 
@@ -14,6 +15,7 @@ Examples::
     python train.py --algo ppo --n-envs 4 --config learning_rate=1e-4
     python train.py --algo bc --expert expert          # collects demonstrations, then clones
     python train.py --algo dagger --env-config localization_noise_m=0.03
+    python train.py --algo dagger --run-name d1 --resume  # after the last finished round
     python train.py --algo sac-her --init-from runs/<bc run>/model.zip
     python train.py --algo sac-her --sweep --sweep-seeds 0 1 2 --sweep-grid "gamma=0.95,0.98"
 """
@@ -28,7 +30,7 @@ from typing import Any
 
 from agents.cli import dataclass_parser, parse_dataclass
 from agents.learning.hyperparams import ALGOS
-from agents.learning.runs import PERCEPTIONS, STARTS, TrainConfig, train
+from agents.learning.runs import PERCEPTIONS, STARTS, TrainConfig, check_run_dir, train
 from agents.learning.sweeps import parse_grid, run_sweep
 
 
@@ -59,9 +61,13 @@ class Args(TrainConfig):
                 require_ray()
             except ImportError as exc:
                 raise ValueError(str(exc)) from None
+            if self.resume:
+                raise ValueError("--resume continues one run, not a --sweep")
             config = self.train_config()
             for key, values in self.grid().items():
                 dataclasses.replace(config, hyperparams={**config.hyperparams, key: values[0]})
+        else:
+            check_run_dir(self.train_config())  # a taken --run-name fails here, not after
 
     def train_config(self) -> TrainConfig:
         """The run these arguments describe."""

@@ -12,8 +12,15 @@ import math
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any
 
-from autopark_env.config_utils import check_choice, check_range
-from autopark_env.scenarios import SceneConfig
+from autopark_env.config_utils import (
+    check_choice,
+    check_range,
+    is_integer,
+    is_number,
+    plain_number,
+)
+from autopark_env.scenarios import KINDS as SCENE_KINDS
+from autopark_env.scenarios import SceneConfig, check_vehicle_fits
 from autopark_env.vehicle_params import DEFAULT_CAR, TPCAP_CAR, VehicleParams
 
 __all__ = [
@@ -33,11 +40,31 @@ ACTION_MODES = ("acceleration", "pedals")
 EXPOSE_SCAN = ("none", "info", "observation")
 VEHICLE_PRESETS = {"default": DEFAULT_CAR, "tpcap": TPCAP_CAR}
 """Names accepted for ``vehicle`` besides a dict or a :class:`VehicleParams`."""
+_FLOAT_FIELDS = (
+    "policy_frequency",
+    "simulation_frequency",
+    "steering_lag_s",
+    "pedal_lag_s",
+    "localization_noise_m",
+    "localization_noise_deg",
+    "rectangle_noise_m",
+    "lidar_rate_hz",
+    "position_scale_m",
+    "success_position_m",
+    "success_heading_deg",
+    "success_speed_mps",
+    "slot_tolerance_m",
+    "reward_p",
+    "collision_penalty",
+    "success_reward",
+)
+"""Fields stored as Python floats once checked (numpy scalars are accepted and converted)."""
 
 
 def _check_int(where: str, value: Any, low: int, high: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int):
-        if not (isinstance(value, float) and value.is_integer()):
+    """Check an integer (or an integral float, Python's or numpy's) in [low, high]."""
+    if not is_integer(value):
+        if not (is_number(value) and math.isfinite(value) and float(value).is_integer()):
             raise ValueError(f"{where} must be an integer, got {value!r}")
     value = int(value)
     if not low <= value <= high:
@@ -92,7 +119,7 @@ class EnvConfig:
     """Scans per simulated second [Hz]; at most ``policy_frequency`` (scans happen at
     decision times)."""
     position_scale_m: float = 10.0
-    """s: every length in the observation and the goals is divided by it [m]."""
+    """s: every length in the observation and the goals is divided by it, in [0.001, 1000] [m]."""
     success_position_m: float = 0.20
     """Largest rear-axle distance to the goal pose that counts as parked [m]."""
     success_heading_deg: float = 3.0
@@ -128,8 +155,11 @@ class EnvConfig:
             )
         if not isinstance(self.scene, SceneConfig):
             raise ValueError(f"config.scene must be a SceneConfig, got {type(self.scene).__name__}")
+        kinds = SCENE_KINDS if self.kind == "random" else (self.kind,)
+        check_vehicle_fits(self.vehicle, self.scene, kinds)
         if not isinstance(self.lidar, dict):
             raise ValueError(f"config.lidar must be a dict, got {type(self.lidar).__name__}")
+        object.__setattr__(self, "lidar", {k: plain_number(v) for k, v in self.lidar.items()})
         if self.lidar:
             # Settings given are checked now, used or not: a misspelled key must not pass.
             self.lidar_config()
@@ -163,9 +193,8 @@ class EnvConfig:
             pf if self.uses_lidar else None,
             low_inclusive=False,
         )
-        check_range(
-            "config.position_scale_m", self.position_scale_m, 0.0, 1000.0, low_inclusive=False
-        )
+        # Below a millimetre, scaled lengths would overflow float32.
+        check_range("config.position_scale_m", self.position_scale_m, 1e-3, 1000.0)
         check_range(
             "config.success_position_m", self.success_position_m, 0.0, 5.0, low_inclusive=False
         )
@@ -195,7 +224,7 @@ class EnvConfig:
         _check_int("config.trail_length", self.trail_length, 0, 100000)
         for name in ("observation_rectangles", "screen_width", "screen_height", "trail_length"):
             object.__setattr__(self, name, int(getattr(self, name)))
-        for name in ("policy_frequency", "simulation_frequency"):
+        for name in _FLOAT_FIELDS:
             object.__setattr__(self, name, float(getattr(self, name)))
 
     # Derived ------------------------------------------------------------------------

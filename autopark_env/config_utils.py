@@ -3,12 +3,47 @@
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import fields, is_dataclass
 from typing import Any, TypeVar
 
 T = TypeVar("T")
 
-__all__ = ["dataclass_from_dict", "check_range", "check_interval", "check_choice"]
+__all__ = [
+    "dataclass_from_dict",
+    "check_range",
+    "check_count",
+    "check_interval",
+    "check_choice",
+    "is_number",
+    "is_integer",
+    "plain_number",
+    "key_names",
+]
+
+
+def is_number(value: Any) -> bool:
+    """Whether ``value`` is a real number: Python's or numpy's ints and floats, not a bool."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def is_integer(value: Any) -> bool:
+    """Whether ``value`` is an integer: Python's or numpy's, not a bool."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
+def plain_number(value: Any) -> Any:
+    """A number as Python's int or float (numpy scalars converted); anything else unchanged."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return value
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    return float(value)
+
+
+def key_names(keys) -> list[str]:
+    """The keys of a mapping as sorted strings, so keys of mixed types can be named."""
+    return sorted(repr(k) if not isinstance(k, str) else k for k in keys)
 
 
 def dataclass_from_dict(cls: type[T], values: dict[str, Any] | None, where: str) -> T:
@@ -23,7 +58,7 @@ def dataclass_from_dict(cls: type[T], values: dict[str, Any] | None, where: str)
     if not isinstance(values, dict):
         raise ValueError(f"{where} must be a dict, got {type(values).__name__}")
     known = {f.name: f for f in fields(cls)}
-    unknown = sorted(k for k in values if k not in known)
+    unknown = key_names(k for k in values if k not in known)
     if unknown:
         raise ValueError(f"unknown {where} key(s) {unknown}; known keys: {sorted(known)}")
     defaults = cls()
@@ -44,10 +79,16 @@ def check_range(
     low_inclusive: bool = True,
     high_inclusive: bool = True,
 ) -> float:
-    """Check a finite number within [low, high] (or open ends); return it as float."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    """Check a finite number within [low, high] (or open ends); return it as float.
+
+    Numbers are Python's or numpy's ints and floats; a bool is not a number here.
+    """
+    if not is_number(value):
         raise ValueError(f"{where} must be a number, got {value!r}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:
+        raise ValueError(f"{where} must be finite, got {value!r}") from None
     if not math.isfinite(value):
         raise ValueError(f"{where} must be finite, got {value}")
     if low is not None and (value < low or (not low_inclusive and value == low)):
@@ -60,10 +101,10 @@ def check_range(
 
 
 def check_count(where: str, value: Any, low: int = 0) -> int:
-    """Check an integer (not a bool) of at least ``low``; return it."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+    """Check an integer (Python's or numpy's, not a bool) of at least ``low``; return it as int."""
+    if not is_integer(value) or value < low:
         raise ValueError(f"{where} must be an integer >= {low}, got {value!r}")
-    return value
+    return int(value)
 
 
 def check_interval(

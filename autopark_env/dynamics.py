@@ -33,11 +33,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from autopark_env.vehicle_params import VehicleParams
+
 __all__ = [
     "integrate_rear_axle",
     "SteeringActuator",
     "PedalPowertrain",
     "AccelerationPowertrain",
+    "max_abs_acceleration",
     "ACCEL_MAX",
     "BRAKE_MAX",
 ]
@@ -100,6 +103,20 @@ class SteeringActuator:
         rate = max(-self.max_rate, min(self.max_rate, desired_rate))
         self.angle = max(-self.max_angle, min(self.max_angle, self.angle + rate * dt))
         return self.angle
+
+
+def max_abs_acceleration(vehicle: VehicleParams, action_mode: str) -> float:
+    """Largest |acceleration| [m/s^2] the powertrain of ``action_mode`` reaches with ``vehicle``.
+
+    Acceleration mode: the larger of the two command scales (the lag only averages
+    commands). Pedal mode: the strongest drive (full throttle, or the creep pushing against
+    a car rolling the wrong way at top speed) plus every resistance at full brake.
+    """
+    if action_mode == "acceleration":
+        return max(vehicle.max_acceleration, vehicle.max_deceleration)
+    v = max(vehicle.max_speed, vehicle.max_reverse_speed)
+    drive = max(vehicle.max_acceleration, CREEP_GAIN * (CREEP_SPEED + v))
+    return drive + ROLLING_RESISTANCE + DRAG_COEFFICIENT * v * v + vehicle.max_deceleration
 
 
 def _clamp_speed(speed: float, max_speed: float, max_reverse: float) -> float:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -12,17 +13,28 @@ from gymnasium import spaces
 
 from autopark_env.collision import CONTACT_BOUNDS, CONTACT_OBSTACLE, CollisionChecker
 from autopark_env.config import EnvConfig
+from autopark_env.config_utils import key_names
 from autopark_env.dynamics import ACCEL_MAX, BRAKE_MAX
 from autopark_env.ego_vehicle import EgoVehicle
 from autopark_env.observation import ObservationLayout
 from autopark_env.scenarios import KINDS as SCENE_KINDS
-from autopark_env.scenarios import generate_scene
+from autopark_env.scenarios import START_MODES as SCENE_STARTS
+from autopark_env.scenarios import check_vehicle_fits, generate_scene
 from autopark_env.scene import Scene
 
-__all__ = ["ParkingEnv"]
+__all__ = ["ParkingEnv", "MAX_START_DRAWS"]
 
 _TWO_PI = 2.0 * math.pi
 _RESET_OPTIONS = ("kind", "start")
+MAX_START_DRAWS = 100
+"""``reset`` draws at most this many scenes for a start pose that is collision-free."""
+_START_KEYS = {
+    "near": "scene.near_yaw_offset_deg, scene.near_lateral_offset and scene.{kind}_aisle_width",
+    "search": "scene.{kind}_aisle_width",
+}
+"""The scene keys that place each start mode's pose, named when no start is free."""
+_ACTION_KINDS = "iuf"
+"""numpy dtype kinds an action may have: signed and unsigned integers, floats."""
 
 
 class ParkingEnv(gym.Env):
@@ -54,9 +66,10 @@ class ParkingEnv(gym.Env):
     :mod:`autopark_env.dynamics`), gear (>= 0 drive, < 0 reverse; changes only at
     standstill), steering target fraction.
 
-    Out-of-range values are clipped; a NaN or infinite value raises ``ValueError``. The
-    steering follows its target through the rate limit ``max_steer_rate`` and the lag
-    ``steering_lag_s``; the longitudinal response through the lag ``pedal_lag_s``.
+    Out-of-range values are clipped; a NaN or infinite value, or an action that is not real
+    numbers (complex, strings, bools, objects), raises ``ValueError``. The steering follows
+    its target through the rate limit ``max_steer_rate`` and the lag ``steering_lag_s``; the
+    longitudinal response through the lag ``pedal_lag_s``.
 
     ## Observation Space
 
@@ -65,10 +78,17 @@ class ParkingEnv(gym.Env):
 
     | key             | shape            | content                                          | bounds   |
     |-----------------|------------------|--------------------------------------------------|----------|
-    | observation     | (12 [+6] + 7 K,) | ego: x/s, y/s, cos, sin yaw (observed), speed / max_speed, steer / max_steer, gear, acceleration / max_deceleration, goal in the ego frame (dx/s, dy/s, cos, sin); [latest sensor pose: x/s, y/s, z/s, cos, sin, valid]; K nearest obstacle rectangles in the ego frame (dx/s, dy/s, cos, sin dyaw, length/s, width/s, valid), zero-padded | +-1e3, unit vectors +-1 |
-    | achieved_goal   | (4,)             | observed rear-axle pose [x/s, y/s, cos yaw, sin yaw], world frame | +-1e3 |
-    | desired_goal    | (4,)             | goal rear-axle pose, same encoding               | +-1e3    |
-    | lidar           | (max_points, 4)  | only with ``expose_scan="observation"``: latest scan, sensor frame [x, y, z, intensity] [m], zero rows = no return | +-inf |
+    | observation     | (12 [+6] + 7 K,) | ego: x/s, y/s, cos, sin yaw (observed), speed / max_speed, steer / max_steer, gear, acceleration / max_deceleration, goal in the ego frame (dx/s, dy/s, cos, sin); [latest sensor pose: x/s, y/s, z/s, cos, sin, valid]; K nearest obstacle rectangles in the ego frame (dx/s, dy/s, cos, sin dyaw, length/s, width/s, valid), zero-padded | lengths +-B, unit vectors +-1, speed +-V, acceleration +-A, steer and gear +-10 |
+    | achieved_goal   | (4,)             | observed rear-axle pose [x/s, y/s, cos yaw, sin yaw], world frame | +-B |
+    | desired_goal    | (4,)             | goal rear-axle pose, same encoding               | +-B      |
+    | lidar           | (max_points, 5)  | only with ``expose_scan="observation"``: latest scan, sensor frame [x, y, z, intensity] [m] and each return's height class (``autopark_env.perception.classes``: ground, marking, kerb, obstacle, above; >= 1), zero rows = no return | +-inf |
+
+    The bounds follow the config, so every observation lies in ``observation_space``:
+    B = max(1e3, 1e4 m / s), every length being clipped to +-1e4 m before scaling (reached
+    only by absurd cars: a scene spans a few hundred metres); V = max(10, max_reverse_speed
+    / max_speed); A = max(10, the largest acceleration the action mode's powertrain reaches
+    (:func:`autopark_env.dynamics.max_abs_acceleration`) / max_deceleration). With the
+    default car and s = 10 they are 1e3, 10 and 10.
 
     With ``perception="ground_truth"`` the rectangles are the true obstacles (cars, kerb,
     walls, trunks and poles as squares), plus ``rectangle_noise_m``; with ``"lidar"`` those
@@ -89,8 +109,16 @@ class ParkingEnv(gym.Env):
     ``start="near"``: at rest near the nominal start point of the slot's manoeuvre, with
     random offsets (``scene.near_*``). ``start="search"``: at rest behind the row of
     parked cars, heading along the aisle, as in the paper (the car must find the slot).
-    Steering centred, drive gear. Everything is drawn from ``self.np_random``:
-    ``reset(seed=s)`` fixes the whole episode (scene, start, noise, scans).
+    Steering centred, drive gear. The start lies in the aisle: where the offsets would put
+    the car into the row or across the aisle, its lateral position is moved to keep 0.2 m
+    (``scenarios.START_CLEARANCE``) from either side. If the footprint still touches an
+    obstacle or leaves the bounds (a long car turned by ``near_yaw_offset_deg`` in a narrow
+    aisle), the whole scene is drawn again from the same generator, at most
+    ``MAX_START_DRAWS`` (100) times, after which ``reset`` raises a ``ValueError`` naming
+    the scene keys. A first draw that is free is kept: such an episode draws one scene. A
+    config whose car is not 0.4 m narrower than its widest aisle is rejected when built. Everything is drawn from ``self.np_random``:
+    ``reset(seed=s)`` fixes the whole episode (scene, start, noise, scans); ``options``
+    (a dict, or None) may set ``kind`` and ``start`` for one episode.
 
     ## Episode End
 
@@ -127,7 +155,7 @@ class ParkingEnv(gym.Env):
     | observation_rectangles | 12 | K nearest rectangles |
     | expose_scan | 'none' | 'none', 'info' (info['lidar_points'], info['lidar_pose']), 'observation' |
     | lidar_rate_hz | 10 | scans per second (at decision times) [Hz] |
-    | position_scale_m | 10 | s, the length scale of the observation [m] |
+    | position_scale_m | 10 | s, the length scale of the observation, in [0.001, 1000] [m] |
     | success_position_m, success_heading_deg, success_speed_mps | 0.20, 3.0, 0.05 | success tolerances |
     | slot_tolerance_m | 0.02 | footprint may leave the slot by this much [m] |
     | reward_weights | (1, 1, 0.3, 0.3) | weights of the goal components |
@@ -140,7 +168,8 @@ class ParkingEnv(gym.Env):
     (``Slot.as_dict()``, the true slot), ``goal`` (rear-axle pose), ``position_error_m``,
     ``heading_error_deg``, ``speed``, ``kind``, ``rear_axle_pose`` (true), ``time`` [s],
     ``detected_slot`` (``Slot.as_dict()`` or None; None unless ``perception="lidar"``),
-    and with ``expose_scan="info"``: ``lidar_points`` (n, 4) and ``lidar_pose`` (x, y, z, yaw).
+    and with ``expose_scan="info"``: ``lidar_points`` (n, 5) ``[x, y, z, intensity, class]``
+    and ``lidar_pose`` (x, y, z, yaw).
 
     ## Version History
 
@@ -223,24 +252,14 @@ class ParkingEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         cfg = self.config
-        options = options or {}
-        unknown = sorted(str(k) for k in options if k not in _RESET_OPTIONS)
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; known: {list(_RESET_OPTIONS)}")
-        kind = options.get("kind", cfg.kind)
-        if kind not in (*SCENE_KINDS, "random"):
-            raise ValueError(
-                f"options['kind'] must be one of {[*SCENE_KINDS, 'random']}, got {kind!r}"
-            )
-        start = options.get("start", cfg.start)
+        kind, start = self._episode_choices(options)
         if kind == "random":
             kind = SCENE_KINDS[int(self.np_random.integers(len(SCENE_KINDS)))]
-        scene = generate_scene(kind, self.np_random, cfg.vehicle, cfg.scene, start)
+        scene, self.collision_checker = self._draw_scene(kind, start)
         self.scene = scene
         self.vehicle = EgoVehicle(
             cfg.vehicle, scene.start, 0.0, cfg.action_mode, cfg.steering_lag_s, cfg.pedal_lag_s
         )
-        self.collision_checker = CollisionChecker(scene, cfg.vehicle)
         self._slot_info = scene.slot.as_dict()
         self._goal = tuple(scene.goal)
         slot = scene.slot
@@ -261,6 +280,7 @@ class ParkingEnv(gym.Env):
         self.display_path = None
         self._detected_slot = None
         self._points = None
+        self._handed_points = None
         self._sensor_pose = None
         self._reported_sensor_pose = None
         self._next_scan = 0.0
@@ -406,8 +426,56 @@ class ParkingEnv(gym.Env):
         return self.vehicle.rear_axle_pose
 
     # Internals --------------------------------------------------------------------------
+    def _episode_choices(self, options) -> tuple[str, str]:
+        """The episode's kind and start mode: the config's, or ``reset``'s options."""
+        if options is None:
+            options = {}
+        if not isinstance(options, Mapping):
+            raise ValueError(
+                f"reset options must be a dict (keys {list(_RESET_OPTIONS)}) or None, "
+                f"got {type(options).__name__}"
+            )
+        unknown = key_names(k for k in options if k not in _RESET_OPTIONS)
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; known: {list(_RESET_OPTIONS)}")
+        kind = options.get("kind", self.config.kind)
+        if not isinstance(kind, str) or kind not in (*SCENE_KINDS, "random"):
+            raise ValueError(
+                f"options['kind'] must be one of {[*SCENE_KINDS, 'random']}, got {kind!r}"
+            )
+        start = options.get("start", self.config.start)
+        if not isinstance(start, str) or start not in SCENE_STARTS:
+            raise ValueError(f"options['start'] must be one of {list(SCENE_STARTS)}, got {start!r}")
+        return kind, start
+
+    def _draw_scene(self, kind: str, start: str) -> tuple[Scene, CollisionChecker]:
+        """Draw scenes from ``self.np_random`` until the start pose is free; its checker too.
+
+        The first draw is kept when its start neither touches an obstacle nor leaves the
+        bounds; otherwise the whole scene is drawn again, at most ``MAX_START_DRAWS`` times.
+        """
+        cfg = self.config
+        check_vehicle_fits(cfg.vehicle, cfg.scene, (kind,))
+        for _ in range(MAX_START_DRAWS):
+            scene = generate_scene(kind, self.np_random, cfg.vehicle, cfg.scene, start)
+            checker = CollisionChecker(scene, cfg.vehicle)
+            if not checker.check(*scene.start):
+                return scene, checker
+        keys = _START_KEYS[start].format(kind=kind)
+        raise ValueError(
+            f"no collision-free {start!r} start in {MAX_START_DRAWS} {kind} scenes: the car "
+            f"({cfg.vehicle.length:g} m x {cfg.vehicle.width:g} m), turned by its start "
+            f"heading, does not fit across the aisle; check {keys}"
+        )
+
     def _apply_action(self, action) -> None:
-        a = np.asarray(action, dtype=np.float64)
+        a = np.asarray(action)
+        if a.dtype.kind not in _ACTION_KINDS:
+            raise ValueError(
+                f"action must hold real numbers (ints or floats), got dtype {a.dtype} "
+                f"(action={action!r})"
+            )
+        a = a.astype(np.float64, copy=False)
         if a.shape != (self._action_size,):
             raise ValueError(
                 f"action must have shape ({self._action_size},) for action_mode="
@@ -455,16 +523,33 @@ class ParkingEnv(gym.Env):
         true_pose = self.vehicle.rear_axle_pose
         sensor_pose = self.lidar.sensor_pose(true_pose)
         points = self.lidar.scan(self.scene, sensor_pose, self.np_random)
-        self._points = points
         self._sensor_pose = sensor_pose
         # What the car reports: the sensor pose through its own (noisy) localisation.
         self._reported_sensor_pose = self.lidar.sensor_pose(self._observed_pose)
-        if self.config.perception == "lidar":
-            from autopark_env.perception import perceive
+        # Each return's height class is computed once per scan, by the pipeline when it
+        # runs: the exposed scan carries it, and the expert's map reads it from there.
+        # (Imported here: the perception modules load only for envs with a LiDAR.)
+        from autopark_env.perception import PerceptionConfig, classify_points, perceive
 
-            result = perceive(points, sensor_pose)
+        config = PerceptionConfig()
+        if self.config.perception == "lidar":
+            result = perceive(points, sensor_pose, config)
+            classes = result.classes
             self._set_rectangles(result.rectangles)
             self._detected_slot = None if result.slot is None else result.slot.as_dict()
+        else:
+            classes = classify_points(
+                points,
+                -sensor_pose[2],
+                config.z_max,
+                low_margin=min(config.kerb_low_margin, config.ground_margin),
+                ground_margin=config.ground_margin,
+                marking_intensity=config.marking_intensity,
+            )
+        scan = np.empty((points.shape[0], 5), dtype=np.float32)
+        scan[:, :4] = points
+        scan[:, 4] = classes
+        self._points = scan
         period = self._scan_period
         self._next_scan += period
         if self._next_scan <= self.time + 1e-9:
@@ -532,9 +617,21 @@ class ParkingEnv(gym.Env):
             "kind": self.scene.kind,
             "rear_axle_pose": (x, y, yaw),
             "time": self.time,
-            "detected_slot": self._detected_slot,
+            "detected_slot": None if self._detected_slot is None else dict(self._detected_slot),
         }
         if cfg.expose_scan == "info":
-            info["lidar_points"] = self._points
+            info["lidar_points"] = self._unshared_points()
             info["lidar_pose"] = self._reported_sensor_pose
         return info
+
+    def _unshared_points(self) -> np.ndarray | None:
+        """The latest scan for ``info``: a copy when an earlier info already holds it.
+
+        Between scans (``lidar_rate_hz`` below ``policy_frequency``) the same scan is
+        reported again; Gymnasium's contract wants no object shared between two steps.
+        """
+        points = self._points
+        if points is not None and points is self._handed_points:
+            return points.copy()
+        self._handed_points = points
+        return points

@@ -15,6 +15,7 @@ from autopark_env.vehicle_params import VehicleParams
 __all__ = [
     "wrap_angle",
     "as_pose",
+    "as_polygon",
     "rectangle_polygon",
     "footprint_polygon",
     "footprint_polygons",
@@ -43,6 +44,76 @@ def as_pose(pose, name: str = "pose") -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     return np.array([arr[0], arr[1], wrap_angle(arr[2])])
+
+
+def as_polygon(vertices, name: str = "polygon") -> np.ndarray:
+    """Validate a simple polygon; return its vertices as a new float array, shape (n, 2) [m].
+
+    Vertices repeated one after the other (a ring closed by its first vertex, too) are
+    dropped: they carry no geometry. Raises ``ValueError`` naming ``name`` when the
+    vertices are not finite (N, 2) numbers, when fewer than 3 distinct vertices or no area
+    remain (degenerate), or when two edges that are not neighbours meet (self-crossing).
+    """
+    try:
+        arr = np.array(vertices, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be an (N >= 3, 2) array of numbers") from None
+    if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 3:
+        raise ValueError(f"{name} must have shape (N >= 3, 2), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} has non-finite vertices")
+    step = np.hypot(*(np.roll(arr, -1, axis=0) - arr).T)
+    poly = arr[step > 0]
+    if len(poly) < 3 or abs(_twice_area(poly)) < 1e-12:
+        raise ValueError(f"{name} is degenerate: fewer than 3 distinct vertices or zero area")
+    crossing = _first_crossing(poly)
+    if crossing is not None:
+        i, j = crossing
+        raise ValueError(
+            f"{name} crosses itself: edge {i} ({poly[i].tolist()} -> "
+            f"{poly[(i + 1) % len(poly)].tolist()}) meets edge {j} ({poly[j].tolist()} -> "
+            f"{poly[(j + 1) % len(poly)].tolist()})"
+        )
+    return poly
+
+
+def _twice_area(poly: np.ndarray) -> float:
+    """Twice the signed area of a polygon (n, 2) (shoelace): > 0 counter-clockwise."""
+    nxt = np.roll(poly, -1, axis=0)
+    return float(np.sum(poly[:, 0] * nxt[:, 1] - nxt[:, 0] * poly[:, 1]))
+
+
+def _first_crossing(poly: np.ndarray) -> tuple[int, int] | None:
+    """The first pair (i, j) of edges that are not neighbours and meet (touching counts)."""
+    n = len(poly)
+    if n < 4:
+        return None
+    a, b = poly, np.roll(poly, -1, axis=0)
+    i, j = np.triu_indices(n, k=2)
+    keep = ~((i == 0) & (j == n - 1))  # the first and the last edge share vertex 0
+    i, j = i[keep], j[keep]
+    tol = 1e-12 * float(np.ptp(poly, axis=0).max()) ** 2
+
+    def orient(p, q, r):
+        u, v = q - p, r - p
+        value = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+        return np.where(np.abs(value) <= tol, 0.0, np.sign(value))
+
+    def on_segment(p, q, r):
+        """Whether r, collinear with p-q, lies within the box of p-q."""
+        lo, hi = np.minimum(p, q), np.maximum(p, q)
+        return np.all((r >= lo - 1e-12) & (r <= hi + 1e-12), axis=1)
+
+    p1, q1, p2, q2 = a[i], b[i], a[j], b[j]
+    o1, o2 = orient(p1, q1, p2), orient(p1, q1, q2)
+    o3, o4 = orient(p2, q2, p1), orient(p2, q2, q1)
+    meet = (o1 * o2 < 0) & (o3 * o4 < 0)
+    meet |= (o1 == 0) & on_segment(p1, q1, p2)
+    meet |= (o2 == 0) & on_segment(p1, q1, q2)
+    meet |= (o3 == 0) & on_segment(p2, q2, p1)
+    meet |= (o4 == 0) & on_segment(p2, q2, q1)
+    hits = np.flatnonzero(meet)
+    return None if hits.size == 0 else (int(i[hits[0]]), int(j[hits[0]]))
 
 
 def rectangle_polygon(cx: float, cy: float, yaw: float, length: float, width: float) -> np.ndarray:

@@ -26,6 +26,13 @@ then    K rows of 7: obstacle rectangle in the ego frame: centre dx / s,
         to the rectangle's outline)                                           1
 ======  ====================================================================  =========
 
+Bounds (:meth:`ObservationLayout.observation_space`) follow the config, so that every
+observation built lies in the space: scaled lengths within ``+-max(1e3, 1e4 m / s)``,
+each length clipped to ``+-POSITION_LIMIT_M`` (1e4 m) before scaling (a bound that only an
+absurd car reaches); speed within ``+-max(10, max_reverse_speed / max_speed)``; acceleration
+within ``+-max(10, max_abs_acceleration / max_deceleration)``
+(:func:`autopark_env.dynamics.max_abs_acceleration`); steering and gear within +-10.
+
 Frames: world-anchored quantities (pose, goal) go through the observed, possibly noisy,
 pose; sensed ones (rectangles) are measured relative to the car, so they are exact
 relative to the true pose (what a sensor on the car measures). Decoding puts the
@@ -34,8 +41,9 @@ With no localisation noise, decode returns the built values exactly (up to float
 
 ``achieved_goal`` and ``desired_goal``: the observed and the goal rear-axle pose as
 ``[x / s, y / s, cos yaw, sin yaw]`` in the world frame. ``lidar`` (only with
-``expose_scan='observation'``): the latest scan, shape (max_points, 4), raw
-``[x, y, z, intensity]`` in the sensor frame, padded with zero rows.
+``expose_scan='observation'``): the latest scan, shape (max_points, 5), raw
+``[x, y, z, intensity]`` in the sensor frame and each return's height class
+(:mod:`autopark_env.perception.classes`, >= 1), padded with zero rows.
 """
 
 from __future__ import annotations
@@ -48,14 +56,30 @@ import numpy as np
 from gymnasium import spaces
 
 from autopark_env.config import EnvConfig
+from autopark_env.dynamics import max_abs_acceleration
 
-__all__ = ["ObservationLayout", "DecodedObservation", "EGO_SIZE", "RECT_SIZE", "SCAN_SIZE"]
+__all__ = [
+    "ObservationLayout",
+    "DecodedObservation",
+    "EGO_SIZE",
+    "RECT_SIZE",
+    "SCAN_SIZE",
+    "SCAN_COLUMNS",
+]
 
 EGO_SIZE = 12
 RECT_SIZE = 7
 SCAN_SIZE = 6
+SCAN_COLUMNS = 5
+"""Columns of an exposed scan: ``[x, y, z, intensity, class]``."""
 _POSITION_BOUND = 1.0e3
-"""Bound of scaled positions in the spaces (1e4 m at s = 10: far beyond any scene)."""
+"""Smallest bound of scaled lengths in the spaces."""
+POSITION_LIMIT_M = 1.0e4
+"""Lengths are clipped to +- this [m] before scaling (far beyond any scene of a sane car)."""
+_NORMALISED_BOUND = 10.0
+"""Smallest bound of the normalised speed, steering, gear and acceleration entries."""
+_BOUND_MARGIN = 1.0 + 1e-6
+"""Relative slack on derived bounds, for the round-off of the actuators' lags."""
 
 
 @dataclass(frozen=True)
@@ -78,8 +102,8 @@ class DecodedObservation:
         Goal rear-axle pose (x, y, yaw) [m, m, rad] (from ``desired_goal``).
     rectangles : array, shape (k, 5)
         Valid obstacle rectangles ``[cx, cy, yaw, length, width]`` [m, m, rad, m, m].
-    lidar_points : array, shape (n, 4)
-        The latest scan without its padding, sensor frame ``[x, y, z, intensity]``
+    lidar_points : array, shape (n, 5)
+        The latest scan without its padding, sensor frame ``[x, y, z, intensity, class]``
         (empty unless ``expose_scan='observation'``).
     sensor_pose : array, shape (4,) or None
         World pose ``(x, y, z, yaw)`` of the sensor when it took that scan.
@@ -96,12 +120,18 @@ class DecodedObservation:
     sensor_pose: np.ndarray | None
 
 
+def _clip(value: float, limit: float) -> float:
+    """``value`` clipped to ``[-limit, limit]`` (a NaN stays NaN)."""
+    return -limit if value < -limit else (limit if value > limit else value)
+
+
 @numba.njit(cache=True, nogil=True)
-def _write_rectangles_kernel(out, offset, k, x, y, yaw, center_offset, scale, rects, rc, rs):
+def _write_rectangles_kernel(out, offset, k, x, y, yaw, center_offset, scale, limit, rects, rc, rs):
     """Write the k nearest of ``rects`` (M, 5) into ``out[offset:]``, as the module says.
 
     Distance: from the body centre to each rectangle's outline (0 inside); ties keep the
-    input order. Compiled: numpy's per-call overhead dominated this function (about 30 us).
+    input order. Scaled lengths are clipped to ``+-limit``. Compiled: numpy's per-call
+    overhead dominated this function (about 30 us).
     """  # pragma: no cover (compiled)
     c, sn = math.cos(yaw), math.sin(yaw)
     bx, by = x + center_offset * c, y + center_offset * sn
@@ -119,12 +149,12 @@ def _write_rectangles_kernel(out, offset, k, x, y, yaw, center_offset, scale, re
         # Rectangle centre relative to the rear axle, in the ego frame.
         dx, dy = rects[i, 0] - x, rects[i, 1] - y
         o = offset + 7 * r
-        out[o] = (c * dx + sn * dy) / scale
-        out[o + 1] = (c * dy - sn * dx) / scale
+        out[o] = min(max((c * dx + sn * dy) / scale, -limit), limit)
+        out[o + 1] = min(max((c * dy - sn * dx) / scale, -limit), limit)
         out[o + 2] = rc[i] * c + rs[i] * sn
         out[o + 3] = rs[i] * c - rc[i] * sn
-        out[o + 4] = rects[i, 3] / scale
-        out[o + 5] = rects[i, 4] / scale
+        out[o + 4] = min(rects[i, 3] / scale, limit)
+        out[o + 5] = min(rects[i, 4] / scale, limit)
         out[o + 6] = 1.0
 
 
@@ -157,14 +187,29 @@ class ObservationLayout:
         self._steer_scale = v.max_steer
         self._accel_scale = v.max_deceleration
         self._center_offset = v.center_offset
+        self.length_limit = POSITION_LIMIT_M / self.scale
+        """Scaled lengths are clipped to +- this."""
+        self.length_bound = max(_POSITION_BOUND, self.length_limit)
+        """Bound of the scaled lengths in the spaces."""
+        self.speed_bound = max(_NORMALISED_BOUND, _BOUND_MARGIN * v.max_reverse_speed / v.max_speed)
+        """Bound of speed / max_speed (reverse may be faster than forward)."""
+        self.acceleration_bound = max(
+            _NORMALISED_BOUND,
+            _BOUND_MARGIN * max_abs_acceleration(v, config.action_mode) / v.max_deceleration,
+        )
+        """Bound of acceleration / max_deceleration."""
 
     # Spaces ---------------------------------------------------------------------------
     def observation_space(self) -> spaces.Dict:
-        low = np.full(self.size, -_POSITION_BOUND, dtype=np.float32)
-        high = np.full(self.size, _POSITION_BOUND, dtype=np.float32)
+        b = self.length_bound
+        low = np.full(self.size, -b, dtype=np.float32)
+        high = np.full(self.size, b, dtype=np.float32)
         unit = [2, 3, 10, 11]  # cos / sin entries
         low[unit], high[unit] = -1.0, 1.0
-        low[4:8], high[4:8] = -10.0, 10.0  # speed, steer, gear, acceleration (normalised)
+        # Normalised speed, steering, gear and acceleration.
+        low[4:8], high[4:8] = -_NORMALISED_BOUND, _NORMALISED_BOUND
+        low[4], high[4] = -self.speed_bound, self.speed_bound
+        low[7], high[7] = -self.acceleration_bound, self.acceleration_bound
         if self.has_scan:
             o = self.scan_offset
             low[o + 3 : o + 5], high[o + 3 : o + 5] = -1.0, 1.0
@@ -174,7 +219,7 @@ class ObservationLayout:
         rect[:, 2:4], rect_high[:, 2:4] = -1.0, 1.0
         rect[:, 4:6] = 0.0
         rect[:, 6], rect_high[:, 6] = 0.0, 1.0
-        goal_low = np.array([-_POSITION_BOUND, -_POSITION_BOUND, -1.0, -1.0], dtype=np.float32)
+        goal_low = np.array([-b, -b, -1.0, -1.0], dtype=np.float32)
         goal_space = spaces.Box(goal_low, -goal_low, dtype=np.float32)
         entries = {
             "observation": spaces.Box(low, high, dtype=np.float32),
@@ -182,14 +227,18 @@ class ObservationLayout:
             "desired_goal": spaces.Box(goal_low, -goal_low, dtype=np.float32),
         }
         if self.has_scan:
-            entries["lidar"] = spaces.Box(-np.inf, np.inf, (self.max_points, 4), dtype=np.float32)
+            entries["lidar"] = spaces.Box(
+                -np.inf, np.inf, (self.max_points, SCAN_COLUMNS), dtype=np.float32
+            )
         return spaces.Dict(entries)
 
     def goal_vector(self, pose) -> np.ndarray:
         """``[x / s, y / s, cos yaw, sin yaw]``, shape (4,) float32, of a rear-axle pose."""
         x, y, yaw = pose
-        s = self.scale
-        return np.array([x / s, y / s, math.cos(yaw), math.sin(yaw)], dtype=np.float32)
+        s, lim = self.scale, self.length_limit
+        return np.array(
+            [_clip(x / s, lim), _clip(y / s, lim), math.cos(yaw), math.sin(yaw)], dtype=np.float32
+        )
 
     # Build ----------------------------------------------------------------------------
     def build(
@@ -222,26 +271,26 @@ class ObservationLayout:
             cos / sin of the rectangles' yaw (precomputed per episode in the hot path).
         sensor_pose : (x, y, z, yaw) or None
             World pose of the sensor at the latest scan (``expose_scan='observation'``).
-        points : array, shape (n, 4) or None
-            The latest scan, sensor frame.
+        points : array, shape (n, 5) or None
+            The latest scan, sensor frame, with each return's height class.
         """
-        s = self.scale
+        s, lim = self.scale, self.length_limit
         ox, oy, oyaw = observed_pose
         oc, os_ = math.cos(oyaw), math.sin(oyaw)
         gx, gy, gyaw = goal
         gdx, gdy = gx - ox, gy - oy
         dgyaw = gyaw - oyaw
         ego = [
-            ox / s,
-            oy / s,
+            _clip(ox / s, lim),
+            _clip(oy / s, lim),
             oc,
             os_,
             speed / self._speed_scale,
             steer / self._steer_scale,
             float(gear),
             acceleration / self._accel_scale,
-            (oc * gdx + os_ * gdy) / s,
-            (oc * gdy - os_ * gdx) / s,
+            _clip((oc * gdx + os_ * gdy) / s, lim),
+            _clip((oc * gdy - os_ * gdx) / s, lim),
             math.cos(dgyaw),
             math.sin(dgyaw),
         ]
@@ -250,7 +299,14 @@ class ObservationLayout:
         if self.has_scan and sensor_pose is not None:
             sx, sy, sz, syaw = sensor_pose
             o = self.scan_offset
-            out[o : o + SCAN_SIZE] = (sx / s, sy / s, sz / s, math.cos(syaw), math.sin(syaw), 1.0)
+            out[o : o + SCAN_SIZE] = (
+                _clip(sx / s, lim),
+                _clip(sy / s, lim),
+                _clip(sz / s, lim),
+                math.cos(syaw),
+                math.sin(syaw),
+                1.0,
+            )
         k = self.n_rectangles
         m = len(rectangles)
         if k > 0 and m > 0:
@@ -266,6 +322,7 @@ class ObservationLayout:
                 float(yaw),
                 self._center_offset,
                 float(s),
+                lim,
                 np.ascontiguousarray(rectangles, dtype=float),
                 rect_cos,
                 rect_sin,
@@ -276,7 +333,7 @@ class ObservationLayout:
             "desired_goal": self.goal_vector(goal),
         }
         if self.has_scan:
-            lidar = np.zeros((self.max_points, 4), dtype=np.float32)
+            lidar = np.zeros((self.max_points, SCAN_COLUMNS), dtype=np.float32)
             if points is not None and len(points):
                 n = min(len(points), self.max_points)
                 lidar[:n] = points[:n]
@@ -301,7 +358,7 @@ class ObservationLayout:
         yaw = math.atan2(vec[3], vec[2])
         goal = np.array([desired[0] * s, desired[1] * s, math.atan2(desired[3], desired[2])])
         sensor_pose = None
-        points = np.zeros((0, 4), dtype=np.float32)
+        points = np.zeros((0, SCAN_COLUMNS), dtype=np.float32)
         if self.has_scan:
             o = self.scan_offset
             if vec[o + 5] > 0.5:
@@ -310,7 +367,7 @@ class ObservationLayout:
                 )
             if "lidar" in obs:
                 raw = np.asarray(obs["lidar"], dtype=np.float32)
-                points = raw[np.any(raw != 0.0, axis=1)]
+                points = raw[: _returns(raw)]
         rows = vec[self.rect_offset :].reshape(-1, RECT_SIZE)
         rows = rows[rows[:, 6] > 0.5]
         c, sn = math.cos(yaw), math.sin(yaw)
@@ -333,3 +390,16 @@ class ObservationLayout:
             lidar_points=points,
             sensor_pose=sensor_pose,
         )
+
+
+def _returns(lidar: np.ndarray) -> int:
+    """The number of returns in a zero-padded ``lidar`` observation: its rows are the
+    returns first (class column non-zero), then zero padding; found by bisection."""
+    lo, hi = 0, lidar.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if lidar[mid, -1] != 0.0:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo

@@ -21,7 +21,7 @@ from autopark_env.geometry import pose_from_body_center
 from autopark_env.scene import INTENSITY, Box, Cylinder, ParkedCar, Scene, Slot
 from autopark_env.vehicle_params import VehicleParams
 
-__all__ = ["SceneConfig", "generate_scene", "KINDS", "START_MODES"]
+__all__ = ["SceneConfig", "generate_scene", "check_vehicle_fits", "KINDS", "START_MODES"]
 
 KINDS = ("parallel", "perpendicular")
 START_MODES = ("search", "near")
@@ -30,6 +30,20 @@ KERB_WIDTH = 0.3  # [m]
 KERB_HEIGHT = 0.15  # [m]
 WALL_THICKNESS = 0.3  # [m]
 MARKING_WIDTH = 0.12  # [m]
+_FLOAT_RANGES = (
+    ("parallel_slot_length", 0.8, 4.0),
+    ("perpendicular_slot_width", 0.8, 4.0),
+    ("parallel_aisle_width", 2.5, 20.0),
+    ("perpendicular_aisle_width", 2.5, 20.0),
+    ("near_longitudinal_offset", -5.0, 5.0),
+    ("near_lateral_offset", -2.0, 2.0),
+    ("search_start_distance", 0.5, 30.0),
+)
+"""The (min, max) fields of :class:`SceneConfig` and the limits of their values."""
+START_CLEARANCE = 0.2
+"""Least gap [m] a start footprint keeps from the parked row and the far side of the aisle."""
+START_ROOM = 2.0
+"""Least room [m] the scene bounds leave ahead of and behind the start footprint."""
 
 
 @dataclass(frozen=True)
@@ -64,21 +78,20 @@ class SceneConfig:
     """'search' start: distance of the front bumper behind the first parked car [m]."""
 
     def __post_init__(self) -> None:
-        check_interval("scene.parallel_slot_length", self.parallel_slot_length, 0.8, 4.0)
-        check_interval("scene.perpendicular_slot_width", self.perpendicular_slot_width, 0.8, 4.0)
-        check_interval("scene.parallel_aisle_width", self.parallel_aisle_width, 2.5, 20.0)
-        check_interval("scene.perpendicular_aisle_width", self.perpendicular_aisle_width, 2.5, 20.0)
+        # Ranges are stored as checked: tuples of Python floats (ints for the counts).
+        for name, low, high in _FLOAT_RANGES:
+            value = check_interval(f"scene.{name}", getattr(self, name), low, high)
+            object.__setattr__(self, name, value)
         for name in ("cars_before_slot", "cars_after_slot", "trees", "poles"):
             value = getattr(self, name)
             lo, hi = check_interval(f"scene.{name}", value, 0, 20)
             if lo != int(lo) or hi != int(hi):
                 raise ValueError(f"scene.{name} must hold integers, got {value}")
+            object.__setattr__(self, name, (int(lo), int(hi)))
         if self.cars_before_slot[0] < 1 or self.cars_after_slot[0] < 1:
             raise ValueError("scene.cars_before_slot and scene.cars_after_slot must start at >= 1")
-        check_interval("scene.near_longitudinal_offset", self.near_longitudinal_offset, -5.0, 5.0)
-        check_interval("scene.near_lateral_offset", self.near_lateral_offset, -2.0, 2.0)
-        check_range("scene.near_yaw_offset_deg", self.near_yaw_offset_deg, 0.0, 45.0)
-        check_interval("scene.search_start_distance", self.search_start_distance, 0.5, 30.0)
+        yaw = check_range("scene.near_yaw_offset_deg", self.near_yaw_offset_deg, 0.0, 45.0)
+        object.__setattr__(self, "near_yaw_offset_deg", yaw)
 
 
 def _draw_parked_car(
@@ -195,6 +208,49 @@ def _kerb(x_min, x_max) -> Box:
     )
 
 
+def _lateral_reach(vehicle: VehicleParams, yaw: float) -> tuple[float, float]:
+    """How far the footprint at heading ``yaw`` reaches below and above its rear axle [m].
+
+    Valid for ``|yaw| <= 90 deg`` (start headings stay within 45 deg of the aisle).
+    """
+    s, half = math.sin(yaw), 0.5 * vehicle.width * math.cos(yaw)
+    rear, front = -vehicle.rear_overhang * s, (vehicle.wheelbase + vehicle.front_overhang) * s
+    return half - min(rear, front), half + max(rear, front)
+
+
+def _inside_aisle(y: float, yaw: float, vehicle, row_depth: float, aisle_width: float) -> float:
+    """The rear-axle ``y``, moved to keep the footprint ``START_CLEARANCE`` inside the aisle.
+
+    The aisle runs from the row (``row_depth``) to the far side (``row_depth +
+    aisle_width``). ``y`` is returned unchanged when the footprint is inside already, or
+    when at heading ``yaw`` it is wider than the aisle.
+    """
+    below, above = _lateral_reach(vehicle, yaw)
+    lo = row_depth + START_CLEARANCE + below
+    hi = row_depth + aisle_width - START_CLEARANCE - above
+    if lo > hi:
+        return y
+    return min(max(y, lo), hi)
+
+
+def check_vehicle_fits(vehicle: VehicleParams, config: SceneConfig, kinds=KINDS) -> None:
+    """Raise a ``ValueError`` if the car cannot start in the aisle of a scene of ``kinds``.
+
+    A start pose lies in the aisle with ``START_CLEARANCE`` on both sides, so the widest
+    aisle the config can draw must exceed the car's width by twice that.
+    """
+    need = vehicle.width + 2.0 * START_CLEARANCE
+    for kind in kinds:
+        name = f"{kind}_aisle_width"
+        widest = getattr(config, name)[1]
+        if widest <= need:
+            raise ValueError(
+                f"scene.{name} must reach beyond {need:g} m for a car {vehicle.width:g} m "
+                f"wide (its width plus {START_CLEARANCE:g} m on each side, to start in the "
+                f"aisle), got {getattr(config, name)}"
+            )
+
+
 def _finish(
     kind,
     rng,
@@ -217,15 +273,20 @@ def _finish(
         dx = rng.uniform(*config.near_longitudinal_offset)
         dy = rng.uniform(*config.near_lateral_offset)
         dyaw = math.radians(rng.uniform(-config.near_yaw_offset_deg, config.near_yaw_offset_deg))
-        start_pose = (near_nominal[0] + dx, near_nominal[1] + dy, dyaw)
+        x, y, yaw = near_nominal[0] + dx, near_nominal[1] + dy, dyaw
     else:
         d = rng.uniform(*config.search_start_distance)
         front_x = x_lo - d
         y = row_depth + rng.uniform(0.9, 1.5) + vehicle.width / 2
-        rear_axle_x = front_x - vehicle.wheelbase - vehicle.front_overhang
-        start_pose = (rear_axle_x, y, math.radians(rng.uniform(-2.0, 2.0)))
-    x_min = min(x_lo, start_pose[0]) - 12.0
-    x_max = x_hi + 12.0
+        x = front_x - vehicle.wheelbase - vehicle.front_overhang
+        yaw = math.radians(rng.uniform(-2.0, 2.0))
+    start_pose = (x, _inside_aisle(y, yaw, vehicle, row_depth, aisle_width), yaw)
+    # 12 m of room beyond the row and behind the start, and at least START_ROOM beyond the
+    # start footprint (a large turning radius puts a perpendicular 'near' start past the row).
+    front_reach = math.hypot(vehicle.wheelbase + vehicle.front_overhang, vehicle.width / 2)
+    rear_reach = math.hypot(vehicle.rear_overhang, vehicle.width / 2)
+    x_min = min(x_lo, x) - max(12.0, rear_reach + START_ROOM)
+    x_max = max(x_hi + 12.0, x + front_reach + START_ROOM)
     bounds = (x_min, x_max, -KERB_WIDTH, row_depth + aisle_width)
     return Scene(
         kind=kind,

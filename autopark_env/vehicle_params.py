@@ -9,6 +9,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields, replace
 
+from autopark_env.config_utils import is_number, key_names
+
 __all__ = ["VehicleParams", "DEFAULT_CAR", "TPCAP_CAR"]
 
 
@@ -49,8 +51,13 @@ class VehicleParams:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool):
+            if not is_number(value):
                 raise ValueError(f"VehicleParams.{f.name} must be a number, got {value!r}")
+            try:
+                value = float(value)
+            except OverflowError:  # an int beyond float range
+                value = math.inf
+            object.__setattr__(self, f.name, value)
             if not math.isfinite(value):
                 raise ValueError(f"VehicleParams.{f.name} must be finite, got {value}")
             if f.name != "rear_overhang" and f.name != "front_overhang" and value <= 0:
@@ -102,8 +109,10 @@ class VehicleParams:
     @classmethod
     def from_dict(cls, values: dict) -> VehicleParams:
         """Build from a dict, naming any unknown key."""
+        if not isinstance(values, dict):
+            raise ValueError(f"VehicleParams values must be a dict, got {type(values).__name__}")
         known = {f.name for f in fields(cls)}
-        unknown = sorted(set(values) - known)
+        unknown = key_names(k for k in values if k not in known)
         if unknown:
             raise ValueError(f"unknown VehicleParams key(s) {unknown}; known keys: {sorted(known)}")
         return cls(**values)

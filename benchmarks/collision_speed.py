@@ -19,6 +19,7 @@ import time
 import numpy as np
 import shapely
 
+from agents.files import write_text
 from autopark_env.geometry import footprint_polygons
 from planners import CollisionChecker
 from planners.tpcap import load_case
@@ -81,8 +82,8 @@ def main() -> None:
     print(f"median: {us:.3f} us/pose, {med:.0f}x shapely; disagreements in total: {bad}")
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"args": vars(args), "rows": rows, "median_speedup": med}, fh, indent=1)
+        report = {"args": vars(args), "rows": rows, "median_speedup": med}
+        write_text(args.json, json.dumps(report, indent=1))
 
 
 if __name__ == "__main__":

@@ -19,6 +19,7 @@ from pathlib import Path
 import gymnasium as gym
 
 import autopark_env  # noqa: F401  (registers the envs)
+from agents.files import write_text
 
 
 @dataclass
@@ -120,9 +121,8 @@ def main() -> None:
     if args.json:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(
-            json.dumps({"args": asdict(args), "anchor": anchor, "results": results}, indent=2)
-        )
+        report = {"args": asdict(args), "anchor": anchor, "results": results}
+        write_text(path, json.dumps(report, indent=2))
 
 
 if __name__ == "__main__":

@@ -21,6 +21,8 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
+from agents.files import write_text
+
 ENV_IDS = {
     "parallel": "autopark/ParallelParking-v0",
     "perpendicular": "autopark/PerpendicularParking-v0",
@@ -175,13 +177,8 @@ def main() -> None:
                 for t, e in r["events"]:
                     print(f"      {t:6.1f} s  {e}")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(
-                {"args": vars(args), "summary": summary, "episodes": records},
-                fh,
-                indent=1,
-                default=str,
-            )
+        report = {"args": vars(args), "summary": summary, "episodes": records}
+        write_text(args.json, json.dumps(report, indent=1, default=str))
 
 
 if __name__ == "__main__":

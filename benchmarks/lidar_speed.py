@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.files import write_text
+
 t_import = time.perf_counter()
 from autopark_env.lidar import HDL32E, LidarConfig, reference_scan  # noqa: E402
 from autopark_env.perception import perceive  # noqa: E402
@@ -158,7 +160,7 @@ def main() -> None:
     )
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(report, indent=2))
+        write_text(args.json, json.dumps(report, indent=2))
 
 
 if __name__ == "__main__":

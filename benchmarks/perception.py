@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from agents.files import write_text
 from autopark_env.lidar import HDL32E, LidarConfig
 from autopark_env.perception import PerceptionConfig, perceive
 from autopark_env.perception.slots import detect_slots
@@ -324,7 +325,7 @@ def main() -> None:
         print(f"{'PASS' if ok else 'FAIL'}  {name}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(report, indent=2))
+        write_text(args.json, json.dumps(report, indent=2))
 
 
 if __name__ == "__main__":

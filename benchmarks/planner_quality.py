@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 
+from agents.files import write_text
 from autopark_env import DEFAULT_CAR, TPCAP_CAR
 from autopark_env.geometry import footprint_polygons
 from autopark_env.scenarios import SceneConfig, generate_scene
@@ -213,9 +214,8 @@ def main() -> None:
                 )
     print(f"\ntotal wall time {time.perf_counter() - t_all:.1f} s")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"args": args.__dict__, "results": results, "improved_vs_plain": ratios},
-                      fh, indent=2)  # fmt: skip
+        report = {"args": args.__dict__, "results": results, "improved_vs_plain": ratios}
+        write_text(args.json, json.dumps(report, indent=2))
 
 
 if __name__ == "__main__":

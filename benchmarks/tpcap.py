@@ -32,6 +32,7 @@ import time
 import numpy as np
 import shapely
 
+from agents.files import write_text
 from autopark_env.geometry import footprint_polygons, wrap_angle
 from planners import CollisionChecker, Plan, PlanningProblem
 from planners.reeds_shepp import reeds_shepp_paths, sample_segments
@@ -382,8 +383,8 @@ def main() -> None:
         print(f"  {k}: {val}")
     if args.json:
         os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump({"args": vars(args), "summary": summary, "results": results}, fh, indent=1)
+        report = {"args": vars(args), "summary": summary, "results": results}
+        write_text(args.json, json.dumps(report, indent=1))
         print(f"wrote {args.json}")
 
 

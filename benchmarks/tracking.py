@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents.files import write_text
 from autopark_env import DEFAULT_CAR
 from controllers.simulation import (
     SimulationConfig,
@@ -165,10 +166,8 @@ def main() -> None:
                 + "  ".join(f"{m} {v:5.2f}" for m, v in ratios.items())
             )
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(
-                {"seed": args.seed, "episodes": args.episodes, "results": results}, fh, indent=2
-            )
+        report = {"seed": args.seed, "episodes": args.episodes, "results": results}
+        write_text(args.json, json.dumps(report, indent=2))
         print(f"wrote {args.json}")
 
 

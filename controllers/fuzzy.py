@@ -9,7 +9,10 @@ Both controllers read the same two inputs and drive one pedal each:
 Inference is zero-order Sugeno: each rule's strength is the product of its antecedent
 memberships (product rather than min so that the surface is bilinear between sets instead of
 creased), and the output is the strength-weighted average of the rules' constants. scikit-fuzzy
-supplies the trapezoids (``skfuzzy.trapmf``); it has no Sugeno inference, so the average is ours.
+supplies the trapezoids of the array evaluation (``skfuzzy.trapmf``, used for the surfaces and
+plots); it has no Sugeno inference, so the average is ours. A controller called on two numbers
+(once per control step) evaluates the same trapezoids in scalar arithmetic and the same sums,
+and returns the same number as the array evaluation.
 Inputs are clamped into their universes first and the outer sets are shoulders (their plateau
 runs to the universe's edge), so every finite or infinite input fires at least one set of each
 variable; where no rule fires the output is the table's ``S`` (pedal released), never 0/0.
@@ -58,7 +61,6 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import skfuzzy
 
 from autopark_env.config_utils import check_range
 from autopark_env.dynamics import ACCEL_MAX, BRAKE_MAX
@@ -106,7 +108,28 @@ class Trapezoid:
 
     def membership(self, x: np.ndarray) -> np.ndarray:
         """Membership in [0, 1] of the 1-D array ``x`` (same shape)."""
+        import skfuzzy  # only the array evaluation (surfaces, plots) needs it
+
         return skfuzzy.trapmf(x, [self.a, self.b, self.c, self.d])
+
+    def degree(self, x: float) -> float:
+        """Membership in [0, 1] of the number ``x``: :meth:`membership` in scalar arithmetic.
+
+        The same cases and formulas as ``skfuzzy.trapmf``: where the falling edge and the
+        rising edge both apply (``x = b = c``) the falling edge's value counts.
+        """
+        a, b, c, d = self.a, self.b, self.c, self.d
+        if x < a or x > d:
+            return 0.0
+        if x >= c:
+            if x == c:
+                return 1.0
+            return (d - x) / (d - c) if x < d else 0.0
+        if x <= b:
+            if x == b:
+                return 1.0
+            return (x - a) / (b - a) if a < x else 0.0
+        return 1.0
 
 
 @dataclass(frozen=True)
@@ -166,6 +189,11 @@ class FuzzyVariable:
         xc = np.clip(x, self.low, self.high)
         return {s.name: s.membership(xc) for s in self.sets}
 
+    def degrees(self, x: float) -> list[float]:
+        """Membership of each set, in set order, for the number ``x`` (clamped into the universe)."""
+        xc = min(max(x, self.low), self.high)
+        return [s.degree(xc) for s in self.sets]
+
 
 @dataclass(frozen=True)
 class SugenoRule:
@@ -186,6 +214,13 @@ def _as_input(value, name: str) -> np.ndarray:
     return arr
 
 
+def _as_number(value, name: str) -> float:
+    x = float(value)
+    if math.isnan(x):
+        raise ValueError(f"{name} must not be NaN")
+    return x
+
+
 @dataclass(frozen=True)
 class SugenoController:
     """Zero-order Sugeno controller of two inputs (speed difference, acceleration).
@@ -202,6 +237,10 @@ class SugenoController:
     released: str = "S"
     """Label whose constant is returned where no rule fires."""
     output_range: tuple[float, float] = field(init=False)
+    _antecedents: tuple[tuple[int, int], ...] = field(init=False, repr=False, compare=False)
+    """Per rule: the index of its speed set and of its acceleration set (-1: any)."""
+    _constants: np.ndarray = field(init=False, repr=False, compare=False)
+    """Per rule: its output constant, shape (n_rules,)."""
 
     def __post_init__(self) -> None:
         if self.released not in self.outputs:
@@ -219,6 +258,15 @@ class SugenoController:
                 raise ValueError(f"{self.name}: rule {i} uses unknown output {rule.output!r}")
         values = list(self.outputs.values())
         object.__setattr__(self, "output_range", (min(values), max(values)))
+        speed_index = {n: i for i, n in enumerate(self.speed_difference.set_names())}
+        accel_index = {n: i for i, n in enumerate(self.acceleration.set_names())}
+        antecedents = tuple(
+            (speed_index[r.speed_set], -1 if r.accel_set is None else accel_index[r.accel_set])
+            for r in self.rules
+        )
+        object.__setattr__(self, "_antecedents", antecedents)
+        constants = np.array([self.outputs[r.output] for r in self.rules], dtype=float)
+        object.__setattr__(self, "_constants", constants)
 
     def rule_strengths(self, speed_difference, acceleration) -> np.ndarray:
         """Firing strength of each rule, shape ``broadcast(inputs).shape + (n_rules,)``.
@@ -252,8 +300,19 @@ class SugenoController:
         return np.clip(out, lo, hi)
 
     def __call__(self, speed_difference: float, acceleration: float) -> float:
-        """Pedal output for scalar inputs (speed difference [m/s], acceleration [m/s^2])."""
-        return float(self.evaluate(speed_difference, acceleration))
+        """Pedal output for scalar inputs (speed difference [m/s], acceleration [m/s^2]).
+
+        :meth:`evaluate` for two numbers: the memberships in scalar arithmetic, the strengths'
+        sum and the weighted sum by the same numpy reductions, so the result is the same.
+        """
+        mu_e = self.speed_difference.degrees(_as_number(speed_difference, "speed_difference"))
+        mu_a = self.acceleration.degrees(_as_number(acceleration, "acceleration"))
+        w = np.array([mu_e[i] * (1.0 if j < 0 else mu_a[j]) for i, j in self._antecedents])
+        total = float(w.sum())
+        if not total > 1e-12:
+            return float(self.outputs[self.released])
+        lo, hi = self.output_range
+        return min(max(float(w @ self._constants) / total, lo), hi)
 
 
 # --- The paper's tables ------------------------------------------------------------------

@@ -51,6 +51,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from autopark_env.config_utils import is_integer, is_number
 from autopark_env.geometry import wrap_angle
 from planners.collision import CollisionChecker
 from planners.problem import Plan, PlanningProblem
@@ -71,14 +72,19 @@ class _Node:
     cell: int
 
 
+def _grid_shape(bounds, resolution: float) -> tuple[int, int]:
+    """Cells (nx, ny) of a grid of ``resolution`` [m] over ``bounds``."""
+    x0, x1, y0, y1 = bounds
+    return int(math.ceil((x1 - x0) / resolution)) + 1, int(math.ceil((y1 - y0) / resolution)) + 1
+
+
 class _HolonomicGrid:
     """Dijkstra distance [m] of the rear-axle point to a target, around obstacles."""
 
     def __init__(self, checker: CollisionChecker, bounds, vehicle, target_xy, resolution: float):
         self.res = resolution
-        self.x0, x1, self.y0, y1 = bounds
-        self.nx = int(math.ceil((x1 - self.x0) / resolution)) + 1
-        self.ny = int(math.ceil((y1 - self.y0) / resolution)) + 1
+        self.x0, _, self.y0, _ = bounds
+        self.nx, self.ny = _grid_shape(bounds, resolution)
         cx = self.x0 + resolution * np.arange(self.nx)
         cy = self.y0 + resolution * np.arange(self.ny)
         gx, gy = np.meshgrid(cx, cy, indexing="ij")
@@ -138,10 +144,12 @@ class Lattice:
     def __post_init__(self) -> None:
         for name in ("xy_resolution", "yaw_resolution", "step_length"):
             val = getattr(self, name)
-            if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+            if not (is_number(val) and math.isfinite(val) and val > 0):
                 raise ValueError(f"Lattice.{name} must be a finite number > 0, got {val!r}")
-        if not (isinstance(self.n_steer, int) and self.n_steer >= 3 and self.n_steer % 2 == 1):
+            object.__setattr__(self, name, float(val))
+        if not (is_integer(self.n_steer) and self.n_steer >= 3 and self.n_steer % 2 == 1):
             raise ValueError(f"Lattice.n_steer must be an odd integer >= 3, got {self.n_steer!r}")
+        object.__setattr__(self, "n_steer", int(self.n_steer))
 
 
 @dataclass(frozen=True)
@@ -565,7 +573,13 @@ class HybridAStar:
         two checked samples, so that the continuous motion, not only the samples, is
         collision-free.
     time_limit_s : float
-        Planning time cap [s]; past it the plan fails with a reason.
+        Planning time cap [s], set-up included; past it the plan fails with a reason.
+        The clock is read between the set-up's stages and between expansions.
+    max_grid_cells : int
+        Largest heuristic grid (``bounds`` at ``heuristic_resolution``) the set-up builds;
+        a larger planning area (a goal kilometres away) fails at once with a reason, as
+        two grids of that size would take longer to build than a time cap allows (about
+        1 s per million cells).
     """
 
     def __init__(
@@ -596,6 +610,7 @@ class HybridAStar:
         margin: float = 0.0,
         sweep_safe: bool = True,
         time_limit_s: float = 5.0,
+        max_grid_cells: int = 1_000_000,
     ) -> None:
         self.coarse = Lattice(xy_resolution, yaw_resolution, step_length, n_steer)
         if fine is not None and not isinstance(fine, Lattice):
@@ -603,11 +618,11 @@ class HybridAStar:
         self.fine = fine
         self.fine_after = fine_after
         self.fine_share = fine_share
-        if not (isinstance(fine_refinements, int) and fine_refinements >= 0):
+        if not (is_integer(fine_refinements) and fine_refinements >= 0):
             raise ValueError(
                 f"HybridAStar.fine_refinements must be an integer >= 0, got {fine_refinements!r}"
             )
-        self.fine_refinements = fine_refinements
+        self.fine_refinements = int(fine_refinements)
         for name, val in (
             ("motion_resolution", motion_resolution),
             ("check_resolution", check_resolution),
@@ -615,7 +630,7 @@ class HybridAStar:
             ("heuristic_resolution", heuristic_resolution),
             ("time_limit_s", time_limit_s),
         ):
-            if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
+            if not (is_number(val) and math.isfinite(val) and val > 0):
                 raise ValueError(f"HybridAStar.{name} must be a finite number > 0, got {val!r}")
         for name, val in (
             ("gear_change_cost", gear_change_cost),
@@ -624,7 +639,7 @@ class HybridAStar:
             ("margin", margin),
             ("min_truncated_length", min_truncated_length),
         ):
-            if not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
+            if not (is_number(val) and math.isfinite(val) and val >= 0):
                 raise ValueError(f"HybridAStar.{name} must be a finite number >= 0, got {val!r}")
         if not reverse_cost >= 1.0:
             raise ValueError(f"HybridAStar.reverse_cost must be >= 1, got {reverse_cost}")
@@ -637,8 +652,9 @@ class HybridAStar:
             ("meet_words", meet_words),
             ("fine_share", fine_share),
             ("fine_after", fine_after),
+            ("max_grid_cells", max_grid_cells),
         ):
-            if not (isinstance(val, int) and val >= 1):
+            if not (is_integer(val) and val >= 1):
                 raise ValueError(f"HybridAStar.{name} must be an integer >= 1, got {val!r}")
         directions = tuple(directions)
         if not set(directions) <= {"forward", "reverse"} or (not directions and fine is None):
@@ -666,15 +682,28 @@ class HybridAStar:
         self.steer_change_cost = float(steer_change_cost)
         self.heuristic_weight = float(heuristic_weight)
         self.heuristic_resolution = float(heuristic_resolution)
-        self.analytic_every = analytic_every
-        self.analytic_candidates = analytic_candidates
-        self.meet_candidates = meet_candidates
-        self.meet_words = meet_words
+        self.analytic_every = int(analytic_every)
+        self.analytic_candidates = int(analytic_candidates)
+        self.meet_candidates = int(meet_candidates)
+        self.meet_words = int(meet_words)
         self.min_truncated_length = float(min_truncated_length)
         self.directions = directions
         self.margin = float(margin)
         self.sweep_safe = bool(sweep_safe)
         self.time_limit_s = float(time_limit_s)
+        self.max_grid_cells = int(max_grid_cells)
+
+    def _grid_too_large(self, bounds) -> str:
+        """Why the heuristic grid over ``bounds`` is too large to build, or '' if it is not."""
+        nx, ny = _grid_shape(bounds, self.heuristic_resolution)
+        if nx * ny <= self.max_grid_cells:
+            return ""
+        x0, x1, y0, y1 = bounds
+        return (
+            f"planning area too large: {x1 - x0:.0f} m x {y1 - y0:.0f} m is {nx * ny} heuristic "
+            f"cells of {self.heuristic_resolution:g} m, more than max_grid_cells = "
+            f"{self.max_grid_cells}; give tighter bounds (is the goal far from the start?)"
+        )
 
     def sweep_margin(self, vehicle) -> float:
         """Half the largest displacement [m] of a body point between two checked samples.
@@ -690,8 +719,13 @@ class HybridAStar:
         return 0.5 * self.check_resolution * ratio
 
     def plan(self, problem: PlanningProblem) -> Plan:
-        """Plan from ``problem.start`` to ``problem.goal``; never raises for an unsolvable problem."""
+        """Plan from ``problem.start`` to ``problem.goal``; never raises for an unsolvable problem.
+
+        Raises ``ValueError`` only when ``problem`` is not a :class:`PlanningProblem`.
+        """
         t0 = time.perf_counter()
+        if not isinstance(problem, PlanningProblem):
+            raise ValueError(f"problem must be a PlanningProblem, got {type(problem).__name__}")
         vehicle = problem.vehicle
         margin = self.margin + self.sweep_margin(vehicle)
         checker = CollisionChecker.from_problem(problem, margin=margin)
@@ -701,6 +735,9 @@ class HybridAStar:
             stats["collision_checks"] = checker.checks
             return Plan(False, reason=reason, planning_time_s=time.perf_counter() - t0, stats=stats)
 
+        def out_of_time() -> bool:
+            return time.perf_counter() - t0 > self.time_limit_s
+
         if checker.collides(problem.start):
             return fail(f"start pose collides or leaves the bounds (body grown by {margin:.3f} m)")
         if checker.collides(problem.goal):
@@ -708,12 +745,19 @@ class HybridAStar:
                 f"goal pose collides or leaves the bounds (body grown by {margin:.3f} m): "
                 "the car does not fit there"
             )
+        too_large = self._grid_too_large(problem.bounds)
+        if too_large:
+            return fail(too_large)
         to_goal = _HolonomicGrid(
             checker, problem.bounds, vehicle, problem.goal[:2], self.heuristic_resolution
         )
+        if out_of_time():
+            return fail(f"time limit of {self.time_limit_s:.1f} s reached in the set-up")
         to_start = _HolonomicGrid(
             checker, problem.bounds, vehicle, problem.start[:2], self.heuristic_resolution
         )
+        if out_of_time():
+            return fail(f"time limit of {self.time_limit_s:.1f} s reached in the set-up")
         if not math.isfinite(to_goal.lookup(problem.start[None, :2])[0]):
             return fail(
                 "no route: the goal is unreachable even for a disc of the car's half-width "

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autopark_env.geometry import as_pose
+from autopark_env.geometry import as_polygon, as_pose
 from autopark_env.vehicle_params import VehicleParams
 
 __all__ = ["PlanningProblem", "Plan"]
@@ -21,7 +21,9 @@ class PlanningProblem:
     start, goal : array, shape (3,)
         Rear-axle poses ``(x, y, yaw)`` [m, m, rad]; yaw is wrapped to (-pi, pi].
     obstacles : list of array, shape (n_i, 3 <= n_i, 2) [m]
-        Polygon vertices, either winding, convex or not.
+        Polygon vertices, either winding, convex or not, checked by
+        :func:`autopark_env.geometry.as_polygon`: consecutive repeats are dropped; a
+        polygon without area or whose edges cross raises ``ValueError``.
     vehicle : VehicleParams
     bounds : (x_min, x_max, y_min, y_max) or None
         Area the car body must stay inside; None: the obstacles' bounding box grown by
@@ -39,16 +41,15 @@ class PlanningProblem:
         object.__setattr__(self, "goal", as_pose(self.goal, "goal"))
         if not isinstance(self.vehicle, VehicleParams):
             raise ValueError(f"vehicle must be a VehicleParams, got {type(self.vehicle).__name__}")
+        try:
+            obstacles = list(self.obstacles)
+        except TypeError:
+            raise ValueError(
+                f"obstacles must be a sequence of (N, 2) polygons, got {type(self.obstacles).__name__}"
+            ) from None
         polys = []
-        for i, poly in enumerate(self.obstacles):
-            arr = np.asarray(poly, dtype=float)
-            if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 3:
-                raise ValueError(
-                    f"obstacles[{i}] must have shape (N >= 3, 2), got shape {arr.shape}"
-                )
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"obstacles[{i}] has non-finite vertices")
-            arr = arr.copy()
+        for i, poly in enumerate(obstacles):
+            arr = as_polygon(poly, f"obstacles[{i}]")
             arr.setflags(write=False)
             polys.append(arr)
         object.__setattr__(self, "obstacles", tuple(polys))

@@ -51,7 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopark_env.config_utils import check_range
+from autopark_env.config_utils import check_range, is_integer
 from autopark_env.geometry import wrap_angle
 from planners.collision import CollisionChecker
 from planners.problem import Plan, PlanningProblem
@@ -92,8 +92,9 @@ class RRTParams:
     def __post_init__(self) -> None:
         for name in ("max_iterations", "connect_candidates", "shortcut_iterations"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            if not is_integer(value) or value < 0:
                 raise ValueError(f"RRTParams.{name} must be an integer >= 0, got {value!r}")
+            object.__setattr__(self, name, int(value))
         if self.connect_candidates < 1:
             raise ValueError(
                 f"RRTParams.connect_candidates must be >= 1, got {self.connect_candidates}"
@@ -144,7 +145,7 @@ class _CarRRT(ABC):
     name = "rrt"
 
     def __init__(self, seed: int | None = 0, params: RRTParams | None = None, **overrides):
-        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, int)):
+        if seed is not None and not is_integer(seed):
             raise ValueError(f"seed must be an integer or None, got {seed!r}")
         if params is not None and not isinstance(params, RRTParams):
             raise ValueError(f"params must be an RRTParams, got {type(params).__name__}")
@@ -404,9 +405,9 @@ class ImprovedRRT(_CarRRT):
         self.reverse_probability = check_range("reverse_probability", reverse_probability, 0, 1)
         self.edge_stretch = check_range("edge_stretch", edge_stretch, 1.0, 10.0)
         self.region_margin = check_range("region_margin", region_margin, 0.0)
-        if isinstance(candidates, bool) or not isinstance(candidates, int) or candidates < 1:
+        if not is_integer(candidates) or candidates < 1:
             raise ValueError(f"candidates must be an integer >= 1, got {candidates!r}")
-        self.candidates = candidates
+        self.candidates = int(candidates)
         self.min_step = check_range("min_step", min_step, 0.05, self.params.step)
 
     def _root_and_target(self, problem):

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from autopark_env.config_utils import check_range
+from autopark_env.config_utils import check_range, is_number
 from autopark_env.geometry import footprint_polygons, transform_points_from_frame, wrap_angle
 from autopark_env.vehicle_params import VehicleParams
 
@@ -262,7 +262,7 @@ def min_parallel_slot(
 def _slot_frame(slot) -> tuple[float, float, float]:
     for name in ("x", "y", "yaw", "length", "depth"):
         value = getattr(slot, name, None)
-        if not isinstance(value, (int, float)) or not math.isfinite(value):
+        if not is_number(value) or not math.isfinite(value):
             raise ValueError(f"slot.{name} must be a finite number, got {value!r}")
     if slot.length <= 0 or slot.depth <= 0:
         raise ValueError(f"slot length and depth must be > 0, got {slot.length}, {slot.depth}")

@@ -6,6 +6,11 @@ Format (values V1, V2, ... comma-separated, usually one line):
 * V7 the number N of obstacles, V8..V7+N the vertex count of each;
 * then, obstacle after obstacle, ``x1, y1, x2, y2, ...`` of its vertices [m].
 
+The file ends with a line break, as every published case does: the counts cannot tell a
+file cut short in the middle of its last number, the missing line break does. Each
+obstacle must be a simple polygon (:func:`autopark_env.geometry.as_polygon`: repeated
+vertices are dropped; no area, or crossing edges, is an error).
+
 The cars are the competition's (:data:`autopark_env.TPCAP_CAR`). Headings outside
 (-pi, pi] are wrapped. Three public cases sit near 1e9 m, where a float64 resolves only
 about 1e-6 m and the collision geometry loses digits: when any coordinate exceeds
@@ -22,6 +27,7 @@ from os import PathLike
 
 import numpy as np
 
+from autopark_env.geometry import as_polygon
 from autopark_env.vehicle_params import TPCAP_CAR, VehicleParams
 from planners.problem import PlanningProblem
 
@@ -35,6 +41,15 @@ BOUNDS_MARGIN = 15.0
 
 
 def _parse(text: str, where: str) -> list[Decimal]:
+    # A file cut short mid-number still holds as many values as its counts announce:
+    # only the missing line break at its end tells.
+    body = text.rstrip(" \t")
+    if body and not body.endswith(("\n", "\r")):
+        last = body.rsplit(",", 1)[-1].strip()
+        raise ValueError(
+            f"{where}: the file does not end with a line break, so it may be cut short "
+            f"(its last value reads {last!r})"
+        )
     # Values may run over several lines; a line may end with a comma.
     lines = [ln.strip() for ln in text.splitlines()]
     lines = [ln[:-1] if ln.endswith(",") else ln for ln in lines if ln]
@@ -106,20 +121,11 @@ def load_case_with_origin(
         flat = values[pos : pos + 2 * n]
         pos += 2 * n
         poly = np.array([local(flat[2 * i], flat[2 * i + 1]) for i in range(n)])
-        # Some published cases repeat a vertex (or close the ring explicitly): drop the
-        # repeats, which carry no geometry, but reject what is left if it has no area.
-        step = np.hypot(*(np.roll(poly, -1, axis=0) - poly).T)
-        poly = poly[step > 0]
-        area2 = 0.0
-        if len(poly) >= 3:
-            nxt = np.roll(poly, -1, axis=0)
-            area2 = float(np.sum(poly[:, 0] * nxt[:, 1] - nxt[:, 0] * poly[:, 1]))
-        if len(poly) < 3 or abs(area2) < 1e-12:
-            raise ValueError(
-                f"{where}: obstacle {k + 1} (values V{pos - 2 * n + 1}..V{pos}) is degenerate: "
-                "fewer than 3 distinct vertices or zero area"
-            )
-        obstacles.append(poly)
+        # Some published cases repeat a vertex (or close the ring explicitly): as_polygon
+        # drops the repeats, which carry no geometry, and rejects a polygon left without
+        # area or whose edges cross.
+        name = f"{where}: obstacle {k + 1} (values V{pos - 2 * n + 1}..V{pos})"
+        obstacles.append(as_polygon(poly, name))
     pts = np.concatenate([np.array([start[:2], goal[:2]])] + obstacles, axis=0)
     lo, hi = pts.min(axis=0) - BOUNDS_MARGIN, pts.max(axis=0) + BOUNDS_MARGIN
     bounds = (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))

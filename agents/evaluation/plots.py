@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from agents.evaluation.records import wilson_interval
+from agents.files import atomic_path, atomic_write
 
 __all__ = [
     "plot_path",
@@ -28,6 +29,7 @@ __all__ = [
     "plot_speed",
     "plot_success_vs_tightness",
     "pick_episode",
+    "figure_names",
     "make_all_plots",
     "write_video",
     "video_backend",
@@ -244,6 +246,13 @@ def pick_episode(records: Sequence[Any], kind: str) -> dict | None:
     return None
 
 
+def figure_names(agents: Sequence[str], kinds: Sequence[str]) -> list[str]:
+    """The files :func:`make_all_plots` can write for these agent labels and kinds."""
+    per_kind = ("path", "path_error", "speed")
+    names = [f"{a}_{k}_{what}.png" for a in agents for k in kinds for what in per_kind]
+    return [*names, "success_vs_tightness.png"]
+
+
 def make_all_plots(records_by_agent: dict[str, Sequence[Any]], out_dir: str | Path) -> list[Path]:
     """Every figure of an evaluation into ``out_dir``; returns the files written.
 
@@ -273,7 +282,8 @@ def _save(fig, path: str | Path) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic_write(path) as handle:
+        fig.savefig(handle, dpi=120, format=path.suffix.lstrip(".") or "png")
     import matplotlib.pyplot as plt
 
     plt.close(fig)
@@ -360,14 +370,23 @@ def write_video(frames: Sequence[np.ndarray], stem: str | Path, fps: float = 10.
         import imageio.v2 as imageio
 
         path = stem.with_suffix(".mp4")
-        imageio.mimwrite(path, [np.asarray(f, dtype=np.uint8) for f in frames], fps=fps)
+        with atomic_path(path) as tmp:
+            imageio.mimwrite(tmp, [np.asarray(f, dtype=np.uint8) for f in frames], fps=fps)
         return path
     from PIL import Image
 
     path = stem.with_suffix(".gif")
     images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
     duration_ms = max(20, int(round(1000.0 / fps)))
-    images[0].save(path, save_all=True, append_images=images[1:], duration=duration_ms, loop=0)
+    with atomic_write(path) as handle:
+        images[0].save(
+            handle,
+            format="GIF",
+            save_all=True,
+            append_images=images[1:],
+            duration=duration_ms,
+            loop=0,
+        )
     return path
 
 

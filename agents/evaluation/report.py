@@ -45,11 +45,13 @@ def make_tasks(
     video_dir: str | None = None,
     video_episodes: int = 0,
     max_steps: int | None = None,
+    trust_model: bool = False,
 ) -> list[EpisodeTask]:
     """One task per (agent, env id, seed), in the order the results are reported.
 
     :param agents: (registry name, model file or None) of each agent
     :param video_dir: record the first ``video_episodes`` episodes per agent and env id there
+    :param trust_model: the workers also load pickle-based SB3 zips (``--trust-model``)
     """
     tasks = []
     for (name, model), label in zip(agents, agent_labels(agents), strict=True):
@@ -66,6 +68,7 @@ def make_tasks(
                         label=label,
                         record_video=video,
                         max_steps=max_steps,
+                        trust_model=trust_model,
                     )
                 )
     return tasks

@@ -35,7 +35,15 @@ from agents.evaluation.records import (
 from agents.policies.base import agent_attribute
 from autopark_env.geometry import rectangle_polygon
 
-__all__ = ["EpisodeLog", "EpisodeTask", "evaluate", "run_episode", "run_task"]
+__all__ = [
+    "EpisodeLog",
+    "EpisodeTask",
+    "check_learned_agent",
+    "evaluate",
+    "run_episode",
+    "run_task",
+    "video_stem",
+]
 
 
 class EpisodeLog:
@@ -186,7 +194,14 @@ class EpisodeLog:
         )
 
 
-def _make_agent(agent: Any, env_config: dict, model: Any, seed: int, action_space=None):
+def _make_agent(
+    agent: Any,
+    env_config: dict,
+    model: Any,
+    seed: int,
+    action_space=None,
+    trust_model: bool = False,
+):
     """``agent`` itself, or the registry's agent of that name (None: 'random' before its env)."""
     if not isinstance(agent, str):
         return agent
@@ -195,7 +210,12 @@ def _make_agent(agent: Any, env_config: dict, model: Any, seed: int, action_spac
     if agent == "random" and action_space is None:
         return None
     return make_agent(
-        agent, env_config=env_config, model=model, seed=seed, action_space=action_space
+        agent,
+        env_config=env_config,
+        model=model,
+        seed=seed,
+        action_space=action_space,
+        trust_model=trust_model,
     )
 
 
@@ -218,6 +238,11 @@ def _label(agent: Any) -> str:
     return agent if isinstance(agent, str) else str(getattr(agent, "name", type(agent).__name__))
 
 
+def video_stem(label: str, env_id: str, seed: int) -> str:
+    """File name (without suffix) of the video of one episode."""
+    return f"{label}__{env_id.split('/')[-1]}__seed{int(seed)}"
+
+
 def _episode(env, env_id: str, agent, seed: int, label: str, video_dir) -> EpisodeRecord:
     check = getattr(agent, "check_spaces", None)
     if callable(check):
@@ -228,9 +253,9 @@ def _episode(env, env_id: str, agent, seed: int, label: str, video_dir) -> Episo
     if video_dir is not None:
         from agents.evaluation.plots import write_video
 
-        name = f"{label}__{env_id.split('/')[-1]}__seed{seed}"
         fps = env.unwrapped.config.policy_frequency
-        record.video_path = str(write_video(log.frames, Path(video_dir) / name, fps=fps))
+        stem = Path(video_dir) / video_stem(label, env_id, seed)
+        record.video_path = str(write_video(log.frames, stem, fps=fps))
     return record
 
 
@@ -242,6 +267,7 @@ def run_episode(
     model: str | os.PathLike | None = None,
     record_video: str | os.PathLike | None = None,
     max_steps: int | None = None,
+    trust_model: bool = False,
 ) -> EpisodeRecord:
     """Run ``agent`` for one episode of ``env_id`` reset with ``seed``.
 
@@ -254,17 +280,18 @@ def run_episode(
     :param record_video: write the rendered episode into this folder (mp4 with imageio +
         ffmpeg, else GIF with Pillow)
     :param max_steps: override of the registered time limit (short test episodes)
+    :param trust_model: also load a pickle-based SB3 zip as ``model`` (it can run code)
     """
     seed = int(seed)
     config = dict(env_config or {})
     # Every agent but the random one is built before the env: the expert states its
     # requirements (pedals, scan) in ``env_overrides``, and a learned agent's model loads
     # without an env; the random agent needs the action space of the env it drives.
-    built = _make_agent(agent, config, model, seed)
+    built = _make_agent(agent, config, model, seed, trust_model=trust_model)
     env = _make_env(env_id, config, built, record_video is not None, max_steps)
     try:
         if built is None:
-            built = _make_agent(agent, config, model, seed, action_space=env.action_space)
+            built = _make_agent(agent, config, model, seed, env.action_space, trust_model)
         return _episode(env, env_id, built, seed, _label(agent), record_video)
     finally:
         env.close()
@@ -278,6 +305,7 @@ def evaluate(
     *,
     model: str | os.PathLike | None = None,
     max_steps: int | None = None,
+    trust_model: bool = False,
 ) -> list[EpisodeRecord]:
     """The records of ``agent`` on ``reset(seed=s)`` for each of ``seeds``, in order.
 
@@ -287,7 +315,9 @@ def evaluate(
     """
     if isinstance(agent, str):
         return [
-            run_episode(env_id, env_config, agent, s, model=model, max_steps=max_steps)
+            run_episode(
+                env_id, env_config, agent, s, model, max_steps=max_steps, trust_model=trust_model
+            )
             for s in seeds
         ]
     env = _make_env(env_id, dict(env_config or {}), agent, False, max_steps)
@@ -295,6 +325,31 @@ def evaluate(
         return [_episode(env, env_id, agent, int(s), _label(agent), None) for s in seeds]
     finally:
         env.close()
+
+
+def check_learned_agent(
+    agent: str,
+    model: str | os.PathLike,
+    env_ids,
+    env_config: dict[str, Any] | None,
+    trust_model: bool = False,
+) -> None:
+    """Load learned agent ``agent`` from ``model`` once and check it against each env's spaces.
+
+    The agent and the envs are built as :func:`run_episode` builds them (the agent's
+    ``env_overrides`` over ``env_config``), so a model of another algorithm or of other
+    spaces fails here, once, with the model's ``ValueError``, before any episode runs.
+    """
+    config = dict(env_config or {})
+    built = _make_agent(agent, config, model, 0, trust_model=trust_model)
+    for env_id in env_ids:
+        env = _make_env(env_id, config, built, False, None)
+        try:
+            built.check_spaces(env.observation_space, env.action_space)
+        except ValueError as exc:
+            raise ValueError(f"model {str(model)!r} on {env_id}: {exc}") from None
+        finally:
+            env.close()
 
 
 @dataclass(frozen=True)
@@ -311,6 +366,8 @@ class EpisodeTask:
     algorithm is evaluated with several model files)."""
     record_video: str | None = None
     max_steps: int | None = None
+    trust_model: bool = False
+    """Also load a pickle-based SB3 zip as ``model`` (``evaluate.py --trust-model``)."""
 
 
 def run_task(task: EpisodeTask) -> EpisodeRecord:
@@ -327,6 +384,7 @@ def run_task(task: EpisodeTask) -> EpisodeRecord:
             model=task.model,
             record_video=task.record_video,
             max_steps=task.max_steps,
+            trust_model=task.trust_model,
         )
     except Exception as exc:  # noqa: BLE001  (reported in the record, counted as failure)
         return _error_record(task, label, f"{type(exc).__name__}: {exc}\n{traceback.format_exc()}")

@@ -29,14 +29,14 @@ Behaviour cloning
 :func:`fit_policy` regresses the rows' actions with the policy network of the target
 algorithm (SAC/TQC: the actor's squashed mean ``tanh(mu(s))``; PPO: the Gaussian mean)
 with Adam. :func:`train_bc` is ``train.py --algo bc``: demonstrations (loaded or
-collected), the fit, an ordinary SB3 zip of the target algorithm, so ``evaluate.py --agent
-bc --model PATH`` loads it and ``train.py --init-from PATH`` copies its policy into a fresh
-SAC/TQC/PPO (:func:`agents.learning.rl.init_policy_from`).
+collected), the fit, a model file of the target algorithm
+(:func:`~agents.policies.sb3.save_model`), so ``evaluate.py --agent bc --model PATH`` loads
+it and ``train.py --init-from PATH`` copies its policy into a fresh SAC/TQC/PPO
+(:func:`agents.learning.rl.init_policy_from`).
 """
 
 from __future__ import annotations
 
-import csv
 import math
 import time
 from collections.abc import Sequence
@@ -48,10 +48,11 @@ import numpy as np
 
 from agents.evaluation.episode import Step, rollout
 from agents.evaluation.plots import Line, Panel, plot_curves
+from agents.files import write_csv
 from agents.learning.dataset import EpisodeRecorder, Transitions
 from agents.learning.envs import RL_OBS_KEYS, make_rollout_env, make_vec_env, training_seeds
 from agents.policies.registry import make_agent
-from agents.policies.sb3 import algo_class
+from agents.policies.sb3 import algo_class, save_model
 from autopark_env.config import EnvConfig
 from autopark_env.config_utils import check_count, check_range, dataclass_from_dict
 
@@ -535,13 +536,10 @@ def train_bc(
         )
     finally:
         env.close()
-    with (run_dir / "bc_loss.csv").open("w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(["epoch", "train_loss", "val_loss"])
-        for i, (a, b) in enumerate(zip(history["train_loss"], history["val_loss"], strict=True)):
-            writer.writerow([i, a, b])
+    losses = zip(history["train_loss"], history["val_loss"], strict=True)
+    rows = [[i, a, b] for i, (a, b) in enumerate(losses)]
+    write_csv(run_dir / "bc_loss.csv", ["epoch", "train_loss", "val_loss"], rows)
     title = f"BC on {clean.n_episodes} episodes of {expert} ({len(clean)} steps), {env_id}"
     plot_losses(history, run_dir / "curve.png", title)
-    model_path = run_dir / "model.zip"
-    model.save(model_path)
+    model_path = save_model(model, run_dir / "model.zip")
     return model, model_path, len(clean)

@@ -20,14 +20,18 @@ are the same from run to run as long as the labeller's plans finish within its
 
 The policy reads the ego-frame observation standardised
 (:class:`agents.policies.features.EgoFrameFeatures`), the statistics fitted on round 0's
-rows and kept. The model is an ordinary SB3 SAC zip (the actor does the driving;
-``evaluate.py --agent dagger --model PATH`` loads it).
+rows and kept. The model is an SB3 SAC saved as a project model file
+(:func:`~agents.policies.sb3.save_model`; the actor does the driving; ``evaluate.py --agent
+dagger --model PATH`` loads it).
 
 Files a run writes (``train.py --algo dagger``, :func:`train_dagger`): ``dagger.csv`` (one
 row per round), ``curve.png`` (clone success and loss per round), ``data.npz`` (the labelled
 rows, :class:`~agents.learning.dataset.Transitions`), ``round_<k>.zip`` (each round's fit),
 ``last.zip``, ``select.csv`` (every round's clone alone on validation seeds,
-:func:`select_round`) and ``model.zip`` (the best of them).
+:func:`select_round`) and ``model.zip`` (the best of them); ``rounds.json`` marks the last
+finished round, after which ``train.py --resume`` goes on (:func:`finished_rounds`: the
+rows, stats, clone and random state of the rounds finished, so the rounds after them are
+those of a run never stopped).
 
 :mod:`agents.learning.dagger_runs` works on finished runs (refit, merge, the teacher alone).
 """
@@ -38,7 +42,6 @@ import csv
 import dataclasses
 import json
 import math
-import shutil
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -51,6 +54,7 @@ from agents.evaluation.episode import Step, rollout
 from agents.evaluation.plots import Line, Panel, plot_curves
 from agents.evaluation.records import summarize
 from agents.evaluation.runner import evaluate
+from agents.files import copy_file, write_csv, write_json
 from agents.learning.bc import FIT_LOSSES, build_bc_model, fit_policy
 from agents.learning.dataset import EpisodeRecorder, Transitions
 from agents.learning.envs import (
@@ -61,7 +65,7 @@ from agents.learning.envs import (
     validation_seeds,
 )
 from agents.policies.features import EgoFrameFeatures, set_feature_statistics
-from agents.policies.sb3 import SB3Agent, load_model
+from agents.policies.sb3 import SB3Agent, load_model, save_model
 from agents.policies.teacher import ReplanningConfig, ReplanningLabeller
 from autopark_env.config_utils import check_count, check_range, dataclass_from_dict
 from autopark_env.dynamics import GEAR_CHANGE_SPEED
@@ -70,7 +74,9 @@ __all__ = [
     "BetaSchedule",
     "DaggerConfig",
     "DaggerMixture",
+    "finished_rounds",
     "NOISE_HOLD_STEPS",
+    "ROUNDS_FILE",
     "RoundStats",
     "plot_rounds",
     "read_rounds",
@@ -83,6 +89,10 @@ __all__ = [
 
 NOISE_HOLD_STEPS = 5
 """Steps a DART steering perturbation is held (0.5 s at 10 Hz)."""
+
+ROUNDS_FILE = "rounds.json"
+"""The file of a run folder that marks its last finished round: ``{"rounds": k + 1, "rng":
+the state of the run's generator after round k}``."""
 
 
 def _default_labeller_config() -> ReplanningConfig:
@@ -290,6 +300,8 @@ def run_rounds(
     max_minutes: float | None = None,
     on_round: Callable[[int, Any, RoundStats, Transitions], None] | None = None,
     metadata: dict[str, Any] | None = None,
+    rng: np.random.Generator | None = None,
+    finished: tuple[Transitions, list[RoundStats]] | None = None,
 ) -> tuple[Transitions, list[RoundStats]]:
     """The DAgger rounds of ``config`` on ``env``; fits ``model`` after each.
 
@@ -301,6 +313,9 @@ def run_rounds(
     :param max_minutes: stop after the round during which this much wall time passed
     :param on_round: called as ``on_round(k, model, stats, data)`` after round k's fit
     :param metadata: the rows' metadata
+    :param rng: draws the mixing and the noise (None: ``default_rng(seed)``)
+    :param finished: the rows and stats of the rounds a stopped run finished (with ``rng``
+        in its state after them, ``model`` their last fit): the rounds go on after them
     :return: the rows of all the rounds run, and their stats
     """
     seeds = list(seeds)
@@ -309,11 +324,10 @@ def run_rounds(
     counts = [config.first_round_episodes] + [config.episodes_per_round] * (config.rounds - 1)
     bounds = np.concatenate([[0], np.cumsum(counts)])
     schedule = BetaSchedule(config.beta_decay)
-    rng = np.random.default_rng(seed)
-    data: Transitions | None = None
-    history: list[RoundStats] = []
+    rng = np.random.default_rng(seed) if rng is None else rng
+    data, history = (None, []) if finished is None else (finished[0], list(finished[1]))
     t0 = time.monotonic()
-    for k in range(config.rounds):
+    for k in range(len(history), config.rounds):
         t_round = time.monotonic()
         beta = schedule(k)
         mixture = DaggerMixture(
@@ -384,6 +398,7 @@ def train_dagger(
     max_episode_steps: int | None = None,
     eval_max_episode_steps: int | None = None,
     max_minutes: float | None = None,
+    resume: bool = False,
 ):
     """``train.py --algo dagger``: the rounds, the round selection, the files of the module
     docstring in ``run_dir``.
@@ -391,6 +406,8 @@ def train_dagger(
     :param env_config: the training env config (acceleration mode)
     :param max_episode_steps: time limit of the rounds' episodes (None: the registry's)
     :param eval_max_episode_steps: time limit of the selection's episodes
+    :param resume: go on after the last round the run in ``run_dir`` finished
+        (``rounds.json``; from round 0 if it finished none)
     :return: ``(model, model_path, n_transitions)``
     """
     env_config = {**env_config, "action_mode": "acceleration"}
@@ -398,14 +415,20 @@ def train_dagger(
     policy_env = make_vec_env(env_id, env_config, 1, seed)
     log_path = run_dir / "dagger.csv"
     names = [f.name for f in dataclasses.fields(RoundStats)]
-    with log_path.open("w", newline="") as fh:
-        csv.writer(fh).writerow(names)
+    rng = np.random.default_rng(seed)
+    finished = finished_rounds(run_dir) if resume else None
+    if finished is not None:
+        rng.bit_generator.state = finished[2]
+    rows = [[getattr(h, n) for n in names] for h in (finished[1] if finished else [])]
+    write_csv(log_path, names, rows)
 
     def on_round(k: int, model, stats: RoundStats, data: Transitions) -> None:
-        model.save(run_dir / f"round_{k}.zip")
+        save_model(model, run_dir / f"round_{k}.zip")
         data.save(run_dir / "data.npz")  # after every round: a stopped run keeps its rows
-        with log_path.open("a", newline="") as fh:
-            csv.writer(fh).writerow([getattr(stats, n) for n in names])
+        rows.append([getattr(stats, n) for n in names])
+        write_csv(log_path, names, rows)
+        # Last: marks round k finished (what a resumed run goes on from).
+        write_json(run_dir / ROUNDS_FILE, {"rounds": k + 1, "rng": rng.bit_generator.state})
         if progress:
             print(
                 f"round {k}: beta {stats.beta:.2f}, clone share {stats.clone_step_fraction:.2f}, "
@@ -418,6 +441,11 @@ def train_dagger(
     try:
         policy_kwargs = {"features_extractor_class": EgoFrameFeatures, **config.policy_kwargs}
         model = build_bc_model("sac-her", policy_env, policy_kwargs, seed=seed, device=device)
+        if finished is not None:
+            last = run_dir / f"round_{len(finished[1]) - 1}.zip"
+            model.policy.load_state_dict(load_model(last).policy.state_dict())
+            if progress:
+                print(f"resuming {run_dir} after round {len(finished[1]) - 1}", flush=True)
         labeller = ReplanningLabeller(env, config.labeller_config)
         data, history = run_rounds(
             config,
@@ -434,19 +462,43 @@ def train_dagger(
                 "labeller": "ReplanningLabeller",
                 "labeller_config": dataclasses.asdict(config.labeller_config),
             },
+            rng=rng,
+            finished=None if finished is None else finished[:2],
         )
     finally:
         env.close()
         policy_env.close()
     plot_rounds(history, run_dir / "curve.png", f"DAgger on {env_id} ({len(data)} labelled steps)")
-    model.save(run_dir / "last.zip")
+    save_model(model, run_dir / "last.zip")
     best = "last.zip"
     if config.select_episodes > 0:
         seeds = validation_seeds(seed, config.select_episodes)
         best = select_round(run_dir, env_id, env_config, seeds, eval_max_episode_steps)[0]["file"]
     model_path = run_dir / "model.zip"
-    shutil.copyfile(run_dir / best, model_path)
+    copy_file(run_dir / best, model_path)
     return load_model(model_path), model_path, len(data)
+
+
+def finished_rounds(
+    run_dir: str | Path,
+) -> tuple[Transitions, list[RoundStats], dict[str, Any]] | None:
+    """What a stopped run finished: the rows and stats of its rounds up to the last one
+    :data:`ROUNDS_FILE` marks finished, and its generator's state then (None: no round
+    finished). ``ValueError`` if the run's files disagree."""
+    run_dir = Path(run_dir)
+    path = run_dir / ROUNDS_FILE
+    if not path.is_file():
+        return None
+    try:
+        state = json.loads(path.read_text())
+        rounds = int(state["rounds"])
+        history = read_rounds(run_dir)[:rounds]
+        data = Transitions.load(run_dir / "data.npz").first_rounds(rounds)
+    except (OSError, KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{run_dir}: cannot resume ({exc})") from None
+    if len(history) < rounds or not (run_dir / f"round_{rounds - 1}.zip").is_file():
+        raise ValueError(f"{run_dir}: cannot resume, the files of round {rounds - 1} are missing")
+    return data, history, state["rng"]
 
 
 # --------------------------------------------------------------------------------------
@@ -501,10 +553,8 @@ def select_round(
             }
         )
     rows.sort(key=lambda r: (-r["success_rate"], r["collision_rate"], -r["round"]))
-    with (run_dir / "select.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    header = list(rows[0])
+    write_csv(run_dir / "select.csv", header, [[r[k] for k in header] for r in rows])
     return rows
 
 

@@ -14,10 +14,8 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
-import shutil
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -27,6 +25,7 @@ import numpy as np
 from agents.cli import parse_overrides
 from agents.evaluation.episode import rollout
 from agents.evaluation.records import to_jsonable
+from agents.files import copy_file, write_csv, write_json
 from agents.learning.bc import build_bc_model, fit_policy
 from agents.learning.dagger import (
     DaggerConfig,
@@ -39,7 +38,7 @@ from agents.learning.dagger import (
 from agents.learning.dataset import Transitions
 from agents.learning.envs import EVAL_SEED_BASE, make_rollout_env, make_vec_env, validation_seeds
 from agents.policies.features import EgoFrameFeatures, set_feature_statistics
-from agents.policies.sb3 import load_model
+from agents.policies.sb3 import load_model, save_model
 from agents.policies.teacher import ReplanningConfig, ReplanningLabeller
 
 __all__ = ["main", "merge", "refit", "run_teacher"]
@@ -57,6 +56,7 @@ def refit(
     env_overrides: dict[str, Any] | None = None,
     max_episode_steps: int | None = None,
     eval_every: int = 1,
+    trust_model: bool = False,
 ) -> list[dict[str, Any]]:
     """Fit a clone on the rows of a run's first ``rounds`` rounds, scored after each epoch.
 
@@ -66,6 +66,7 @@ def refit(
     (:func:`~agents.learning.envs.validation_seeds`, the run's env config with
     ``env_overrides``): early stopping on closed-loop success, which the action MSE does
     not predict. Writes ``epoch_<e>.zip`` and ``refit.csv`` to ``out_dir``; returns the rows.
+    ``trust_model``: ``start_model`` may be a pickle-based SB3 zip (it can run code).
     """
     run_dir, out_dir = Path(run_dir), Path(out_dir)
     args, saved = read_run(run_dir)
@@ -78,7 +79,7 @@ def refit(
     data = Transitions.load(run_dir / "data.npz").first_rounds(int(rounds))
     seed = int(args["seed"])
     if start_model is not None:
-        model = load_model(start_model)
+        model = load_model(start_model, trust=trust_model)
         size = model.observation_space["observation"].shape[0]
         if size != data.observations["observation"].shape[1]:
             raise ValueError(
@@ -108,7 +109,7 @@ def refit(
         )
         if e % eval_every and e != epochs:
             continue
-        model.save(out_dir / f"epoch_{e}.zip")
+        save_model(model, out_dir / f"epoch_{e}.zip")
         result = score_clone(model, args["env"], env_config, seeds, max_episode_steps)
         rows.append(
             {
@@ -120,10 +121,8 @@ def refit(
             }
         )
         print(rows[-1], flush=True)
-    with (out_dir / "refit.csv").open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    header = list(rows[0])
+    write_csv(out_dir / "refit.csv", header, [[r[k] for k in header] for r in rows])
     return rows
 
 
@@ -185,7 +184,7 @@ def merge(run_dirs: Sequence[str | Path], out_dir: str | Path) -> list[dict[str,
     metadata = {**parts[0].metadata, "merged_from": [str(d) for d in dirs]}
     Transitions.concatenate(parts, metadata=metadata).save(out_dir / "data.npz")
     for name, value in (("args", runs[0][0]), ("hyperparams", runs[0][1]), ("merge", report)):
-        (out_dir / f"{name}.json").write_text(json.dumps(to_jsonable(value), indent=2) + "\n")
+        write_json(out_dir / f"{name}.json", to_jsonable(value))
     return report
 
 
@@ -243,6 +242,11 @@ def _parser() -> argparse.ArgumentParser:
     fit.add_argument("--rounds", type=int, required=True, help="the first this many rounds' rows")
     fit.add_argument("--out", required=True, help="output folder")
     fit.add_argument("--from", dest="start_model", help="fine-tune this model (same features)")
+    fit.add_argument(
+        "--trust-model",
+        action="store_true",
+        help="--from may be a pickle-based SB3 zip (loading one can run code): files you trust",
+    )
     fit.add_argument("--epochs", type=int, default=5)
     fit.add_argument("--learning-rate", type=float, default=3e-4)
     fit.add_argument("--episodes", type=int, default=100, help="validation episodes")
@@ -293,7 +297,7 @@ def _select(run_dir: str, episodes: int, max_episode_steps: int | None) -> int:
     rows = select_round(run_dir, args["env"], config, seeds, max_episode_steps)
     for row in rows:
         print(row)
-    shutil.copyfile(run_dir / rows[0]["file"], run_dir / "model.zip")
+    copy_file(run_dir / rows[0]["file"], run_dir / "model.zip")
     print(f"model.zip <- {rows[0]['file']}")
     return 0
 

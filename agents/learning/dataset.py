@@ -37,7 +37,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import tempfile
 import zipfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -48,6 +47,7 @@ import numpy as np
 
 from agents.evaluation.episode import Rollout, Step
 from agents.evaluation.records import to_jsonable
+from agents.files import atomic_write
 from agents.learning.envs import RL_OBS_KEYS, rl_observation
 
 __all__ = ["EPISODE_FIELDS", "FORMAT", "STEP_EXTRAS", "EpisodeRecorder", "Transitions"]
@@ -245,21 +245,15 @@ class Transitions:
         return out
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write a compressed ``.npz`` (the suffix is added if missing), atomically: to a
-        temporary file in the same folder, then renamed over ``path``."""
+        """Write a compressed ``.npz`` (the suffix is added if missing), atomically
+        (:func:`agents.files.atomic_write`): a save cut short leaves the earlier file."""
         path = Path(path)
         if path.suffix != ".npz":
             path = path.with_name(path.name + ".npz")
         path.parent.mkdir(parents=True, exist_ok=True)
         metadata = json.dumps(to_jsonable({**self.metadata, "format": FORMAT}))
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez_compressed(fh, metadata=np.array(metadata), **self.arrays())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_write(path) as fh:
+            np.savez_compressed(fh, metadata=np.array(metadata), **self.arrays())
         return path
 
     @classmethod

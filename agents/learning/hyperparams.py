@@ -127,7 +127,8 @@ def get_hyperparams(
 
     Raises ``ValueError`` for an unknown algorithm or, for SAC/TQC/PPO, an override key the
     algorithm does not have (a misspelled key must not be silently ignored; the BC and
-    DAgger configs check theirs).
+    DAgger configs check theirs) or a value of another kind than the default's (a string
+    for a number, a float for an integer).
     """
     if algo not in HYPERPARAMS:
         raise ValueError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
@@ -140,8 +141,24 @@ def get_hyperparams(
                 f"unknown hyperparameter {key!r} for {algo}; known: {sorted(params)} "
                 f"(and {sorted(_EXTRA_KEYS[algo])})"
             )
+        if algo not in CONFIG_ALGOS and key in params:
+            _check_like_default(algo, key, value, params[key])
         params[key] = copy.deepcopy(value)
     return params
+
+
+def _check_like_default(algo: str, key: str, value: Any, default: Any) -> None:
+    """``ValueError`` if ``value`` cannot stand for ``default``: a string (a command-line
+    value that is not a Python literal) for a number, flag or container, or a float or
+    flag for an integer (a count: ``n_steps=1e3`` is a float)."""
+    if isinstance(value, str) and not isinstance(default, str):
+        raise ValueError(
+            f"hyperparameter {key!r} for {algo}: {value!r} is not a Python literal "
+            f"(the default is {default!r})"
+        )
+    counts = isinstance(default, int) and not isinstance(default, bool)
+    if counts and isinstance(value, (float, bool)):
+        raise ValueError(f"hyperparameter {key!r} for {algo} must be an integer, got {value!r}")
 
 
 # Constructor arguments that are valid overrides though absent from the defaults.

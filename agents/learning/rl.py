@@ -24,8 +24,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from agents.evaluation.plots import Line, Panel, plot_curves
 from agents.evaluation.records import summarize
 from agents.evaluation.runner import evaluate
+from agents.files import write_csv
 from agents.learning.envs import make_vec_env
-from agents.policies.sb3 import SB3Agent, algo_class, load_model
+from agents.policies.sb3 import SB3Agent, algo_class, load_model, save_model
 
 __all__ = [
     "PeriodicEvaluation",
@@ -72,14 +73,15 @@ def build_model(
     )
 
 
-def init_policy_from(model, source_path: str | os.PathLike) -> None:
+def init_policy_from(model, source_path: str | os.PathLike, trust: bool = False) -> None:
     """Copy the policy (actor) weights of the BC model at ``source_path`` into ``model``.
 
     SAC/TQC: the actor (``latent_pi``, ``mu``, ``log_std``); PPO: the policy branch
     (``mlp_extractor.policy_net``, ``action_net``, ``log_std``). The critics stay fresh. The
     two must have the same observation/action spaces and network sizes; else ``ValueError``.
+    ``trust``: the source may be a pickle-based SB3 zip (:func:`~agents.policies.sb3.load_model`).
     """
-    source = load_model(source_path)
+    source = load_model(source_path, trust=trust)
     if getattr(model, "actor", None) is not None:
         if not hasattr(source, "actor"):
             raise ValueError(
@@ -139,7 +141,11 @@ class ProgressBar(BaseCallback):
 
 
 class TimeCheckpoint(BaseCallback):
-    """Save the model to ``folder`` every ``minutes`` of wall-clock time; keep the last ``keep``."""
+    """Save the model to ``folder`` every ``minutes`` of wall-clock time; keep the last ``keep``.
+
+    Each is a project model file (:func:`~agents.policies.sb3.save_model`): the policy, to
+    evaluate or warm-start from, not the optimisers' state SB3 would resume training with.
+    """
 
     def __init__(self, folder: Path, minutes: float, keep: int = 3) -> None:
         super().__init__()
@@ -156,7 +162,7 @@ class TimeCheckpoint(BaseCallback):
         if time.monotonic() - self.last >= self.period_s:
             self.last = time.monotonic()
             path = self.folder / f"model_{self.num_timesteps}_steps.zip"
-            self.model.save(path)
+            save_model(self.model, path)
             self.saved.append(path)
             while len(self.saved) > self.keep:
                 self.saved.pop(0).unlink(missing_ok=True)
@@ -200,8 +206,8 @@ class PeriodicEvaluation(BaseCallback):
         self.path = self.run_dir / "eval_curve.csv"
 
     def _on_training_start(self) -> None:
-        with self.path.open("w", newline="") as fh:
-            csv.writer(fh).writerow(self.COLUMNS)
+        self.rows: list[list[Any]] = []
+        write_csv(self.path, self.COLUMNS, self.rows)
         self.t0 = time.monotonic()
 
     def _on_step(self) -> bool:
@@ -226,12 +232,12 @@ class PeriodicEvaluation(BaseCallback):
         }
         for key in self.COLUMNS[2:]:
             self.logger.record(f"eval/{key}", math.nan if row[key] is None else row[key])
-        with self.path.open("a", newline="") as fh:
-            csv.writer(fh).writerow([row[k] for k in self.COLUMNS])
+        self.rows.append([row[k] for k in self.COLUMNS])
+        write_csv(self.path, self.COLUMNS, self.rows)  # the whole file, atomically
         score = (summary["success_rate"], -error if error is not None else -math.inf)
         if score > self.best:
             self.best = score
-            self.model.save(self.run_dir / "best_model.zip")
+            save_model(self.model, self.run_dir / "best_model.zip")
         return True
 
 
@@ -262,6 +268,7 @@ def train_rl(
     eval_seeds: Sequence[int],
     n_envs: int | None = None,
     init_from: str | os.PathLike | None = None,
+    trust_model: bool = False,
     max_episode_steps: int | None = None,
     eval_freq: int = 10_000,
     eval_max_episode_steps: int | None = None,
@@ -281,6 +288,7 @@ def train_rl(
         0: none), with the time limit ``eval_max_episode_steps`` (None: the registry's)
     :param n_envs: PPO's number of envs (None: its hyperparameter); the others train on one
     :param init_from: a BC model whose policy starts this one (:func:`init_policy_from`)
+    :param trust_model: ``init_from`` may be a pickle-based SB3 zip (it can run code)
     :param max_episode_steps: time limit of the training episodes (None: the registry's)
     :param max_minutes: stop after this much wall-clock time (then save as usual)
     :param checkpoint_minutes: wall-clock minutes between checkpoints (0: none)
@@ -297,7 +305,7 @@ def train_rl(
             algo, env, hyperparams, seed, tensorboard_log=str(run_dir / "tb"), device=device
         )
         if init_from is not None:
-            init_policy_from(model, init_from)
+            init_policy_from(model, init_from, trust=trust_model)
         callbacks: list[BaseCallback] = []
         if max_minutes is not None:
             callbacks.append(WallClockLimit(max_minutes))
@@ -312,8 +320,7 @@ def train_rl(
                 )
             )
         model.learn(total_timesteps=timesteps, callback=callbacks, tb_log_name="tb")
-        model_path = run_dir / "model.zip"
-        model.save(model_path)
+        model_path = save_model(model, run_dir / "model.zip")
         return model, model_path, int(model.num_timesteps)
     finally:
         env.close()

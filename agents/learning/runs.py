@@ -12,6 +12,12 @@ One run = one folder ``<runs_dir>/<run_name>/`` holding
   :func:`agents.evaluation.records.summarize`,
 - ``curve.png``: the training curve.
 
+Every file is written atomically (:mod:`agents.files`). A run folder belongs to one run:
+it is made only where none exists (:func:`make_run_dir`), and a run with ``resume``
+continues an existing one (:data:`RESUMABLE`) whose ``args.json`` agrees on
+:data:`RUN_KEYS`. Every config and env config key is checked when the :class:`TrainConfig`
+is made, before any folder.
+
 Seeds: see :mod:`agents.learning.envs`; the final and periodic evaluations use
 ``eval_seed + k``.
 """
@@ -27,17 +33,48 @@ from typing import Any
 
 from agents.evaluation.records import summarize, to_jsonable
 from agents.evaluation.runner import evaluate
+from agents.files import write_json, write_text
 from agents.learning.bc import BCConfig, train_bc
 from agents.learning.dagger import DaggerConfig, train_dagger
 from agents.learning.envs import EVAL_SEED_BASE, check_env_id, evaluation_seeds, make_env_config
 from agents.learning.hyperparams import ALGOS, default_timesteps, get_hyperparams
 from agents.learning.rl import RL_ALGOS, plot_training_curve, train_rl
 from agents.policies.registry import AGENT_NAMES, LEARNED_AGENTS
+from agents.policies.sb3 import check_model_format
+from autopark_env.config import EnvConfig
 
-__all__ = ["PERCEPTIONS", "STARTS", "TrainConfig", "TrainResult", "train"]
+__all__ = [
+    "PERCEPTIONS",
+    "RESUMABLE",
+    "RUN_KEYS",
+    "STARTS",
+    "TrainConfig",
+    "TrainResult",
+    "check_run_dir",
+    "make_run_dir",
+    "train",
+]
 
 STARTS = ("near", "search")
 PERCEPTIONS = ("ground_truth", "lidar")
+
+RESUMABLE = ("bc", "dagger")
+"""Algorithms whose run ``resume`` continues."""
+
+RUN_KEYS = (
+    "algo",
+    "env",
+    "seed",
+    "total_timesteps",
+    "start",
+    "perception",
+    "env_config",
+    "hyperparams",
+    "max_episode_steps",
+    "demos",
+    "expert",
+)
+"""The fields of :class:`TrainConfig` a resumed run must share with the run it continues."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +93,9 @@ class TrainConfig:
     """Name of the run folder; None: f"{env}__{algo}__{seed}__{int(time.time())}" ('/' -> '-')."""
     runs_dir: str = "runs"
     """Folder under which the run folder is made."""
+    resume: bool = False
+    """Continue the run in the existing folder --run-name (dagger: after its last finished
+    round; bc: from its recorded demonstrations); without it an existing folder is refused."""
     start: str = "near"
     """Env start mode: 'near' (close to the slot) or 'search' (drive along the row first)."""
     perception: str = "ground_truth"
@@ -70,6 +110,9 @@ class TrainConfig:
     """PPO: number of parallel envs (SubprocVecEnv when > 1); None: its hyperparameter."""
     init_from: str | None = None
     """SAC/TQC/PPO: a behaviour-cloning model whose policy starts the training."""
+    trust_model: bool = False
+    """init_from: also load a pickle-based Stable-Baselines3 zip (loading one can run code it
+    holds): only for files you trust."""
     demos: str | None = None
     """BC: a demonstration file (.npz, :class:`agents.learning.dataset.Transitions`);
     None: collected."""
@@ -126,12 +169,27 @@ class TrainConfig:
                 raise ValueError(f"init_from applies to {', '.join(RL_ALGOS)}, not to {self.algo}")
             if not Path(self.init_from).is_file():
                 raise ValueError(f"init_from: no such model file {self.init_from!r}")
+            try:
+                check_model_format(self.init_from, trust=self.trust_model)
+            except ValueError as exc:
+                raise ValueError(f"init_from: {exc}") from None
         if self.demos is not None and self.algo != "bc":
             raise ValueError("demos applies to --algo bc only")
         demonstrators = [a for a in AGENT_NAMES if a not in LEARNED_AGENTS]
         if self.expert not in demonstrators:
             raise ValueError(f"expert must be one of {demonstrators}, got {self.expert!r}")
         self.algorithm_config()  # an unknown or bad hyperparameter fails here
+        try:
+            EnvConfig.from_dict(self.full_env_config())
+        except ValueError as exc:
+            raise ValueError(f"env_config: {exc}") from None
+        if self.resume and not self.run_name:
+            raise ValueError("resume needs the run_name of the run folder to continue")
+        if self.resume and self.algo not in RESUMABLE:
+            raise ValueError(
+                f"resume is not possible for {self.algo}: a Stable-Baselines3 run keeps no "
+                "replay buffer or optimiser state to go on from; start a new run"
+            )
 
     @property
     def timesteps(self) -> int:
@@ -140,6 +198,8 @@ class TrainConfig:
         return default_timesteps(self.algo)
 
     def resolved_run_name(self) -> str:
+        """``run_name``, or the default name (a run folder taken already gets a suffix,
+        :func:`make_run_dir`)."""
         if self.run_name:
             return self.run_name
         return f"{self.env}__{self.algo}__{self.seed}__{int(time.time())}".replace("/", "-")
@@ -169,8 +229,75 @@ class TrainResult:
     timesteps: int
 
 
+def check_run_dir(config: TrainConfig) -> Path | None:
+    """The folder of ``config.run_name``, checked before anything is trained (None for a
+    default name, always new).
+
+    ``ValueError``: the folder exists and ``config.resume`` is false; or ``resume`` and it
+    is not a run folder, or its ``args.json`` differs in a field of :data:`RUN_KEYS`.
+    """
+    if not config.run_name:
+        return None
+    run_dir = Path(config.runs_dir) / config.run_name
+    if run_dir.exists() and not config.resume:
+        raise ValueError(
+            f"run folder {str(run_dir)!r} exists: pass --resume to continue it, or another "
+            "--run-name"
+        )
+    if config.resume:
+        try:
+            saved = json.loads((run_dir / "args.json").read_text())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"resume: {str(run_dir)!r} is not a run folder ({exc})") from None
+        now = json.loads(json.dumps(to_jsonable(dataclasses.asdict(config))))
+        differ = [k for k in RUN_KEYS if saved.get(k) != now.get(k)]
+        if differ:
+            raise ValueError(
+                f"resume: {str(run_dir)!r} is a run with other settings: "
+                + "; ".join(f"{k}={saved.get(k)!r} there, {now.get(k)!r} now" for k in differ)
+            )
+    return run_dir
+
+
+def make_run_dir(config: TrainConfig) -> Path:
+    """Create the run folder (or, with ``resume``, check the existing one) and return it.
+
+    A folder is created only if none exists (``mkdir`` without ``exist_ok``: two runs never
+    share one); a default name taken already, by a run started in the same second, gets
+    the suffix ``-2``, ``-3``, ...
+    """
+    run_dir = check_run_dir(config)
+    if run_dir is not None:
+        if not config.resume:
+            run_dir.parent.mkdir(parents=True, exist_ok=True)
+            try:
+                run_dir.mkdir()
+            except FileExistsError:
+                check_run_dir(config)  # raises: it was made meanwhile
+        return run_dir
+    base = Path(config.runs_dir) / config.resolved_run_name()
+    base.parent.mkdir(parents=True, exist_ok=True)
+    k = 1
+    while True:
+        run_dir = base if k == 1 else base.with_name(f"{base.name}-{k}")
+        try:
+            run_dir.mkdir()
+            return run_dir
+        except FileExistsError:
+            k += 1
+
+
 def _write_json(path: Path, value: Any) -> None:
-    path.write_text(json.dumps(to_jsonable(value), indent=2) + "\n")
+    write_json(path, to_jsonable(value))
+
+
+def _demonstrations(config: TrainConfig, run_dir: Path) -> str | Path | None:
+    """BC's demonstrations: ``config.demos``, else, resuming, those the run recorded
+    (``demos.npz`` is written once the collection is complete), else None (collect)."""
+    recorded = run_dir / "demos.npz"
+    if config.demos is None and config.resume and recorded.is_file():
+        return recorded
+    return config.demos
 
 
 def train(config: TrainConfig) -> TrainResult:
@@ -180,8 +307,7 @@ def train(config: TrainConfig) -> TrainResult:
     torch.set_num_threads(config.threads)
     env_config = config.full_env_config()
     params = config.algorithm_config()
-    run_dir = Path(config.runs_dir) / config.resolved_run_name()
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir = make_run_dir(config)
     _write_json(run_dir / "args.json", dataclasses.asdict(config))
     _write_json(run_dir / "hyperparams.json", {"env_config": env_config, "hyperparams": params})
     t0 = time.monotonic()
@@ -193,7 +319,7 @@ def train(config: TrainConfig) -> TrainResult:
             run_dir,
             seed=config.seed,
             expert=config.expert,
-            demos=config.demos,
+            demos=_demonstrations(config, run_dir),
             device=config.device,
             progress=config.progress,
         )
@@ -209,6 +335,7 @@ def train(config: TrainConfig) -> TrainResult:
             max_episode_steps=config.max_episode_steps,
             eval_max_episode_steps=config.eval_max_episode_steps,
             max_minutes=config.max_minutes,
+            resume=config.resume,
         )
     else:
         model, model_path, timesteps = train_rl(
@@ -222,6 +349,7 @@ def train(config: TrainConfig) -> TrainResult:
             eval_seeds=evaluation_seeds(config.eval_seed, config.eval_freq_episodes),
             n_envs=config.n_envs,
             init_from=config.init_from,
+            trust_model=config.trust_model,
             max_episode_steps=config.max_episode_steps,
             eval_freq=config.eval_freq,
             eval_max_episode_steps=config.eval_max_episode_steps,
@@ -252,5 +380,5 @@ def train(config: TrainConfig) -> TrainResult:
         try:
             plot_training_curve(run_dir, run_dir / "curve.png")
         except ValueError as exc:  # no episode finished in a tiny run: no curve
-            (run_dir / "curve.txt").write_text(f"no curve: {exc}\n")
+            write_text(run_dir / "curve.txt", f"no curve: {exc}\n")
     return TrainResult(run_dir, model_path, evaluation, wall, timesteps)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import ast
 import dataclasses
-import json
+import os
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -16,6 +16,7 @@ from typing import Any
 
 from agents.evaluation.parallel import init_ray, require_ray
 from agents.evaluation.records import to_jsonable
+from agents.files import write_json
 from agents.learning.runs import TrainConfig, train
 
 __all__ = ["parse_grid", "run_sweep"]
@@ -90,7 +91,9 @@ def run_sweep(
         if not grid[key]:
             raise ValueError(f"sweep grid {key}: no values")
         dataclasses.replace(config, hyperparams={**config.hyperparams, key: grid[key][0]})
-    sweep_name = f"{config.env}__{config.algo}__sweep__{int(time.time())}".replace("/", "-")
+    # The pid: two sweeps started in the same second do not share trial folders.
+    stamp = f"{int(time.time())}-{os.getpid()}"
+    sweep_name = f"{config.env}__{config.algo}__sweep__{stamp}".replace("/", "-")
     runs_dir = Path(config.runs_dir).resolve()
     runs_dir.mkdir(parents=True, exist_ok=True)
     base = dataclasses.replace(
@@ -143,5 +146,5 @@ def run_sweep(
         }
         rows.append({**{k: res.config[k] for k in ("seed", *grid_keys)}, **metrics})
     rows.sort(key=lambda r: (r["seed"], *(repr(r[k]) for k in grid_keys)))
-    (runs_dir / f"{sweep_name}.json").write_text(json.dumps(to_jsonable(rows), indent=2) + "\n")
+    write_json(runs_dir / f"{sweep_name}.json", to_jsonable(rows))
     return rows

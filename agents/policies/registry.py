@@ -1,6 +1,6 @@
 """Agents by name: ``make_agent("expert", ...)``, ``make_agent("sac-her", model=PATH, ...)``.
 
-The expert (:mod:`agents.policies.expert`) and the learned agents (SB3 zips,
+The expert (:mod:`agents.policies.expert`) and the learned agents (model files,
 :mod:`agents.policies.sb3`) are imported only when asked for, so ``import
 agents.policies.registry`` stays free of torch.
 """
@@ -26,7 +26,7 @@ _EXPERTS = {"expert": "improved_rrt", "expert-hybrid-astar": "hybrid_astar"}
 
 LEARNED_AGENTS = ("sac-her", "tqc-her", "ppo", "bc", "dagger")
 """Agents that need ``model=PATH`` (``--model`` on the command line), in this order. The
-first three name the algorithm of their zip; ``bc`` and ``dagger`` zips are read as the
+first three name the algorithm of their file; ``bc`` and ``dagger`` files are read as the
 algorithm that saved them (:func:`agents.policies.sb3.detect_algo`)."""
 
 AGENT_NAMES = ("expert", "expert-hybrid-astar", "random", *LEARNED_AGENTS)
@@ -39,20 +39,24 @@ def needs_model(name: str) -> bool:
     return name in LEARNED_AGENTS
 
 
-def check_model_file(name: str, model: str | os.PathLike | None) -> Path:
-    """The model path of learned agent ``name``, checked to exist; ``ValueError`` otherwise.
+def check_model_file(name: str, model: str | os.PathLike | None, trust_model: bool = False) -> Path:
+    """The model path of learned agent ``name``, checked to exist and to be a well-formed
+    model file (:func:`agents.policies.sb3.check_model_format`; a pickle-based SB3 zip only
+    with ``trust_model``); ``ValueError`` otherwise.
 
     SB3's ``save("x")`` writes ``x.zip``; a path given without the suffix is accepted
     the same way SB3's ``load`` accepts it.
     """
-    from agents.policies.sb3 import model_path
+    from agents.policies.sb3 import check_model_format, model_path
 
     if model is None:
         raise ValueError(f"agent {name!r} needs a model file (--model PATH), got none")
     try:
-        return model_path(model)
+        path = model_path(model)
     except ValueError:
         raise ValueError(f"model file for agent {name!r} not found: {str(model)!r}") from None
+    check_model_format(path, trust=trust_model)
+    return path
 
 
 def make_agent(
@@ -64,6 +68,7 @@ def make_agent(
     model: str | os.PathLike | None = None,
     seed: int = 0,
     expert_config: dict[str, Any] | None = None,
+    trust_model: bool = False,
 ) -> Agent:
     """Build agent ``name`` (one of :data:`AGENT_NAMES`).
 
@@ -84,11 +89,15 @@ def make_agent(
     expert_config : dict or None
         The experts' tuning (:class:`agents.policies.expert.ExpertConfig` keys); ignored by
         the other agents.
+    trust_model : bool
+        Also load a pickle-based Stable-Baselines3 zip as ``model`` (it can run code: only
+        files you trust); a project model file loads without it.
 
     Raises
     ------
     ValueError
-        Unknown name, a missing model file, or spaces that do not match the model.
+        Unknown name, a missing, malformed or untrusted model file, a model of another
+        algorithm than ``name``, or spaces that do not match the model.
     """
     _check_name(name)
     if name in _EXPERTS:
@@ -106,9 +115,10 @@ def make_agent(
     from agents.policies.sb3 import ALGO_CLASSES, SB3Agent
 
     return SB3Agent.from_file(
-        check_model_file(name, model),
+        check_model_file(name, model, trust_model),
         name=name,
         algo=name if name in ALGO_CLASSES else None,
+        trust=trust_model,
         observation_space=observation_space,
         action_space=action_space,
     )

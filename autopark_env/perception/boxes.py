@@ -29,6 +29,7 @@ __all__ = [
     "convex_hull",
     "min_area_rectangle",
     "l_shape_rectangle",
+    "l_shape_rectangles",
     "fit_rectangle",
 ]
 
@@ -266,6 +267,19 @@ def _closeness_scores(xy, thetas, d0):
     return scores
 
 
+def _check_l_shape(angle_step_deg: float, refine_step_deg: float, d0: float) -> None:
+    if not 0.0 < angle_step_deg <= 45.0:
+        raise ValueError(
+            f"l_shape_rectangle angle_step_deg must lie in (0, 45], got {angle_step_deg}"
+        )
+    if refine_step_deg < 0.0 or refine_step_deg > angle_step_deg:
+        raise ValueError(
+            f"l_shape_rectangle refine_step_deg must lie in [0, angle_step_deg], got {refine_step_deg}"
+        )
+    if not d0 > 0.0:
+        raise ValueError(f"l_shape_rectangle d0 must be > 0, got {d0}")
+
+
 def l_shape_rectangle(
     xy,
     angle_step_deg: float = 1.0,
@@ -281,34 +295,125 @@ def l_shape_rectangle(
     thinned to this many points (an even stride through them) for the score only; the
     rectangle bounds all points. Returns ``(cx, cy, yaw, length, width)``.
     """
-    if not 0.0 < angle_step_deg <= 45.0:
-        raise ValueError(
-            f"l_shape_rectangle angle_step_deg must lie in (0, 45], got {angle_step_deg}"
-        )
-    if refine_step_deg < 0.0 or refine_step_deg > angle_step_deg:
-        raise ValueError(
-            f"l_shape_rectangle refine_step_deg must lie in [0, angle_step_deg], got {refine_step_deg}"
-        )
-    if not d0 > 0.0:
-        raise ValueError(f"l_shape_rectangle d0 must be > 0, got {d0}")
+    _check_l_shape(angle_step_deg, refine_step_deg, d0)
     pts = _check_xy(xy, "l_shape_rectangle")
     if pts.shape[0] < 3:
         return min_area_rectangle(pts)
-    sample = pts
-    if pts.shape[0] > max_points:
-        sample = pts[np.linspace(0, pts.shape[0] - 1, max_points).astype(np.int64)]
-    # Centre first: the projections then stay small and well conditioned.
-    centre = sample.mean(axis=0)
-    sample = np.ascontiguousarray(sample - centre)
+    members = np.arange(pts.shape[0], dtype=np.int64)
+    return l_shape_rectangles(
+        pts, [members], angle_step_deg, refine_step_deg, d0, max_points, checked=True
+    )[0]
+
+
+def l_shape_rectangles(
+    xy,
+    clusters: list[np.ndarray],
+    angle_step_deg: float = 1.0,
+    refine_step_deg: float = 0.1,
+    d0: float = 0.01,
+    max_points: int = 300,
+    *,
+    checked: bool = False,
+) -> np.ndarray:
+    """:func:`l_shape_rectangle` of every cluster at once: shape (k, 5).
+
+    ``xy`` (N, 2) [m] finite; ``clusters``: index arrays into it. One compiled call fits
+    them all (the per-cluster work is the same as the single fit's, bit for bit).
+    """
+    if not checked:
+        _check_l_shape(angle_step_deg, refine_step_deg, d0)
+    pts = np.ascontiguousarray(xy, dtype=np.float64)
+    k = len(clusters)
+    out = np.zeros((k, 5))
+    if k == 0:
+        return out
+    sizes = np.fromiter((len(c) for c in clusters), dtype=np.int64, count=k)
+    bounds = np.zeros(k + 1, dtype=np.int64)
+    np.cumsum(sizes, out=bounds[1:])
+    members = np.concatenate(clusters).astype(np.int64, copy=False)
     step = math.radians(angle_step_deg)
     thetas = np.arange(0.0, math.pi / 2, step)
-    scores = _closeness_scores(sample, thetas, d0)
-    best = float(thetas[int(np.argmax(scores))])
-    if refine_step_deg > 0.0:
-        fine = best + np.arange(-step, step + 1e-12, math.radians(refine_step_deg))
-        scores = _closeness_scores(sample, fine, d0)
-        best = float(fine[int(np.argmax(scores))])
-    return _box_at(pts, best)
+    fine = (
+        np.arange(-step, step + 1e-12, math.radians(refine_step_deg))
+        if refine_step_deg > 0.0
+        else np.zeros(0)
+    )
+    raw = _l_shape_kernel(pts, members, bounds, thetas, fine, float(d0), int(max_points))
+    for i in range(k):
+        if sizes[i] < 3:
+            out[i] = min_area_rectangle(pts[clusters[i]])
+        else:
+            out[i] = _canonical(*raw[i])
+    return out
+
+
+@numba.njit(cache=True)
+def _l_shape_kernel(xy, members, bounds, thetas, fine, d0, max_points):
+    """Per cluster: the best heading and the bounding box at it, as ``(cx, cy, heading,
+    side along, side across)`` (clusters of fewer than 3 points are left to the caller)."""
+    k = bounds.shape[0] - 1
+    out = np.zeros((k, 5))
+    for ci in range(k):
+        b0 = bounds[ci]
+        n = bounds[ci + 1] - b0
+        if n < 3:
+            continue
+        m = min(n, max_points)
+        sample = np.empty((m, 2))
+        if n > max_points:
+            # np.linspace(0, n - 1, max_points).astype(int64), value for value.
+            step = (n - 1) / (max_points - 1)
+            for i in range(m - 1):
+                j = members[b0 + np.int64(float(i) * step)]
+                sample[i, 0] = xy[j, 0]
+                sample[i, 1] = xy[j, 1]
+            j = members[b0 + n - 1]
+            sample[m - 1, 0] = xy[j, 0]
+            sample[m - 1, 1] = xy[j, 1]
+        else:
+            for i in range(m):
+                j = members[b0 + i]
+                sample[i, 0] = xy[j, 0]
+                sample[i, 1] = xy[j, 1]
+        # Centre first: the projections then stay small and well conditioned.
+        sx = 0.0
+        sy = 0.0
+        for i in range(m):
+            sx += sample[i, 0]
+            sy += sample[i, 1]
+        sx /= m
+        sy /= m
+        for i in range(m):
+            sample[i, 0] -= sx
+            sample[i, 1] -= sy
+        scores = _closeness_scores(sample, thetas, d0)
+        best = thetas[np.argmax(scores)]
+        if fine.shape[0] > 0:
+            cand = best + fine
+            scores = _closeness_scores(sample, cand, d0)
+            best = cand[np.argmax(scores)]
+        c = math.cos(best)
+        s = math.sin(best)
+        u0 = np.inf
+        u1 = -np.inf
+        v0 = np.inf
+        v1 = -np.inf
+        for i in range(n):
+            j = members[b0 + i]
+            u = xy[j, 0] * c + xy[j, 1] * s
+            v = -xy[j, 0] * s + xy[j, 1] * c
+            u0 = min(u0, u)
+            u1 = max(u1, u)
+            v0 = min(v0, v)
+            v1 = max(v1, v)
+        um = (u0 + u1) / 2
+        vm = (v0 + v1) / 2
+        out[ci, 0] = um * c - vm * s
+        out[ci, 1] = um * s + vm * c
+        out[ci, 2] = best
+        out[ci, 3] = u1 - u0
+        out[ci, 4] = v1 - v0
+    return out
 
 
 def fit_rectangle(xy, method: str = "l_shape", **kwargs) -> np.ndarray:

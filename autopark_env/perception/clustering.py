@@ -24,6 +24,7 @@ both still fits a car (``max_length`` x ``max_width``); two neighbouring cars ne
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -62,8 +63,12 @@ def _find(parent, i):
 
 
 @numba.njit(cache=True)
-def _cluster_cells(pts, order, cell_keys, starts, tol, offsets, strides):
-    """Union-find over occupied cells; returns the root cell of every cell."""
+def _cluster_cells(pts, order, cell_keys, starts, tol, offsets, strides, cell_of_key):
+    """Union-find over occupied cells; returns the root cell of every cell.
+
+    ``cell_of_key``: the cell of every key (-1: empty) when the grid is small enough to
+    be dense, else empty (the neighbours are then found by binary search)."""
+    dense = cell_of_key.shape[0] > 0
     n_cells = starts.shape[0] - 1
     dim = pts.shape[1]
     parent = np.arange(n_cells)
@@ -86,9 +91,16 @@ def _cluster_cells(pts, order, cell_keys, starts, tol, offsets, strides):
         for o in range(offsets.shape[0]):
             key_b = key_a + offsets[o]
             # Binary search for the neighbour cell (keys are sorted).
-            b = np.searchsorted(cell_keys, key_b)
-            if b >= n_cells or cell_keys[b] != key_b:
-                continue
+            if dense:
+                if key_b >= cell_of_key.shape[0]:
+                    continue
+                b = cell_of_key[key_b]
+                if b < 0:
+                    continue
+            else:
+                b = np.searchsorted(cell_keys, key_b)
+                if b >= n_cells or cell_keys[b] != key_b:
+                    continue
             ra = _find(parent, a)
             rb = _find(parent, b)
             if ra == rb:
@@ -119,6 +131,150 @@ def _cluster_cells(pts, order, cell_keys, starts, tol, offsets, strides):
     for c in range(n_cells):
         roots[c] = _find(parent, c)
     return roots
+
+
+@functools.lru_cache(maxsize=3)
+def _unit_offsets(dim: int, reach: int) -> np.ndarray:
+    """The neighbour cells' offsets (k, dim) in cell units, the half with a positive key."""
+    grid = np.stack(np.meshgrid(*[np.arange(-reach, reach + 1)] * dim, indexing="ij"), -1)
+    return grid.reshape(-1, dim).astype(np.int64)
+
+
+@numba.njit(cache=True)
+def _components(vpts, tol, cell, reach, unit_offsets):
+    """Connected components of the finite points ``vpts`` (n, D) with link length ``tol``.
+
+    Returns the points grouped by component (``point_order``, stable within each
+    component, component ``r`` at ``point_order[bounds[r]:bounds[r + 1]]``), the size of
+    each component, and the components ranked largest first (ties: the first cell in key
+    order first).
+    """
+    n, dim = vpts.shape
+    lo = np.empty(dim)
+    for d in range(dim):
+        lo[d] = np.inf
+    for i in range(n):
+        for d in range(dim):
+            lo[d] = min(lo[d], vpts[i, d])
+    ijk = np.empty((n, dim), dtype=np.int64)
+    extent = np.zeros(dim, dtype=np.int64)
+    for i in range(n):
+        for d in range(dim):
+            v = np.int64(np.floor((vpts[i, d] - lo[d]) / cell))
+            ijk[i, d] = v
+            extent[d] = max(extent[d], v)
+    strides = np.ones(dim, dtype=np.int64)
+    for d in range(dim):
+        extent[d] += 2 * reach + 1
+    for d in range(dim - 2, -1, -1):
+        strides[d] = strides[d + 1] * extent[d + 1]
+    keys = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        k = 0
+        for d in range(dim):
+            k += (ijk[i, d] + reach) * strides[d]
+        keys[i] = k
+    total = 1
+    for d in range(dim):
+        total *= extent[d]
+    dense = total <= max(8 * n, 1 << 16)
+    if dense:
+        # A dense grid: a counting sort by key (stable, as the sort below) and a direct
+        # lookup of each key's cell.
+        fill = np.zeros(total + 1, dtype=np.int64)
+        for i in range(n):
+            fill[keys[i] + 1] += 1
+        cell_of_key = np.full(total, -1, dtype=np.int64)
+        n_cells = 0
+        for key in range(total):
+            if fill[key + 1] > 0:
+                cell_of_key[key] = n_cells
+                n_cells += 1
+            fill[key + 1] += fill[key]
+        order = np.empty(n, dtype=np.int64)
+        for i in range(n):
+            order[fill[keys[i]]] = i
+            fill[keys[i]] += 1
+    else:
+        order = np.argsort(keys, kind="mergesort")
+        cell_of_key = np.empty(0, dtype=np.int64)
+    # Occupied cells in key order: their keys and the start of their points in ``order``.
+    n_cells = 0
+    starts = np.empty(n + 1, dtype=np.int64)
+    cell_keys = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        kj = keys[order[j]]
+        if j == 0 or kj != cell_keys[n_cells - 1]:
+            cell_keys[n_cells] = kj
+            starts[n_cells] = j
+            n_cells += 1
+    starts[n_cells] = n
+    cell_keys = cell_keys[:n_cells]
+    starts = starts[: n_cells + 1]
+    # Half of the neighbourhood is enough: the link test is symmetric.
+    raw = np.zeros(unit_offsets.shape[0], dtype=np.int64)
+    for o in range(unit_offsets.shape[0]):
+        for d in range(dim):
+            raw[o] += unit_offsets[o, d] * strides[d]
+    offs = np.sort(raw[raw > 0])
+    roots = _cluster_cells(vpts, order, cell_keys, starts, tol, offs, strides, cell_of_key)
+    # Component of every point (named by its root cell), grouped stably by component.
+    counts_all = np.zeros(n_cells, dtype=np.int64)
+    for c in range(n_cells):
+        counts_all[roots[c]] += starts[c + 1] - starts[c]
+    comp_index = np.full(n_cells, -1, dtype=np.int64)
+    n_comp = 0
+    for c in range(n_cells):
+        if counts_all[c] > 0:
+            comp_index[c] = n_comp
+            n_comp += 1
+    counts = np.empty(n_comp, dtype=np.int64)
+    for c in range(n_cells):
+        if counts_all[c] > 0:
+            counts[comp_index[c]] = counts_all[c]
+    bounds = np.zeros(n_comp + 1, dtype=np.int64)
+    for r in range(n_comp):
+        bounds[r + 1] = bounds[r] + counts[r]
+    fill = bounds[:-1].copy()
+    comp_of_point = np.empty(n, dtype=np.int64)
+    for c in range(n_cells):
+        r = comp_index[roots[c]]
+        for k in range(starts[c], starts[c + 1]):
+            comp_of_point[order[k]] = r
+    point_order = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        r = comp_of_point[i]
+        point_order[fill[r]] = i
+        fill[r] += 1
+    rank = np.argsort(-counts, kind="mergesort")
+    return point_order, bounds, counts, rank
+
+
+@numba.njit(cache=True)
+def _finite_rows(pts):
+    """Indices of the rows of ``pts`` whose coordinates are all finite."""
+    n, dim = pts.shape
+    out = np.empty(n, dtype=np.int64)
+    m = 0
+    for i in range(n):
+        ok = True
+        for d in range(dim):
+            if not np.isfinite(pts[i, d]):
+                ok = False
+                break
+        if ok:
+            out[m] = i
+            m += 1
+    return out[:m]
+
+
+@numba.njit(cache=True)
+def _label_points(labels, valid, point_order, bounds, kept):
+    """``labels[p] = i`` for every point ``p`` of the ``i``-th kept component."""
+    for i in range(kept.shape[0]):
+        r = kept[i]
+        for k in range(bounds[r], bounds[r + 1]):
+            labels[valid[point_order[k]]] = i
 
 
 def _split(points: np.ndarray, idx: np.ndarray, max_size: int) -> list[np.ndarray]:
@@ -159,49 +315,26 @@ def euclidean_clustering(
             )
     n, dim = pts.shape
     labels = np.full(n, -1, dtype=np.int64)
-    valid = np.flatnonzero(np.isfinite(pts).all(axis=1))
+    pts = np.ascontiguousarray(pts)
+    valid = _finite_rows(pts)
     if valid.shape[0] == 0:
         return ClusteringResult([], labels, 0, 0)
-    vpts = np.ascontiguousarray(pts[valid])
+    vpts = pts if valid.shape[0] == n else pts[valid]
     # Cells a little under tolerance / sqrt(D): any two points of a cell are linked.
     cell = tolerance / math.sqrt(dim) * (1.0 - 1e-9)
-    ijk = np.floor((vpts - vpts.min(axis=0)) / cell).astype(np.int64)
     reach = math.ceil(math.sqrt(dim))  # cells two linked points can be apart, per axis
-    extent = ijk.max(axis=0) + 2 * reach + 1
-    ijk += reach  # keep neighbour offsets from wrapping around an axis
-    strides = np.ones(dim, dtype=np.int64)
-    for d in range(dim - 2, -1, -1):
-        strides[d] = strides[d + 1] * extent[d + 1]
-    keys = ijk @ strides
-    order = np.argsort(keys, kind="stable")
-    sorted_keys = keys[order]
-    first = np.flatnonzero(np.r_[True, sorted_keys[1:] != sorted_keys[:-1]])
-    cell_keys = sorted_keys[first]
-    starts = np.r_[first, valid.shape[0]].astype(np.int64)
-    # Half of the neighbourhood is enough: the link test is symmetric.
-    grid = np.stack(np.meshgrid(*[np.arange(-reach, reach + 1)] * dim, indexing="ij"), -1)
-    offs = grid.reshape(-1, dim) @ strides
-    offs = np.sort(offs[offs > 0])
-    roots = _cluster_cells(vpts, order, cell_keys, starts, float(tolerance), offs, strides)
-    cell_of_point = np.empty(valid.shape[0], dtype=np.int64)
-    cell_of_point[order] = np.repeat(np.arange(cell_keys.shape[0]), np.diff(starts))
-    comp = roots[cell_of_point]
-    # Components are named by their root cell: count and group the points without a
-    # second sort of the keys (np.unique would sort again).
-    counts_all = np.bincount(comp, minlength=cell_keys.shape[0])
-    roots_used = np.flatnonzero(counts_all)
-    counts = counts_all[roots_used]
-    # Largest first; ties by root cell, which follows the cell order: deterministic.
-    rank = np.argsort(-counts, kind="stable")
-    point_order = np.argsort(comp, kind="stable")
-    bounds = np.r_[0, np.cumsum(counts)]
+    point_order, bounds, counts, rank = _components(
+        vpts, float(tolerance), cell, reach, _unit_offsets(dim, reach)
+    )
+    kept = rank[counts[rank] >= min_size]  # ranked largest first
+    n_small = int(rank.shape[0] - kept.shape[0])
+    if kept.shape[0] == 0 or counts[kept[0]] <= max_size:
+        _label_points(labels, valid, point_order, bounds, kept)
+        clusters = [valid[point_order[bounds[r] : bounds[r + 1]]] for r in kept]
+        return ClusteringResult(clusters, labels, n_small, 0)
     clusters: list[np.ndarray] = []
-    n_small = 0
     n_split = 0
-    for r in rank:
-        if counts[r] < min_size:
-            n_small += 1
-            continue
+    for r in kept:
         members = valid[point_order[bounds[r] : bounds[r + 1]]]
         if counts[r] > max_size:
             n_split += 1
@@ -270,6 +403,51 @@ def _is_fragment_of(thin: np.ndarray, other: np.ndarray) -> bool:
     return min(u1, o1) - max(u0, o0) >= 0.5 * (u1 - u0)
 
 
+def _hulls(pts: np.ndarray, clusters: list[np.ndarray]):
+    """The convex hull of each cluster and the corners ``lo``, ``hi`` (k, 2) of its box."""
+    k = len(clusters)
+    if k == 0:
+        return [], np.zeros((0, 2)), np.zeros((0, 2))
+    sizes = np.fromiter((len(c) for c in clusters), dtype=np.int64, count=k)
+    bounds = np.zeros(k + 1, dtype=np.int64)
+    np.cumsum(sizes, out=bounds[1:])
+    members = np.concatenate(clusters).astype(np.int64, copy=False)
+    vertices, hull_bounds, lo, hi = _hulls_kernel(pts, members, bounds)
+    hulls = [vertices[hull_bounds[i] : hull_bounds[i + 1]] for i in range(k)]
+    return hulls, lo, hi
+
+
+@numba.njit(cache=True)
+def _hulls_kernel(pts, members, bounds):
+    k = bounds.shape[0] - 1
+    vertices = np.empty((members.shape[0], 2))
+    hull_bounds = np.zeros(k + 1, dtype=np.int64)
+    lo = np.empty((k, 2))
+    hi = np.empty((k, 2))
+    for ci in range(k):
+        b0 = bounds[ci]
+        n = bounds[ci + 1] - b0
+        sub = np.empty((n, 2))
+        for i in range(n):
+            sub[i, 0] = pts[members[b0 + i], 0]
+            sub[i, 1] = pts[members[b0 + i], 1]
+        hull = hull_unsorted(sub)
+        h0 = hull_bounds[ci]
+        lo[ci, 0] = np.inf
+        lo[ci, 1] = np.inf
+        hi[ci, 0] = -np.inf
+        hi[ci, 1] = -np.inf
+        for i in range(hull.shape[0]):
+            vertices[h0 + i, 0] = hull[i, 0]
+            vertices[h0 + i, 1] = hull[i, 1]
+            lo[ci, 0] = min(lo[ci, 0], hull[i, 0])
+            lo[ci, 1] = min(lo[ci, 1], hull[i, 1])
+            hi[ci, 0] = max(hi[ci, 0], hull[i, 0])
+            hi[ci, 1] = max(hi[ci, 1], hull[i, 1])
+        hull_bounds[ci + 1] = h0 + hull.shape[0]
+    return vertices, hull_bounds, lo, hi
+
+
 def merge_fragments(
     xy,
     clusters: list[np.ndarray],
@@ -294,13 +472,11 @@ def merge_fragments(
     ):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
             raise ValueError(f"merge_fragments {where} must be a finite number >= 0, got {value!r}")
-    pts = np.asarray(xy, dtype=np.float64)
+    pts = np.ascontiguousarray(xy, dtype=np.float64)
     k = len(clusters)
-    hulls = [hull_unsorted(pts[c]) for c in clusters]
+    hulls, lo, hi = _hulls(pts, clusters)
     if k < 2 or merge_tolerance == 0:
         return (list(clusters), 0, hulls) if return_hulls else (list(clusters), 0)
-    lo = np.array([h.min(axis=0) for h in hulls])
-    hi = np.array([h.max(axis=0) for h in hulls])
     # Bounding boxes first: most pairs are far apart.
     gap = np.maximum(
         np.maximum(lo[None, :, :] - hi[:, None, :], lo[:, None, :] - hi[None, :, :]), 0.0

@@ -14,22 +14,23 @@ nothing that separates objects.
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
+import numba
 import numpy as np
 
-from autopark_env.config_utils import check_choice, check_range
+from autopark_env.config_utils import check_choice, check_range, plain_number
 from autopark_env.perception.boxes import (
     BOX_METHODS,
-    l_shape_rectangle,
+    l_shape_rectangles,
     min_area_rectangle,
-    project_to_ground,
 )
+from autopark_env.perception.classes import classify_points, select_in_roi
 from autopark_env.perception.clustering import euclidean_clustering, merge_fragments
-from autopark_env.perception.filters import height_filter
-from autopark_env.perception.kerbs import detect_kerbs
-from autopark_env.perception.roi import as_points, region_of_interest
+from autopark_env.perception.kerbs import kerb_pieces
+from autopark_env.perception.roi import as_points
 from autopark_env.perception.slots import detect_slots
 from autopark_env.scene import Slot
 from autopark_env.vehicle_params import DEFAULT_CAR
@@ -75,6 +76,9 @@ class PerceptionConfig:
     :mod:`autopark_env.perception.kerbs`); they go to ``PerceptionResult.kerbs``."""
     kerb_low_margin: float = 0.05
     """Kerb points lie more than this above ``z_min`` (and up to ``ground_margin``) [m]."""
+    marking_intensity: float = 0.5
+    """Ground returns brighter than this are paint (class MARKING; asphalt reflects about
+    0.08, paint about 0.85); the pipeline itself does not use them."""
     box_method: str = "l_shape"
     """'l_shape' (Zhang et al. 2017) or 'min_area' (the paper's rotating calipers)."""
     l_shape_angle_step_deg: float = 1.0
@@ -91,6 +95,9 @@ class PerceptionConfig:
     :func:`~autopark_env.perception.slots.detect_slots` directly."""
 
     def __post_init__(self) -> None:
+        # numpy scalars are stored as Python numbers, so the steps receive plain ints/floats.
+        for f in fields(self):
+            object.__setattr__(self, f.name, plain_number(getattr(self, f.name)))
         for name in ("roi_left", "roi_right", "roi_front", "roi_back"):
             check_range(f"perception.{name}", getattr(self, name), 0.0, 200.0)
         if self.z_min is not None:
@@ -122,6 +129,7 @@ class PerceptionConfig:
                 f"perception.kerb_low_margin ({self.kerb_low_margin}) must be < ground_margin "
                 f"({self.ground_margin}) when detect_kerbs is on"
             )
+        check_range("perception.marking_intensity", self.marking_intensity, 0.0, 1.0)
         check_range("perception.merge_tolerance", self.merge_tolerance, 0.0, 10.0)
         check_range("perception.merge_max_length", self.merge_max_length, 0.0, 50.0)
         check_range("perception.merge_max_width", self.merge_max_width, 0.0, 50.0)
@@ -141,8 +149,11 @@ class PerceptionConfig:
                 "perception.slot_min_length must be a dict with keys 'parallel' and "
                 f"'perpendicular', got {self.slot_min_length!r}"
             )
-        for kind, value in self.slot_min_length.items():
-            check_range(f"perception.slot_min_length[{kind!r}]", value, 0.0, 50.0)
+        lengths = {
+            kind: check_range(f"perception.slot_min_length[{kind!r}]", value, 0.0, 50.0)
+            for kind, value in self.slot_min_length.items()
+        }
+        object.__setattr__(self, "slot_min_length", lengths)
 
 
 @dataclass(frozen=True)
@@ -152,8 +163,6 @@ class PerceptionResult:
     rectangles: np.ndarray
     """One per cluster, shape (k, 5): ``(cx, cy, yaw, length, width)`` [m, rad], with
     ``length >= width`` and ``yaw`` the long side's direction in (-pi/2, pi/2]."""
-    clusters: list[np.ndarray]
-    """The points of each cluster, each (n_i, 3) [m] world ``(x, y, z)``, same order."""
     slots: list[Slot]
     """Every slot found with ``config.slot_min_length``, ordered along the row."""
     slot: Slot | None
@@ -171,8 +180,44 @@ class PerceptionResult:
     kerbs: np.ndarray
     """Kerb pieces (low, thin; not in ``rectangles``), shape (m, 5), same layout; an
     obstacle like the others, and what bounds a slot's depth (``detect_slots(kerbs=)``)."""
-    kerb_clusters: list[np.ndarray]
-    """The points of each kerb piece, each (n_i, 3) [m] world."""
+    classes: np.ndarray
+    """The height class of every input point, shape (N,) uint8
+    (:mod:`autopark_env.perception.classes`): what the env exposes with the scan."""
+    _kept: np.ndarray = field(repr=False)
+    """The pass-through filter's points in the region of interest, sensor frame (n, 3)."""
+    _members: list[np.ndarray] = field(repr=False)
+    """Indices into ``_kept`` of each cluster."""
+    _low: np.ndarray = field(repr=False)
+    """The kerb band's points in the region of interest, sensor frame (m, 3)."""
+    _kerb_members: list[np.ndarray] = field(repr=False)
+    """Indices into ``_low`` of each kerb piece."""
+    _pose: tuple[float, float, float, float] = field(repr=False)
+    """The sensor's world pose."""
+
+    @functools.cached_property
+    def clusters(self) -> list[np.ndarray]:
+        """The points of each cluster, each (n_i, 3) [m] world ``(x, y, z)``, same order as
+        ``rectangles`` (transformed when first read: the env never reads them)."""
+        return [np.asarray(_to_world(self._kept[m], self._pose), float) for m in self._members]
+
+    @functools.cached_property
+    def kerb_clusters(self) -> list[np.ndarray]:
+        """The points of each kerb piece, each (n_i, 3) [m] world."""
+        return [_to_world(self._low[m], self._pose) for m in self._kerb_members]
+
+
+def _to_world(local: np.ndarray, pose: tuple[float, float, float, float]) -> np.ndarray:
+    """Sensor-frame points (n, 3) -> world frame, in the points' own precision."""
+    sx, sy, sz, syaw = pose
+    c, s = math.cos(syaw), math.sin(syaw)
+    return np.stack(
+        [
+            sx + c * local[:, 0] - s * local[:, 1],
+            sy + s * local[:, 0] + c * local[:, 1],
+            sz + local[:, 2],
+        ],
+        axis=1,
+    )
 
 
 def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> PerceptionResult:
@@ -195,18 +240,26 @@ def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> Per
     pts = np.asarray(points)
     if pts.size == 0 or pts.ndim != 2 or pts.shape[1] < 3 or pts.dtype.kind not in "fiu":
         pts = as_points(pts)  # raises on a bad shape, or gives an empty cloud
-    # NaN rows fail the ROI's and the height filter's bounds: no separate pass for them.
-    roi = region_of_interest(
-        pts[:, :3], config.roi_left, config.roi_right, config.roi_front, config.roi_back
-    )
     z_min = -sz if config.z_min is None else config.z_min
     if z_min + config.ground_margin >= config.z_max:
         raise ValueError(
             f"the height filter is empty: z_min ({z_min}) + ground_margin "
             f"({config.ground_margin}) >= z_max ({config.z_max})"
         )
-    kept = height_filter(roi, z_min, config.z_max, config.ground_margin)
-    xy = project_to_ground(kept)
+    # One pass sorts every point into its height class (NaN rows: no return); the region
+    # of interest then picks the pass-through filter's points and the kerb band's.
+    classes = classify_points(
+        pts,
+        z_min,
+        config.z_max,
+        low_margin=min(config.kerb_low_margin, config.ground_margin),
+        ground_margin=config.ground_margin,
+        marking_intensity=config.marking_intensity,
+    )
+    obstacle_idx, kerb_idx, n_roi = select_in_roi(
+        pts, classes, (config.roi_back, config.roi_front, config.roi_right, config.roi_left)
+    )
+    kept, xy = _gather(pts, obstacle_idx)
     result = euclidean_clustering(
         xy, config.cluster_tolerance, config.cluster_min_size, config.cluster_max_size
     )
@@ -218,76 +271,69 @@ def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> Per
         config.merge_max_width,
         return_hulls=True,
     )
+    if config.box_method == "l_shape":
+        step = config.l_shape_angle_step_deg
+        local = l_shape_rectangles(xy, members_list, step, step / 10.0)
+    else:
+        # The hull is what the calipers need, and the joining step has it already.
+        local = np.array([min_area_rectangle(h) for h in hulls]).reshape(-1, 5)
+    rectangles = _rectangles_to_world(local, sx, sy, syaw)
+    low, low_xy = _gather(pts, kerb_idx)
+    kerbs = np.zeros((0, 5))
+    kerb_members: list[np.ndarray] = []
+    if config.detect_kerbs:
+        kerb_rects, kerb_members = kerb_pieces(low_xy, xy)
+        kerbs = _rectangles_to_world(kerb_rects, sx, sy, syaw)
+    slots = detect_slots(rectangles, (sx, sy, syaw), config.slot_min_length, kerbs=kerbs)
+    slot = None
+    if slots:
+        slot = min(slots, key=lambda q: math.hypot(q.x - sx, q.y - sy))
+    return PerceptionResult(
+        rectangles=rectangles,
+        slots=slots,
+        slot=slot,
+        n_roi=int(n_roi),
+        n_filtered=int(kept.shape[0]),
+        n_small_clusters=result.n_too_small,
+        n_split_clusters=result.n_split,
+        n_joined=n_joined,
+        kerbs=kerbs,
+        classes=classes,
+        _kept=kept,
+        _members=members_list,
+        _low=low,
+        _kerb_members=kerb_members,
+        _pose=(sx, sy, sz, syaw),
+    )
+
+
+@numba.njit(cache=True)
+def _gather(pts, idx):
+    """Rows ``idx`` of ``pts``: their ``(x, y, z)`` in the points' dtype and their ``(x, y)``
+    as float64 (what ``pts[idx, :3]`` and its ground projection give, in one pass)."""
+    n = idx.shape[0]
+    xyz = np.empty((n, 3), dtype=pts.dtype)
+    xy = np.empty((n, 2))
+    for k in range(n):
+        i = idx[k]
+        for d in range(3):
+            xyz[k, d] = pts[i, d]
+        xy[k, 0] = pts[i, 0]
+        xy[k, 1] = pts[i, 1]
+    return xyz, xy
+
+
+def _rectangles_to_world(local: np.ndarray, sx: float, sy: float, syaw: float) -> np.ndarray:
+    """Sensor-frame rectangles (k, 5) -> world frame, yaw wrapped to (-pi/2, pi/2]."""
     c, s = math.cos(syaw), math.sin(syaw)
-    # Every kept point in the world frame at once; clusters are slices of it.
-    world = np.empty((kept.shape[0], 3))
-    world[:, 0] = sx + c * kept[:, 0] - s * kept[:, 1]
-    world[:, 1] = sy + s * kept[:, 0] + c * kept[:, 1]
-    world[:, 2] = sz + kept[:, 2]
-    rectangles = np.zeros((len(members_list), 5))
-    clusters = []
-    for i, members in enumerate(members_list):
-        if config.box_method == "l_shape":
-            rect = l_shape_rectangle(
-                xy[members],
-                angle_step_deg=config.l_shape_angle_step_deg,
-                refine_step_deg=config.l_shape_angle_step_deg / 10.0,
-            )
-        else:
-            # The hull is what the calipers need, and the joining step has it already.
-            rect = min_area_rectangle(hulls[i])
-        cx, cy, yaw, length, width = rect
+    out = np.zeros((len(local), 5))
+    for i, (cx, cy, yaw, length, width) in enumerate(local):
         yaw = yaw + syaw
-        rectangles[i] = (
+        out[i] = (
             sx + c * cx - s * cy,
             sy + s * cx + c * cy,
             math.pi / 2 - (math.pi / 2 - yaw) % math.pi,
             length,
             width,
         )
-        clusters.append(world[members])
-    kerbs = np.zeros((0, 5))
-    kerb_clusters: list[np.ndarray] = []
-    if config.detect_kerbs:
-        kerb_rects, kerb_members = detect_kerbs(
-            roi, z_min, xy, low_margin=config.kerb_low_margin, ground_margin=config.ground_margin
-        )
-        kerbs = np.zeros((len(kerb_rects), 5))
-        for i, (rect, members) in enumerate(zip(kerb_rects, kerb_members, strict=True)):
-            cx, cy, yaw, length, width = rect
-            yaw = yaw + syaw
-            kerbs[i] = (
-                sx + c * cx - s * cy,
-                sy + s * cx + c * cy,
-                math.pi / 2 - (math.pi / 2 - yaw) % math.pi,
-                length,
-                width,
-            )
-            local = roi[members]
-            kerb_clusters.append(
-                np.stack(
-                    [
-                        sx + c * local[:, 0] - s * local[:, 1],
-                        sy + s * local[:, 0] + c * local[:, 1],
-                        sz + local[:, 2],
-                    ],
-                    axis=1,
-                )
-            )
-    slots = detect_slots(rectangles, (sx, sy, syaw), config.slot_min_length, kerbs=kerbs)
-    slot = None
-    if slots:
-        slot = min(slots, key=lambda q: math.hypot(q.x - sx, q.y - sy))
-    return PerceptionResult(
-        rectangles,
-        clusters,
-        slots,
-        slot,
-        int(roi.shape[0]),
-        int(kept.shape[0]),
-        result.n_too_small,
-        result.n_split,
-        n_joined,
-        kerbs,
-        kerb_clusters,
-    )
+    return out

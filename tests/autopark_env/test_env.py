@@ -203,7 +203,7 @@ def test_decode_is_the_exact_inverse_of_the_build():
     np.testing.assert_allclose(dec.rectangles[:, [0, 1, 3, 4]], nearest[:, [0, 1, 3, 4]], atol=1e-4)
     dyaw = np.angle(np.exp(1j * (dec.rectangles[:, 2] - nearest[:, 2])))
     np.testing.assert_allclose(dyaw, 0.0, atol=1e-5)
-    assert dec.lidar_points.shape == (0, 4) and dec.sensor_pose is None
+    assert dec.lidar_points.shape == (0, 5) and dec.sensor_pose is None
 
 
 def test_decode_drops_the_padding():
@@ -506,7 +506,7 @@ def test_scan_in_the_info():
     env = ParkingEnv({"expose_scan": "info"})
     obs, info = env.reset(seed=0)
     assert "lidar" not in obs
-    assert info["lidar_points"].shape[1] == 4 and len(info["lidar_pose"]) == 4
+    assert info["lidar_points"].shape[1] == 5 and len(info["lidar_pose"]) == 4
     assert info["detected_slot"] is None  # ground-truth perception detects nothing
 
 

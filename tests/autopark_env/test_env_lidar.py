@@ -21,8 +21,8 @@ def test_lidar_perception_reports_what_the_pipeline_sees(env_id):
     env = _make(env_id)
     obs, info = env.reset(seed=3)
     points, pose = info["lidar_points"], info["lidar_pose"]
-    assert points.ndim == 2 and points.shape[1] == 4 and points.shape[0] > 20000
-    result = perceive(points, pose)
+    assert points.ndim == 2 and points.shape[1] == 5 and points.shape[0] > 20000
+    result = perceive(points[:, :4], pose)
     expected = None if result.slot is None else result.slot.as_dict()
     assert info["detected_slot"] == expected
     assert result.rectangles.shape[0] > 3

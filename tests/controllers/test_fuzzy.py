@@ -130,6 +130,41 @@ def test_outputs_stay_in_pedal_range_for_any_input(controller, high):
     assert np.all(np.isfinite(grid)) and grid.min() >= 0.0 and grid.max() <= high
 
 
+def _breakpoints(variable: FuzzyVariable) -> list[float]:
+    return [v for t in variable.sets for v in (t.a, t.b, t.c, t.d)]
+
+
+@pytest.mark.parametrize(
+    "controller",
+    [BrakeFuzzyController(), AcceleratorFuzzyController()],
+    ids=["brake", "accelerator"],
+)
+def test_scalar_evaluation_equals_the_skfuzzy_one_on_a_dense_grid(controller):
+    e = np.concatenate(
+        [np.linspace(-1.2, 1.2, 241), _breakpoints(controller.speed_difference), [-np.inf, np.inf]]
+    )
+    a = np.concatenate(
+        [np.linspace(-3.5, 3.5, 71), _breakpoints(controller.acceleration), [-np.inf, np.inf]]
+    )
+    ee, aa = np.meshgrid(e, a)
+    array = controller.evaluate(ee, aa)  # skfuzzy.trapmf memberships
+    scalar = np.array([controller(x, y) for x, y in zip(ee.ravel(), aa.ravel(), strict=True)])
+    assert np.max(np.abs(scalar - array.ravel())) <= 1e-12
+    # One pair at a time, the array evaluation makes the same sums: the same number.
+    for x, y in zip(ee.ravel()[::97], aa.ravel()[::97], strict=True):
+        assert controller(x, y) == float(controller.evaluate(x, y))
+
+
+@pytest.mark.parametrize(
+    "abcd",
+    [(-1.0, -0.5, 0.2, 0.6), (-1.0, -1.0, 0.0, 0.3), (0.0, 0.2, 0.2, 0.5), (0.1, 0.4, 1.0, 1.0)],
+)
+def test_trapezoid_degree_is_trapmf(abcd):
+    t = Trapezoid("X", *abcd)
+    x = np.concatenate([np.linspace(-1.5, 1.5, 3001), abcd, np.nextafter(abcd, np.inf)])
+    np.testing.assert_array_equal([t.degree(v) for v in x], t.membership(x))
+
+
 def test_nan_input_raises():
     with pytest.raises(ValueError, match="speed_difference"):
         BrakeFuzzyController()(float("nan"), 0.0)

@@ -99,7 +99,7 @@ SHORT = (
 @pytest.fixture(scope="module")
 def one_worker(tmp_path_factory) -> dict:
     path = tmp_path_factory.mktemp("eval") / "one.json"
-    proc = _evaluate(*SHORT, "--json", str(path))
+    proc = _evaluate(*SHORT, "--workers", "1", "--json", str(path))
     assert proc.returncode == 0, proc.stderr
     assert "| random" in proc.stdout  # the table
     return _strict_json(path)

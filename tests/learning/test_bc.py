@@ -29,7 +29,7 @@ from agents.learning.hyperparams import get_hyperparams
 from agents.learning.rl import build_model, init_policy_from
 from agents.policies.random_agent import RandomAgent
 from agents.policies.registry import make_agent
-from agents.policies.sb3 import load_model
+from agents.policies.sb3 import load_model, save_model
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -230,8 +230,8 @@ def test_bc_reduces_its_loss_and_the_clone_beats_random(pursuit_demos, tmp_path)
     demonstrator = _min_goal_distance(env, PursuitAgent(WIDE), seed=0)
     random = _min_goal_distance(env, RandomAgent(env.action_space, seed=0), seed=0)
     assert clone < random - 1.0, (clone, random, demonstrator)
-    # Saved as an ordinary SAC zip: the registry's "bc" loader and init_from read it.
-    model.save(tmp_path / "bc.zip")
+    # Saved as a model file: the registry's "bc" loader and init_from read it.
+    save_model(model, tmp_path / "bc.zip")
     agent = make_agent(
         "bc",
         model=tmp_path / "bc.zip",
@@ -248,7 +248,7 @@ def test_cloned_weights_start_an_rl_model(pursuit_demos, tmp_path, target):
     bc = build_bc_model(target, vec, {"net_arch": [32, 32]}, seed=1)
     history = fit_policy(bc, pursuit_demos, epochs=5, batch_size=128, seed=1)
     assert history["train_loss"][-1] < history["train_loss"][0]
-    bc.save(tmp_path / "bc.zip")
+    save_model(bc, tmp_path / "bc.zip")
     net_arch = [32, 32] if target == "sac-her" else {"pi": [32, 32], "vf": [32, 32]}
     params = get_hyperparams(target, ENV_ID, {"policy_kwargs": {"net_arch": net_arch}})
     if target == "sac-her":

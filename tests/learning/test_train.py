@@ -20,7 +20,7 @@ from agents.learning.rl import build_model
 from agents.learning.runs import TrainConfig
 from agents.learning.sweeps import parse_grid
 from agents.policies.registry import make_agent
-from agents.policies.sb3 import load_model
+from agents.policies.sb3 import load_model, save_model
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -183,7 +183,7 @@ def test_saved_model_reloads_and_gives_the_same_actions(tmp_path):
         observations.append(obs)
         obs, *_ = env.step(env.action_space.sample())
     before = [model.predict(o, deterministic=True)[0] for o in observations]
-    model.save(tmp_path / "m.zip")
+    save_model(model, tmp_path / "m.zip")
     vec.close()
     reloaded = load_model(tmp_path / "m.zip")
     assert type(reloaded).__name__ == "SAC"

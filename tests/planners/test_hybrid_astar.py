@@ -113,7 +113,7 @@ def test_tpcap_case_file_round_trip(tmp_path, planner):
         for x, y in poly[::-1]:
             vals += [x, y]
     path = tmp_path / "Case.csv"
-    path.write_text(",".join(map(str, vals)))
+    path.write_text(",".join(map(str, vals)) + "\n")
     problem = load_case(str(path))
     assert_drivable_and_free(planner.plan(problem), problem)
 

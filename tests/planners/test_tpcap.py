@@ -65,7 +65,7 @@ def test_huge_coordinates_shift_to_the_goal_exactly(tmp_path):
         for v, flag in zip(vals, is_x, strict=True)
     ]
     path = tmp_path / "Case13.csv"
-    path.write_text(",".join(text))
+    path.write_text(",".join(text) + "\r\n")
     problem, origin = load_case_with_origin(str(path))
     np.testing.assert_array_equal(origin, [float(x_off + 6), float(y_off + 3)])
     np.testing.assert_array_equal(problem.goal[:2], [0.0, 0.0])
@@ -103,3 +103,21 @@ def test_malformed_files_say_where(tmp_path, values, match):
     with pytest.raises(ValueError, match=match) as info:
         load_case(path)
     assert "Bad.csv" in str(info.value)
+
+
+@pytest.mark.parametrize("cut", [1, 3, 6])
+def test_a_file_cut_short_in_its_last_number_is_rejected(tmp_path, cut):
+    text = ",".join(str(v) for v in _case_values(0.123456, 0.654321)) + "\r\n"
+    path = tmp_path / "Cut.csv"
+    path.write_text(text[: -2 - cut])  # the same count of values, the last one shorter
+    with pytest.raises(ValueError, match="Cut.csv: the file does not end with a line break"):
+        load_case(str(path))
+    path.write_text(text[:-2] + "  \n")  # trailing blanks before the line break are fine
+    assert len(load_case(str(path)).obstacles) == 2
+
+
+def test_a_self_crossing_obstacle_is_rejected_naming_its_values(tmp_path):
+    bow_tie = [0, 0, 3, 3, 3, 0, 0, 1]
+    path = _write(tmp_path, [1, 2, 3, 4, 5, 6, 1, 4, *bow_tie], "Bow.csv")
+    with pytest.raises(ValueError, match=r"obstacle 1 \(values V9..V16\) crosses itself"):
+        load_case(path)

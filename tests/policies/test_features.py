@@ -16,7 +16,7 @@ from agents.policies.features import (
     goal_ray_distances,
     set_feature_statistics,
 )
-from agents.policies.sb3 import load_model
+from agents.policies.sb3 import load_model, save_model
 
 ENV_ID = "autopark/ParallelParking-v0"
 BASE = {"start": "near", "perception": "ground_truth"}
@@ -80,7 +80,7 @@ def test_ego_frame_features_ignore_the_world_frame_and_survive_a_reload(tmp_path
     nudged["observation"][EGO_FRAME_START + 4] += 0.5  # goal dx in the ego frame
     c, _ = model.predict(nudged, deterministic=True)
     assert not np.allclose(a, c)
-    model.save(tmp_path / "m.zip")
+    save_model(model, tmp_path / "m.zip")
     again = load_model(tmp_path / "m.zip")
     np.testing.assert_allclose(again.actor.features_extractor.mean, extractor.mean)
     np.testing.assert_allclose(again.predict(obs, deterministic=True)[0], a, atol=1e-6)

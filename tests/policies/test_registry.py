@@ -12,7 +12,7 @@ from agents.evaluation.runner import evaluate, run_episode
 from agents.policies.base import Agent, agent_attribute
 from agents.policies.random_agent import RandomAgent
 from agents.policies.registry import AGENT_NAMES, LEARNED_AGENTS, make_agent, needs_model
-from agents.policies.sb3 import SB3Agent, detect_algo, load_model
+from agents.policies.sb3 import SB3Agent, detect_algo, load_model, save_model
 
 ENV_ID = "autopark/ParallelParking-v0"
 CONFIG = {"start": "near", "perception": "ground_truth"}
@@ -37,7 +37,7 @@ def test_learned_agents_need_an_existing_model_file(tmp_path):
         make_agent("sac-her", model=tmp_path / "absent.zip")
     bad = tmp_path / "bad.zip"
     bad.write_text("not a zip")
-    with pytest.raises(ValueError, match="not a Stable-Baselines3 model zip"):
+    with pytest.raises(ValueError, match="bad.zip' is not a model file: not a zip"):
         make_agent("bc", model=bad)
 
 
@@ -74,7 +74,8 @@ def test_agent_attribute_reads_optional_attributes_safely():
 
 @pytest.fixture(scope="module")
 def saved_models(tmp_path_factory):
-    """A tiny untrained SAC + HER and PPO on the env, saved as train.py saves them."""
+    """A tiny untrained SAC + HER and PPO on the env, saved as train.py saves them (and the
+    SAC as SB3 saves it, ``sb3_sac.zip``)."""
     from stable_baselines3 import PPO, SAC, HerReplayBuffer
 
     folder = tmp_path_factory.mktemp("models")
@@ -89,7 +90,8 @@ def saved_models(tmp_path_factory):
         seed=0,
         device="cpu",
     )
-    sac.save(folder / "sac")
+    save_model(sac, folder / "sac")
+    sac.save(folder / "sb3_sac.zip")
     ppo = PPO(
         "MultiInputPolicy",
         env,
@@ -99,7 +101,7 @@ def saved_models(tmp_path_factory):
         seed=0,
         device="cpu",
     )
-    ppo.save(folder / "ppo.zip")
+    save_model(ppo, folder / "ppo.zip")
     obs, _ = env.reset(seed=0)
     expected = {
         "sac": sac.predict(obs, deterministic=True)[0],
@@ -167,3 +169,26 @@ def test_an_in_memory_model_is_evaluated_like_a_saved_one(saved_models):
     for a, b in zip(records, saved, strict=True):
         assert a.agent == b.agent == "sac-her"
         assert a.series["driven"] == b.series["driven"] and a.steps == b.steps == 8
+
+
+def test_a_foreign_sb3_zip_loads_only_when_trusted(saved_models):
+    folder, obs, expected = saved_models
+    with pytest.raises(ValueError, match="pickle-based Stable-Baselines3 zip.*--trust-model"):
+        load_model(folder / "sb3_sac.zip")
+    with pytest.raises(ValueError, match="pickle-based"):
+        make_agent("sac-her", model=folder / "sb3_sac.zip")
+    assert detect_algo(folder / "sb3_sac.zip") == "sac-her"  # read from its JSON, no pickle
+    agent = make_agent("sac-her", model=folder / "sb3_sac.zip", trust_model=True)
+    np.testing.assert_allclose(agent.predict(obs)[0], expected["sac"], rtol=1e-6)
+    # Converted once, it loads without trust and acts the same.
+    converted = save_model(load_model(folder / "sb3_sac.zip", trust=True), folder / "conv.zip")
+    again = load_model(converted).predict(obs, deterministic=True)[0]
+    np.testing.assert_array_equal(again, agent.predict(obs)[0])
+
+
+def test_a_model_of_another_algorithm_is_refused_by_name(saved_models):
+    folder, _, _ = saved_models
+    with pytest.raises(ValueError, match="holds a sac-her model, not a ppo one"):
+        make_agent("ppo", model=folder / "sac.zip")
+    with pytest.raises(ValueError, match="holds a ppo model, not a sac-her one"):
+        load_model(folder / "ppo.zip", algo="sac-her")

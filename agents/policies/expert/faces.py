@@ -9,16 +9,29 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 __all__ = ["face_position", "refine_rectangle"]
 
 
-def _weighted_quantile(values: np.ndarray, weights: np.ndarray, q: float) -> float:
-    order = np.argsort(values, kind="stable")
-    v, w = values[order], weights[order]
-    cum = np.cumsum(w)
-    return float(v[min(int(np.searchsorted(cum, q * cum[-1])), len(v) - 1)])
+@numba.njit(cache=True)
+def _weighted_quantile(values, weights, q):  # pragma: no cover (compiled)
+    """The value at which the cumulated weights (in value order, ties in input order)
+    first reach the fraction ``q`` of their total."""
+    order = np.argsort(values, kind="mergesort")
+    cum = np.cumsum(weights[order])
+    i = np.searchsorted(cum, q * cum[-1])
+    return values[order[min(i, len(values) - 1)]]
+
+
+@numba.njit(cache=True)
+def _face_position(offsets, weights, depth):  # pragma: no cover (compiled)
+    top = _weighted_quantile(offsets, weights, 0.98)
+    near = (offsets > top - depth) & (offsets <= top + depth)
+    if not np.any(near):
+        return top
+    return _weighted_quantile(offsets[near], weights[near], 0.5)
 
 
 def face_position(
@@ -31,15 +44,55 @@ def face_position(
     the returns within ``depth`` of the weighted 98th percentile does not. Weights are the
     returns per cell: cells hit once by a stray return count little, the face's cells a lot.
     """
-    offsets = np.asarray(offsets, dtype=float)
+    offsets = np.ascontiguousarray(offsets, dtype=float).reshape(-1)
     if len(offsets) == 0:
         raise ValueError("face_position needs at least one offset")
     w = np.ones(len(offsets)) if weights is None else np.asarray(weights, dtype=float)
-    top = _weighted_quantile(offsets, w, 0.98)
-    near = (offsets > top - depth) & (offsets <= top + depth)
-    if not np.any(near):
-        return top
-    return _weighted_quantile(offsets[near], w[near], 0.5)
+    return float(_face_position(offsets, np.ascontiguousarray(w).reshape(-1), float(depth)))
+
+
+@numba.njit(cache=True)
+def _percentile(values, q):  # pragma: no cover (compiled)
+    """``np.percentile(values, 100 q)`` (its 'linear' method, the same arithmetic) of the
+    1-D ``values``."""
+    n = values.shape[0]
+    virtual = (n - 1) * q
+    if virtual >= n - 1:
+        return values.max()
+    below = int(math.floor(virtual))
+    part = np.partition(values, below)
+    lo = part[below]
+    hi = part[below + 1 :].min()
+    gamma = virtual - below
+    diff = hi - lo
+    if gamma >= 0.5:
+        return hi - diff * (1 - gamma)
+    return lo + diff * gamma
+
+
+@numba.njit(cache=True)
+def _sides(a, b, fa, fb, fw, q):  # pragma: no cover (compiled)
+    """The four sides ``(a0, a1, b0, b1)`` of :func:`refine_rectangle` from the cells'
+    offsets ``a``, ``b`` and the face cells' ``fa``, ``fb`` with their returns ``fw``."""
+    a1 = _side(_percentile(a, q), fa, fb, fw)
+    a0 = -_side(_percentile(-a, q), -fa, fb, fw)
+    b1 = _side(_percentile(b, q), fb, fa, fw)
+    b0 = -_side(_percentile(-b, q), -fb, fa, fw)
+    return a0, a1, b0, b1
+
+
+@numba.njit(cache=True)
+def _side(extreme, face_offsets, across, weights):  # pragma: no cover (compiled)
+    """Where the side whose cells reach ``extreme`` lies (see :func:`refine_rectangle`)."""
+    near = face_offsets > extreme - 0.1
+    if not np.sum(weights[near]) >= 5:
+        return extreme
+    along = across[near]
+    # A face seen edge-on spreads along the side; the end of the perpendicular face (the
+    # side itself unseen) is a short clump at the corner, and its extreme is the corner.
+    if not along.max() - along.min() > 0.3:
+        return extreme
+    return _face_position(face_offsets[near], weights[near], 0.08)
 
 
 def refine_rectangle(
@@ -72,20 +125,10 @@ def refine_rectangle(
     if faces is not None and len(faces):
         fa, fb = local(np.asarray(faces, dtype=float).reshape(-1, 2))
         fw = np.ones(len(fa)) if face_counts is None else np.asarray(face_counts, dtype=float)
+        fw = np.ascontiguousarray(fw).reshape(-1)
     else:
         fa = fb = fw = np.zeros(0)
 
-    def side(all_offsets, face_offsets, across):
-        extreme = float(np.percentile(all_offsets, 99.8))
-        near = face_offsets > extreme - 0.1
-        # A face seen edge-on spreads along the side; the end of the perpendicular face
-        # (the side itself unseen) is a short clump at the corner, and its extreme is the
-        # corner.
-        if np.sum(fw[near]) >= 5 and np.ptp(across[near]) > 0.3:
-            return face_position(face_offsets[near], fw[near])
-        return extreme
-
-    a1, a0 = side(a, fa, fb), -side(-a, -fa, fb)
-    b1, b0 = side(b, fb, fa), -side(-b, -fb, fa)
+    a0, a1, b0, b1 = _sides(a, b, fa, fb, fw, 99.8 / 100)
     am, bm = (a0 + a1) / 2, (b0 + b1) / 2
     return np.array([cx + c * am - s * bm, cy + s * am + c * bm, yaw, a1 - a0, b1 - b0])

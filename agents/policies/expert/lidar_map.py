@@ -5,23 +5,27 @@ flank and then its front. :class:`LidarMap` keeps every return of interest on a 
 in the world frame (through the car's own pose estimate), so repeated sightings of an
 object merge into one outline and the rectangle fitted to it grows as more of it is seen.
 
-Three layers, split by height above the ground (``h = z + sensor height``) and by intensity,
-in the sensor frame of each scan:
+Four layers, split by height above the ground (``h = z + sensor height``) and by intensity,
+in the sensor frame of each scan. They are taken from the scan's height classes
+(:mod:`autopark_env.perception.classes`: the env's fifth column, or :func:`classify_points`
+on a scan without it), each layer a band inside its class:
 
-- **obstacles**: ``0.3 m < h < 1.9 m``: everything a car body can hit, above the kerb
-  (0.15 m) and below the sensor (the paper's ``-2 < z < 0`` with a margin for the kerb);
+- **obstacles**: OBSTACLE returns with ``0.3 m < h < 1.9 m``: everything a car body can hit,
+  above the kerb (0.15 m) and below the sensor (the paper's ``-2 < z < 0`` with a margin for
+  the kerb);
 - **faces**: the part of the obstacles below the bonnet line of any car, ``0.3 m < h <
   0.75 m``: the vertical faces of car bodies, walls and posts. A car's bonnet and roof fill
   its outline with returns; its faces do not, and they give its edges to a centimetre. Within
   about 2 m of the sensor the lowest laser passes above 0.75 m, so the faces alone would
   miss a car right beside the ego car;
-- **kerb**: ``0.06 m < h < 0.25 m`` away from any obstacle cell: the kerb's face and top (the
-  ground's range noise, about 1 cm in height, stays far below 6 cm);
-- **markings**: ``|h| < 0.05 m`` and intensity above 0.5: paint on the ground (asphalt
-  reflects about 0.08, paint about 0.85).
+- **kerb**: KERB or OBSTACLE returns with ``0.06 m < h < 0.25 m``, away from any obstacle
+  cell: the kerb's face and top (the ground's range noise, about 1 cm in height, stays far
+  below 6 cm);
+- **markings**: MARKING returns with ``|h| < 0.05 m`` and intensity above 0.5: paint on the
+  ground (asphalt reflects about 0.08, paint about 0.85).
 
-Everything here is numpy and scipy; no gymnasium, no ground truth. The edges of the fitted
-rectangles are measured by :mod:`agents.policies.expert.faces`.
+Everything here is numpy, numba and scipy; no gymnasium, no ground truth. The edges of the
+fitted rectangles are measured by :mod:`agents.policies.expert.faces`.
 """
 
 from __future__ import annotations
@@ -29,33 +33,62 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
+from agents.policies.expert.cells import CellLayer
+from agents.policies.expert.clearance import far_from
 from agents.policies.expert.faces import refine_rectangle
+from autopark_env.perception.classes import KERB, MARKING, NO_RETURN, OBSTACLE, classify_points
 
-__all__ = ["MapConfig", "LidarMap", "RowFrame"]
+__all__ = [
+    "MapConfig",
+    "LidarMap",
+    "RowFrame",
+    "CLASS_LOW_MARGIN",
+    "CLASS_GROUND_MARGIN",
+    "CLASS_MARKING_INTENSITY",
+]
 
-_OFFSET = 1 << 21
-"""Cell index offset: keys stay non-negative for |x|, |y| < 2^21 cells (100 km at 5 cm)."""
-_SHIFT = 1 << 22
+CLASS_LOW_MARGIN = 0.05
+"""Top of the GROUND and MARKING classes above the ground [m]: the pipeline's
+``kerb_low_margin``, :func:`classify_points`' default."""
+CLASS_GROUND_MARGIN = 0.2
+"""Top of the KERB class, bottom of OBSTACLE [m]: the pipeline's ``ground_margin``."""
+CLASS_MARKING_INTENSITY = 0.5
+"""Intensity above which a low return is MARKING: :func:`classify_points`' default."""
+
+_OBSTACLES, _FACES, _KERB, _MARKINGS = 1, 2, 4, 8
+"""Layer bits of a selected return."""
+_LAYER_BITS = (_OBSTACLES, _FACES, _KERB, _MARKINGS)
 
 
 @dataclass(frozen=True)
 class MapConfig:
-    """Height bands, region of interest and grid of :class:`LidarMap` (metres)."""
+    """Height bands, region of interest and grid of :class:`LidarMap` (metres).
+
+    Each band lies inside the height class its layer is taken from (see the module
+    docstring; the classes' thresholds are :data:`CLASS_LOW_MARGIN`,
+    :data:`CLASS_GROUND_MARGIN`, :data:`CLASS_MARKING_INTENSITY`, and the sensor's height
+    for the top of OBSTACLE), so that a layer holds exactly the returns in its band.
+    """
 
     resolution: float = 0.05
     """Grid cell size [m]."""
     obstacle_band: tuple[float, float] = (0.30, 1.90)
-    """Heights above the ground kept as obstacle returns [m]."""
+    """Heights above the ground kept as obstacle returns [m]; inside OBSTACLE: the low end
+    at least ``CLASS_GROUND_MARGIN``, the high end at most the sensor's height."""
     face_band: tuple[float, float] = (0.30, 0.75)
-    """Heights above the ground of the returns that measure the obstacles' edges [m]."""
+    """Heights above the ground of the returns that measure the obstacles' edges [m]; inside
+    OBSTACLE like ``obstacle_band``."""
     kerb_band: tuple[float, float] = (0.06, 0.25)
-    """Heights above the ground kept as kerb returns [m]."""
+    """Heights above the ground kept as kerb returns [m]; inside KERB and OBSTACLE: the low
+    end at least ``CLASS_LOW_MARGIN``, the high end at most the sensor's height."""
     marking_height: float = 0.05
-    """Largest |height| of a ground return that may be paint [m]."""
+    """Largest |height| of a ground return that may be paint [m]; inside MARKING: at most
+    ``CLASS_LOW_MARGIN``."""
     marking_intensity: float = 0.5
-    """Smallest intensity of paint."""
+    """Smallest intensity of paint; inside MARKING: at least ``CLASS_MARKING_INTENSITY``."""
     roi_front: float = 16.0
     """Region of interest ahead of the sensor [m] (the paper's 16 m)."""
     roi_back: float = 20.0
@@ -83,6 +116,34 @@ class MapConfig:
                 raise ValueError(f"map.{name} must be > 0, got {getattr(self, name)}")
         if self.min_cluster_cells < 1:
             raise ValueError(f"map.min_cluster_cells must be >= 1, got {self.min_cluster_cells}")
+        self._check_inside_classes()
+
+    def _check_inside_classes(self) -> None:
+        for name, low in (
+            ("obstacle_band", CLASS_GROUND_MARGIN),
+            ("face_band", CLASS_GROUND_MARGIN),
+            ("kerb_band", CLASS_LOW_MARGIN),
+        ):
+            if getattr(self, name)[0] < low:
+                raise ValueError(
+                    f"map.{name} must start at or above {low} m (its height class), "
+                    f"got {getattr(self, name)}"
+                )
+        if not 0 < self.marking_height <= CLASS_LOW_MARGIN:
+            raise ValueError(
+                f"map.marking_height must lie in (0, {CLASS_LOW_MARGIN}] m (the MARKING "
+                f"class), got {self.marking_height}"
+            )
+        if not self.marking_intensity >= CLASS_MARKING_INTENSITY:
+            raise ValueError(
+                f"map.marking_intensity must be >= {CLASS_MARKING_INTENSITY} (the MARKING "
+                f"class), got {self.marking_intensity}"
+            )
+
+    @property
+    def band_top(self) -> float:
+        """Highest height of any band [m]: the sensor must be at least this high."""
+        return max(self.obstacle_band[1], self.face_band[1], self.kerb_band[1])
 
 
 @dataclass(frozen=True)
@@ -115,48 +176,58 @@ class RowFrame:
         )
 
 
-def _keys(xy: np.ndarray, resolution: float):
-    """Sorted unique cell keys of ``xy`` (n, 2), the points in each, and their coordinate sums."""
-    ij = np.floor(xy / resolution).astype(np.int64) + _OFFSET
-    keys, inverse, counts = np.unique(
-        ij[:, 0] * _SHIFT + ij[:, 1], return_inverse=True, return_counts=True
-    )
-    sums = np.stack(
-        [np.bincount(inverse, weights=xy[:, 0]), np.bincount(inverse, weights=xy[:, 1])], axis=1
-    )
-    return keys, counts, sums
+@numba.njit(cache=True)
+def _select(pts, classes, pose, roi, bands, marking_intensity):  # pragma: no cover (compiled)
+    """The returns of ``pts`` that go into a layer: world ``xy`` (k, 2), layer bits (k,),
+    the number in each layer (4,); and the number of rows that are returns.
 
-
-class _Layer:
-    """Cells of one layer: sorted keys, the number of returns in each, their coordinate sums.
-
-    A cell's point is the mean of its returns, not its centre, so that a surface on a cell
-    boundary is not moved by half a cell.
+    ``classes`` (n,): each row's height class; ``pose``: ``(x, y, height, cos yaw, sin
+    yaw)`` of the sensor; ``roi``: ``(front, back, left, right)``; ``bands``: the obstacle,
+    face and kerb bands' ends and the marking height (see :class:`MapConfig`). Rows keep
+    their order.
     """
-
-    def __init__(self) -> None:
-        self.keys = np.zeros(0, dtype=np.int64)
-        self.counts = np.zeros(0)
-        self.sums = np.zeros((0, 2))
-
-    def add(self, xy: np.ndarray, resolution: float) -> None:
-        if len(xy) == 0:
-            return
-        keys, counts, sums = _keys(xy, resolution)
-        idx = np.searchsorted(self.keys, keys)
-        found = idx < len(self.keys)
-        found[found] = self.keys[idx[found]] == keys[found]
-        self.counts[idx[found]] += counts[found]
-        self.sums[idx[found]] += sums[found]
-        new = ~found
-        if np.any(new):
-            self.keys = np.insert(self.keys, idx[new], keys[new])
-            self.counts = np.insert(self.counts, idx[new], counts[new].astype(float))
-            self.sums = np.insert(self.sums, idx[new], sums[new], axis=0)
-
-    def points(self) -> np.ndarray:
-        """Mean position of the returns of each cell, shape (m, 2) [m]."""
-        return self.sums / self.counts[:, None] if len(self.keys) else np.zeros((0, 2))
+    n = pts.shape[0]
+    has_intensity = pts.shape[1] >= 4
+    sx, sy, sz, c, s = pose[0], pose[1], pose[2], pose[3], pose[4]
+    xy = np.empty((n, 2))
+    bits = np.empty(n, dtype=np.uint8)
+    per_layer = np.zeros(4, dtype=np.int64)
+    returns = 0
+    k = 0
+    for i in range(n):
+        cls = classes[i]
+        if cls == NO_RETURN:
+            continue
+        returns += 1
+        if cls != OBSTACLE and cls != KERB and cls != MARKING:
+            continue
+        px = np.float64(pts[i, 0])
+        py = np.float64(pts[i, 1])
+        if not (px < roi[0] and px > -roi[1] and py < roi[2] and py > -roi[3]):
+            continue
+        h = np.float64(pts[i, 2]) + sz
+        b = 0
+        if cls == OBSTACLE:
+            if h > bands[0] and h < bands[1]:
+                b |= _OBSTACLES
+                per_layer[0] += 1
+            if h > bands[2] and h < bands[3]:
+                b |= _FACES
+                per_layer[1] += 1
+        if cls != MARKING:
+            if h > bands[4] and h < bands[5]:
+                b |= _KERB
+                per_layer[2] += 1
+        elif has_intensity and abs(h) < bands[6] and np.float64(pts[i, 3]) > marking_intensity:
+            b |= _MARKINGS
+            per_layer[3] += 1
+        if b == 0:
+            continue
+        xy[k, 0] = sx + c * px - s * py
+        xy[k, 1] = sy + s * px + c * py
+        bits[k] = b
+        k += 1
+    return xy[:k], bits[:k], per_layer, returns
 
 
 class LidarMap:
@@ -170,53 +241,67 @@ class LidarMap:
     def __init__(self, config: MapConfig | None = None) -> None:
         self.config = config or MapConfig()
         self.scans = 0
-        self._obstacle = _Layer()
-        self._faces = _Layer()
-        self._kerb = _Layer()
-        self._marking = _Layer()
+        self._obstacle = CellLayer()
+        self._faces = CellLayer()
+        self._kerb = CellLayer()
+        self._marking = CellLayer()
         self._cache: dict = {}
 
     # Input ----------------------------------------------------------------------------
-    def add_scan(self, points: np.ndarray, sensor_pose) -> None:
-        """Add one scan.
+    def add_scan(self, points: np.ndarray, sensor_pose) -> bool:
+        """Add one scan; False (nothing added, not counted) when it holds no return.
 
         Parameters
         ----------
-        points : array, shape (n, 4)
-            ``[x, y, z, intensity]`` in the sensor frame (x forward, y left, z up) [m].
+        points : array, shape (n, 4) or (n, 5)
+            ``[x, y, z, intensity(, class)]`` in the sensor frame (x forward, y left, z up)
+            [m]; the class is a code of :mod:`autopark_env.perception.classes`, and without
+            it the points are classified here (:func:`classify_points`, the ground the
+            sensor's height below it). Rows of class NO_RETURN (all-zero padding, NaN) are
+            skipped.
         sensor_pose : (x, y, z, yaw)
             World pose of the sensor when it took the scan; ``z`` is its height above the
             ground [m].
         """
         cfg = self.config
-        pts = np.asarray(points, dtype=float)
+        pts = np.asarray(points)
         if pts.ndim != 2 or pts.shape[1] < 3:
-            raise ValueError(f"points must have shape (n, 4), got {pts.shape}")
+            raise ValueError(f"points must have shape (n, 4) or (n, 5), got {pts.shape}")
+        if pts.dtype.kind not in "fiu":
+            raise ValueError(f"points must be numeric, got dtype {pts.dtype}")
         sx, sy, sz, syaw = (float(v) for v in sensor_pose)
-        px, py = pts[:, 0], pts[:, 1]
-        roi = (
-            (px < cfg.roi_front)
-            & (px > -cfg.roi_back)
-            & (py < cfg.roi_left)
-            & (py > -cfg.roi_right)
+        if not sz >= cfg.band_top:
+            raise ValueError(
+                f"the sensor ({sz} m) must be at least as high as the map's bands "
+                f"({cfg.band_top} m): the OBSTACLE class ends at the sensor"
+            )
+        if pts.shape[1] >= 5:
+            classes = pts[:, 4]
+        else:
+            classes = classify_points(
+                pts,
+                -sz,
+                0.0,
+                low_margin=CLASS_LOW_MARGIN,
+                ground_margin=CLASS_GROUND_MARGIN,
+                marking_intensity=CLASS_MARKING_INTENSITY,
+            )
+        xy, bits, per_layer, returns = _select(
+            pts,
+            classes,
+            np.array([sx, sy, sz, math.cos(syaw), math.sin(syaw)]),
+            np.array([cfg.roi_front, cfg.roi_back, cfg.roi_left, cfg.roi_right], dtype=float),
+            np.array([*cfg.obstacle_band, *cfg.face_band, *cfg.kerb_band, cfg.marking_height]),
+            float(cfg.marking_intensity),
         )
-        pts = pts[roi]
-        h = pts[:, 2] + sz
-        obstacle = (h > cfg.obstacle_band[0]) & (h < cfg.obstacle_band[1])
-        faces = (h > cfg.face_band[0]) & (h < cfg.face_band[1])
-        kerb = (h > cfg.kerb_band[0]) & (h < cfg.kerb_band[1])
-        marking = (np.abs(h) < cfg.marking_height) & (pts[:, 3] > cfg.marking_intensity)
-        c, s = math.cos(syaw), math.sin(syaw)
-        world = np.stack(
-            [sx + c * pts[:, 0] - s * pts[:, 1], sy + s * pts[:, 0] + c * pts[:, 1]], axis=1
-        )
-        res = cfg.resolution
-        self._obstacle.add(world[obstacle], res)
-        self._faces.add(world[faces], res)
-        self._kerb.add(world[kerb], res)
-        self._marking.add(world[marking], res)
+        if returns == 0:
+            return False
+        layers = (self._obstacle, self._faces, self._kerb, self._marking)
+        for layer, bit, count in zip(layers, _LAYER_BITS, per_layer, strict=True):
+            layer.add(xy, cfg.resolution, bits, bit, count)
         self.scans += 1
         self._cache.clear()
+        return True
 
     # Layers ---------------------------------------------------------------------------
     def obstacle_points(self) -> np.ndarray:
@@ -239,10 +324,7 @@ class LidarMap:
             counts = self._kerb.counts
             obstacles = self.obstacle_points()
             if len(kerb) and len(obstacles):
-                from scipy.spatial import cKDTree
-
-                d, _ = cKDTree(obstacles).query(kerb, distance_upper_bound=clearance)
-                keep = ~np.isfinite(d)
+                keep = far_from(kerb, obstacles, clearance)
                 kerb, counts = kerb[keep], counts[keep]
             self._cache[key] = (kerb, counts)
         return self._cache[key]

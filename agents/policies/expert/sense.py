@@ -1,12 +1,16 @@
 """One step's sensing: the observation decoded, the pose filtered, the scan added to the map.
 
 The expert reads only what the car senses (``expose_scan="observation"``): its localised
-(noisy) pose, speed and steering angle, and the raw LiDAR scan with the sensor's pose.
+(noisy) pose, speed and steering angle, and the raw LiDAR scan with the sensor's pose. The
+observation's vector is decoded by the env's layout; the scan goes to the map as the
+``lidar`` key's rows, padding included (the map skips the NO_RETURN rows), and only when a
+new scan is to be mapped.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -22,7 +26,7 @@ MAPPING_PHASES = ("search", "approach", "plan", "nudge")
 
 def sense(ep: Episode, observation: Any) -> None:
     """Advance the clock, filter the pose, read speed, acceleration and steering."""
-    dec = ep.setup.layout.decode(observation)
+    dec = ep.setup.layout.decode(_without_scan(observation))
     dt = ep.setup.dt
     if ep.steps > 0:
         ep.time_s += dt
@@ -32,17 +36,26 @@ def sense(ep: Episode, observation: Any) -> None:
     ep.speed = dec.speed
     ep.steer = dec.steer
     if ep.phase in MAPPING_PHASES:
-        add_scan(ep, dec)
+        scan = observation.get("lidar") if isinstance(observation, Mapping) else None
+        add_scan(ep, dec, scan)
 
 
-def add_scan(ep: Episode, dec) -> None:
-    """Add the decoded observation's scan to the map, once, through the filtered pose."""
+def _without_scan(observation: Any) -> Any:
+    """The observation without its ``lidar`` key (the layout then decodes no scan)."""
+    if isinstance(observation, Mapping) and "lidar" in observation:
+        return {k: v for k, v in observation.items() if k != "lidar"}
+    return observation
+
+
+def add_scan(ep: Episode, dec, scan: np.ndarray | None) -> None:
+    """Add ``scan`` (the observation's ``lidar`` rows) to the map, once, through the filtered
+    pose; ``dec`` is the decoded observation (its sensor pose)."""
     sp = dec.sensor_pose
-    if sp is None or len(dec.lidar_points) == 0:
+    if sp is None or scan is None:
         return
-    if ep.last_sensor is not None and np.allclose(sp, ep.last_sensor, atol=1e-9):
+    if ep.last_sensor is not None and _same_pose(sp, ep.last_sensor):
         return  # the same scan as last step (LiDAR slower than the policy)
-    ep.last_sensor = np.array(sp)
+    taken_at = np.array(sp)
     lc = ep.setup.lidar
     # Was the scan taken at this step's pose? Then re-anchor it on the filtered pose.
     ox, oy, oyaw = dec.ego_pose
@@ -57,4 +70,10 @@ def add_scan(ep: Episode, dec) -> None:
             sp[2],
             wrap_angle(yaw + math.radians(lc.mount_yaw_deg)),
         )
-    ep.map.add_scan(dec.lidar_points, sp)
+    if ep.map.add_scan(scan, sp):  # False: no return in it (every row padding)
+        ep.last_sensor = taken_at
+
+
+def _same_pose(a, b) -> bool:
+    """``np.allclose(a, b, atol=1e-9)`` for two short vectors, in scalar arithmetic."""
+    return all(abs(x - y) <= 1e-9 + 1e-5 * abs(y) for x, y in zip(a, b, strict=True))

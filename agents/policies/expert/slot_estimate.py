@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from agents.policies.expert.faces import face_position
@@ -81,27 +82,65 @@ def _ransac_line(
     inlier_distance: float,
 ) -> tuple[tuple[np.ndarray, np.ndarray] | None, int]:
     """The line through two of ``pts`` (n, 2), at least 1 m apart and within 20 deg of
-    ``yaw_hint``, with the most points within ``inlier_distance``: ``((point, unit
-    normal), count)``, or ``(None, 0)``."""
-    best = None
-    best_count = 0
-    n = len(pts)
-    for _ in range(iterations):
-        a, b = rng.integers(0, n, size=2)
-        d = pts[b] - pts[a]
-        norm = math.hypot(d[0], d[1])
+    ``yaw_hint``, with the most points within ``inlier_distance`` (the first such line
+    drawn): ``((point, unit normal), count)``, or ``(None, 0)``."""
+    pts = np.ascontiguousarray(pts, dtype=float)
+    # One draw of all the pairs: the same numbers as one pair per iteration.
+    pairs = rng.integers(0, len(pts), size=(iterations, 2))
+    deltas = (pts[pairs[:, 1]] - pts[pairs[:, 0]]).tolist()
+    anchors, normals = [], []
+    for a, (dx, dy) in zip(pairs[:, 0].tolist(), deltas, strict=True):
+        norm = math.hypot(dx, dy)
         if norm < 1.0:
             continue
-        yaw = math.atan2(d[1], d[0])
+        yaw = math.atan2(dy, dx)
         dyaw = (yaw - yaw_hint + math.pi / 2) % math.pi - math.pi / 2
         if abs(dyaw) > math.radians(20.0):
             continue
-        normal = np.array([-d[1], d[0]]) / norm
-        dist = np.abs((pts - pts[a]) @ normal)
-        count = int(np.count_nonzero(dist < inlier_distance))
+        anchors.append(a)
+        normals.append((-dy / norm, dx / norm))
+    if not anchors:
+        return None, 0
+    normals = np.array(normals)
+    counts = _inlier_counts(pts, pts[anchors], normals, float(inlier_distance), _INLIER_MARGIN)
+    best = None
+    best_count = 0
+    for a, normal, count in zip(anchors, normals, counts.tolist(), strict=True):
+        if count < 0:
+            count = _inlier_count(pts, pts[a], normal, inlier_distance)
         if count > best_count:
             best_count, best = count, (pts[a], normal)
     return best, best_count
+
+
+def _inlier_count(pts: np.ndarray, point: np.ndarray, normal: np.ndarray, distance: float) -> int:
+    """Points of ``pts`` (n, 2) closer than ``distance`` to the line (point, unit normal)."""
+    return int(np.count_nonzero(np.abs((pts - point) @ normal) < distance))
+
+
+_INLIER_MARGIN = 1e-9
+"""Distances [m] this close to the inlier distance are left to :func:`_inlier_count`: the
+compiled sum and numpy's matrix product may round the last bit differently."""
+
+
+@numba.njit(cache=True)
+def _inlier_counts(pts, anchors, normals, distance, margin):  # pragma: no cover (compiled)
+    """:func:`_inlier_count` of each line (anchors (k, 2), normals (k, 2)); -1 for a line
+    with a point within ``margin`` of ``distance``."""
+    lo, hi = distance - margin, distance + margin
+    x = np.ascontiguousarray(pts[:, 0])
+    y = np.ascontiguousarray(pts[:, 1])
+    out = np.empty(anchors.shape[0], dtype=np.int64)
+    for j in range(anchors.shape[0]):
+        ax, ay, nx, ny = anchors[j, 0], anchors[j, 1], normals[j, 0], normals[j, 1]
+        count = 0
+        close = 0
+        for i in range(x.shape[0]):  # branch-free: the compiler vectorises it
+            dist = abs((x[i] - ax) * nx + (y[i] - ay) * ny)
+            count += dist < lo
+            close += (dist >= lo) & (dist <= hi)
+        out[j] = -1 if close else count
+    return out
 
 
 @dataclass(frozen=True)

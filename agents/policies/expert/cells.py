@@ -1,0 +1,232 @@
+"""Returns accumulated on a grid of cells: per cell the number of returns and their sum.
+
+:class:`CellLayer` is one layer of :class:`~agents.policies.expert.lidar_map.LidarMap`.
+A scan adds its returns in time proportional to their number: an open-addressing hash
+table finds each return's cell, rows are kept in the order the cells were first seen, and
+what is read (keys, counts, mean points) is sorted by cell key once after each change.
+A scan's returns are summed per cell first, in point order, and each cell's scan sum is
+then added to its total.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+__all__ = ["CellLayer", "cell_keys"]
+
+_OFFSET = 1 << 21
+"""Cell index offset: keys stay non-negative for |x|, |y| < 2^21 cells (100 km at 5 cm)."""
+_SHIFT = 1 << 22
+
+
+def cell_keys(xy: np.ndarray, resolution: float) -> np.ndarray:
+    """Key (int64) of the cell of each point ``xy`` (n, 2) [m] on a grid of ``resolution``."""
+    ij = np.floor(np.asarray(xy, dtype=float) / resolution).astype(np.int64) + _OFFSET
+    return ij[:, 0] * _SHIFT + ij[:, 1]
+
+
+_HASH_MUL1 = np.uint64(0xBF58476D1CE4E5B9)
+_HASH_MUL2 = np.uint64(0x94D049BB133111EB)
+
+
+@numba.njit(cache=True, inline="always")
+def _slot(key, mask):
+    """Home slot of a cell key in a table of ``mask + 1`` slots (splitmix64's mixer)."""
+    z = np.uint64(key)
+    z = (z ^ (z >> np.uint64(30))) * _HASH_MUL1
+    z = (z ^ (z >> np.uint64(27))) * _HASH_MUL2
+    z = z ^ (z >> np.uint64(31))
+    return np.int64(z & np.uint64(mask))
+
+
+@numba.njit(cache=True)
+def _rehash(table, keys, n):  # pragma: no cover (compiled)
+    """Fill the empty (all -1) ``table`` with the rows ``0 .. n - 1`` of ``keys``."""
+    mask = table.shape[0] - 1
+    for r in range(n):
+        h = _slot(keys[r], mask)
+        while table[h] >= 0:
+            h = (h + 1) & mask
+        table[h] = r
+
+
+@numba.njit(cache=True)
+def _accumulate(
+    xy, bits, bit, resolution, table, keys, counts, sums, stamp, part, touched, n, scan
+):  # pragma: no cover (compiled)
+    """Add the points of ``xy`` (m, 2) with ``bit`` set in ``bits`` (m,), scan number
+    ``scan``, to the cells; return the number of cells.
+
+    Open addressing: ``table`` maps a cell key to its row (-1: empty slot). A scan's
+    returns are summed per cell first, in point order, and each cell's scan sum is then
+    added to its total (``counts`` and ``sums``; ``stamp``, ``part`` and ``touched`` are
+    scratch rows).
+    """
+    mask = table.shape[0] - 1
+    m = 0
+    last_key = -1
+    r = -1
+    for p in range(xy.shape[0]):
+        if bits[p] & bit == 0:
+            continue
+        x = xy[p, 0]
+        y = xy[p, 1]
+        key = (math.floor(x / resolution) + _OFFSET) * _SHIFT + (
+            math.floor(y / resolution) + _OFFSET
+        )
+        if key != last_key:  # consecutive returns often share a cell
+            last_key = key
+            h = _slot(key, mask)
+            while True:
+                r = table[h]
+                if r < 0:
+                    r = n
+                    n += 1
+                    table[h] = r
+                    keys[r] = key
+                    counts[r] = 0.0
+                    sums[r, 0] = 0.0
+                    sums[r, 1] = 0.0
+                    break
+                if keys[r] == key:
+                    break
+                h = (h + 1) & mask
+        if stamp[r] != scan:
+            stamp[r] = scan
+            part[r, 0] = 0.0
+            part[r, 1] = 0.0
+            part[r, 2] = 0.0
+            touched[m] = r
+            m += 1
+        part[r, 0] += x
+        part[r, 1] += y
+        part[r, 2] += 1.0
+    for t in range(m):
+        r = touched[t]
+        counts[r] += part[r, 2]
+        sums[r, 0] += part[r, 0]
+        sums[r, 1] += part[r, 1]
+    return n
+
+
+class CellLayer:
+    """Cells of one layer: their keys, the number of returns in each, their coordinate sums.
+
+    Rows are kept in the order the cells were first seen, found through a hash table, so
+    adding a scan costs a constant per return. What the map reads is in the order of the
+    cell keys (:attr:`keys`, :attr:`counts`, :meth:`points`), sorted once after each change.
+    A cell's point is the mean of its returns, not its centre, so that a surface on a cell
+    boundary is not moved by half a cell.
+    """
+
+    def __init__(self, capacity: int = 1024) -> None:
+        self._n = 0
+        self._scans = 0
+        self._keys = np.zeros(capacity, dtype=np.int64)
+        self._counts = np.zeros(capacity)
+        self._sums = np.zeros((capacity, 2))
+        self._stamp = np.full(capacity, -1, dtype=np.int64)
+        self._part = np.zeros((capacity, 3))
+        self._touched = np.zeros(capacity, dtype=np.int64)
+        self._table = np.full(2 * capacity, -1, dtype=np.int64)
+        self._sorted: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._order = np.zeros(0, dtype=np.int64)
+        self._ordered_keys = np.zeros(0, dtype=np.int64)
+
+    def add(
+        self,
+        xy: np.ndarray,
+        resolution: float,
+        bits: np.ndarray | None = None,
+        bit: int = 1,
+        count: int | None = None,
+    ) -> None:
+        """Add one scan's returns ``xy`` (m, 2) [m], world frame: those with ``bit`` set in
+        ``bits`` (m,) uint8 (None: all); ``count`` is how many they are (None: ``m``, which
+        bounds it), the room reserved for new cells."""
+        xy = np.ascontiguousarray(xy, dtype=float).reshape(-1, 2)
+        if bits is None:
+            bits = np.full(len(xy), bit, dtype=np.uint8)
+        count = len(xy) if count is None else int(count)
+        if count == 0:
+            return
+        self._reserve(self._n + count)
+        self._n = _accumulate(
+            xy,
+            bits,
+            bit,
+            float(resolution),
+            self._table,
+            self._keys,
+            self._counts,
+            self._sums,
+            self._stamp,
+            self._part,
+            self._touched,
+            self._n,
+            self._scans,
+        )
+        self._scans += 1
+        self._sorted = None
+
+    def _reserve(self, rows: int) -> None:
+        """Room for ``rows`` cells, the hash table at most half full (capacities doubled)."""
+        capacity = len(self._keys)
+        if rows <= capacity:
+            return
+        while capacity < rows:
+            capacity *= 2
+        n = self._n
+        for name, fill in (
+            ("_keys", 0),
+            ("_counts", 0.0),
+            ("_sums", 0.0),
+            ("_stamp", -1),
+            ("_part", 0.0),
+            ("_touched", 0),
+        ):
+            old = getattr(self, name)
+            grown = np.full((capacity,) + old.shape[1:], fill, dtype=old.dtype)
+            grown[:n] = old[:n]
+            setattr(self, name, grown)
+        self._table = np.full(2 * capacity, -1, dtype=np.int64)
+        _rehash(self._table, self._keys, n)
+
+    def _view(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Keys (m,), counts (m,) and mean points (m, 2) of the cells, in key order."""
+        if self._sorted is None:
+            order, keys = self._key_order()
+            counts = self._counts[order]
+            points = self._sums[order] / counts[:, None] if len(order) else np.zeros((0, 2))
+            view = (keys, counts, points)
+            for arr in view:
+                arr.setflags(write=False)  # shared by every reader until the next scan
+            self._sorted = view
+        return self._sorted
+
+    def _key_order(self) -> tuple[np.ndarray, np.ndarray]:
+        """The rows in key order (m,) and their keys (m,): the last order with the cells
+        seen since merged into it."""
+        seen = len(self._order)
+        new = seen + np.argsort(self._keys[seen : self._n])
+        at = np.searchsorted(self._ordered_keys, self._keys[new])
+        self._order = np.insert(self._order, at, new)
+        self._ordered_keys = np.insert(self._ordered_keys, at, self._keys[new])
+        return self._order, self._ordered_keys
+
+    @property
+    def keys(self) -> np.ndarray:
+        """Cell keys, sorted, shape (m,) int64."""
+        return self._view()[0]
+
+    @property
+    def counts(self) -> np.ndarray:
+        """Returns in each cell, in key order, shape (m,) float."""
+        return self._view()[1]
+
+    def points(self) -> np.ndarray:
+        """Mean position of the returns of each cell, in key order, shape (m, 2) [m]."""
+        return self._view()[2]
