@@ -13,7 +13,7 @@ the speed work) and in this tree. Each run is a fresh process with its tree firs
    pose of ``--scenes`` scenes per kind (as ``benchmarks/lidar_speed.py``) and from poses
    along the aisle of the search start (the main job's views), with the straightforward
    per-ray reference caster (the tests' oracle) timed on every 31st column in the same run.
-3. **The main job**: ``python evaluate.py --json`` with this tree's defaults, and the
+3. **The main job**: ``python evaluate.py --json`` with this tree's defaults, then the
    anchor's with ``--workers`` = the machine's cores (its fastest way). Wall time, and the
    records compared episode by episode: success and collision the same, final position
    error and maximum tracking error within 0.5 cm.
@@ -122,9 +122,11 @@ class Args:
     """Write every figure here."""
 
 
-def _run(tree: Path, argv: list[str], timeout: float | None = None) -> tuple[str, float]:
+def _run(
+    tree: Path, argv: list[str], timeout: float | None = None, **env_vars: str
+) -> tuple[str, float]:
     """Run ``argv`` in ``tree`` with that tree first on the path; (stdout, wall seconds)."""
-    env = {**os.environ, "PYTHONPATH": str(tree)}
+    env = {**os.environ, "PYTHONPATH": str(tree), **env_vars}
     t0 = time.perf_counter()
     done = subprocess.run(
         argv, cwd=tree, env=env, capture_output=True, text=True, timeout=timeout, check=False
@@ -135,15 +137,18 @@ def _run(tree: Path, argv: list[str], timeout: float | None = None) -> tuple[str
     return done.stdout, wall
 
 
-def _python(tree: Path, code: str) -> str:
-    return _run(tree, [sys.executable, "-c", code])[0].strip().splitlines()[-1]
+def _python(tree: Path, code: str, **env_vars: str) -> str:
+    return _run(tree, [sys.executable, "-c", code], **env_vars)[0].strip().splitlines()[-1]
 
 
 def startup(tree: Path, repeats: int) -> dict[str, float]:
-    """Median wall seconds of the import and of each first make + reset, after one untimed
-    LiDAR reset that fills numba's on-disk cache (its time is reported as the cold start:
-    the first run after an install compiles the kernels)."""
-    cold = float(_python(tree, _FIRST_RESET.format(config='{"perception": "lidar"}')))
+    """Median wall seconds of the import and of each first make + reset (numba's cache
+    warm), and the first LiDAR reset with an empty numba cache (a fresh ``NUMBA_CACHE_DIR``:
+    the first run after an install, which compiles the kernels)."""
+    with tempfile.TemporaryDirectory(prefix="numba_cache_") as cache:
+        code = _FIRST_RESET.format(config='{"perception": "lidar"}')
+        cold = float(_python(tree, code, NUMBA_CACHE_DIR=cache))
+    _python(tree, code)  # fill the tree's own cache
     figures = {
         "import_autopark_env_s": [float(_python(tree, _IMPORT)) for _ in range(repeats)],
         "first_reset_ground_truth_s": [
@@ -234,7 +239,8 @@ def main(argv: list[str] | None = None) -> None:
             print(f"  per-ray reference caster: {ref:.0f} ms CPU a revolution ({ref / scan:.0f}x)")
             if not args.skip_main_job:
                 walls, records = {}, {}
-                for name, tree in trees.items():
+                # This tree first: should the machine quieten meanwhile, the anchor gains.
+                for name, tree in reversed(trees.items()):
                     walls[name], records[name] = main_job(
                         tree, Path(tmp) / f"{name}.json", anchor=name == "anchor"
                     )
