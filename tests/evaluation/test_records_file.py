@@ -192,6 +192,9 @@ def test_sigint_to_evaluate_with_two_workers(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # A shell's background job ignores SIGINT, and a child inherits that; Python then
+        # installs no KeyboardInterrupt handler. The test wants a terminal's Ctrl-C.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     records = records_path(path)
     deadline = time.monotonic() + 120

@@ -147,7 +147,16 @@ def test_a_line_log_reads_back_its_complete_lines_only(tmp_path):
     assert path.read_text() == "header\none\n"
 
 
-def test_ctrl_c_inside_interrupts_held_waits_for_its_end():
+@pytest.fixture
+def ctrl_c_raises():
+    """SIGINT raises KeyboardInterrupt here, as in a terminal (a shell's background job, the
+    CI's perhaps, starts with SIGINT ignored)."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
+def test_ctrl_c_inside_interrupts_held_waits_for_its_end(ctrl_c_raises):
     done = []
     with pytest.raises(KeyboardInterrupt):
         with interrupts_held():
