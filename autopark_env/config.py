@@ -163,6 +163,8 @@ class EnvConfig:
         if self.lidar:
             # Settings given are checked now, used or not: a misspelled key must not pass.
             self.lidar_config()
+        if self.perception == "lidar":
+            self._check_sensor_above_ground_band()
         pf = check_range(
             "config.policy_frequency", self.policy_frequency, 0.0, 100.0, low_inclusive=False
         )
@@ -251,6 +253,24 @@ class EnvConfig:
     @property
     def success_heading_rad(self) -> float:
         return math.radians(self.success_heading_deg)
+
+    def _check_sensor_above_ground_band(self) -> None:
+        """Raise if the sensor sits so low that LiDAR perception's height filter is empty.
+
+        The filter (:class:`~autopark_env.perception.PerceptionConfig`, the env's defaults)
+        keeps returns below the sensor and above ``ground_margin`` over the ground under
+        it: a sensor mounted inside that band keeps nothing.
+        """
+        from autopark_env.perception import PerceptionConfig
+
+        perception = PerceptionConfig()
+        height = self.lidar_config().mount_height
+        if perception.z_min is None and height + perception.z_max <= perception.ground_margin:
+            raise ValueError(
+                f"config.lidar mount_height must exceed {perception.ground_margin:g} m "
+                "(the ground margin of LiDAR perception, whose height filter would keep no "
+                f"return), got {height:g} m"
+            )
 
     def lidar_config(self):
         """The ``autopark_env.lidar.LidarConfig`` of the ``lidar`` dict (imports the LiDAR)."""

@@ -109,14 +109,16 @@ class ParkingEnv(gym.Env):
     ``start="near"``: at rest near the nominal start point of the slot's manoeuvre, with
     random offsets (``scene.near_*``). ``start="search"``: at rest behind the row of
     parked cars, heading along the aisle, as in the paper (the car must find the slot).
-    Steering centred, drive gear. The start lies in the aisle: where the offsets would put
-    the car into the row or across the aisle, its lateral position is moved to keep 0.2 m
-    (``scenarios.START_CLEARANCE``) from either side. If the footprint still touches an
-    obstacle or leaves the bounds (a long car turned by ``near_yaw_offset_deg`` in a narrow
-    aisle), the whole scene is drawn again from the same generator, at most
-    ``MAX_START_DRAWS`` (100) times, after which ``reset`` raises a ``ValueError`` naming
-    the scene keys. A first draw that is free is kept: such an episode draws one scene. A
-    config whose car is not 0.4 m narrower than its widest aisle is rejected when built. Everything is drawn from ``self.np_random``:
+    Steering centred, drive gear. The start lies in the aisle, 0.2 m
+    (``scenarios.START_CLEARANCE``) clear of the row and of the far side: where the drawn
+    offsets would put the car into either, its heading is turned toward the aisle's
+    direction as far as the footprint needs to fit across the aisle, and its lateral
+    position moved inside; the scene's bounds reach past the start footprint. A config
+    whose car is not 0.4 m narrower than every aisle it can draw is rejected when built.
+    Should a start still touch an obstacle or leave the bounds, the whole scene is drawn
+    again from the same generator, at most ``MAX_START_DRAWS`` (100) times, after which
+    ``reset`` raises a ``ValueError`` naming the scene keys. A free first draw is kept as
+    drawn (one scene per episode). Everything is drawn from ``self.np_random``:
     ``reset(seed=s)`` fixes the whole episode (scene, start, noise, scans); ``options``
     (a dict, or None) may set ``kind`` and ``start`` for one episode.
 
@@ -145,7 +147,7 @@ class ParkingEnv(gym.Env):
     | action_mode | 'acceleration' | 'acceleration' or 'pedals' |
     | vehicle | DEFAULT_CAR | dict of VehicleParams fields, or 'default' / 'tpcap' |
     | scene | SceneConfig() | dict of SceneConfig fields |
-    | lidar | {} | dict of LidarConfig fields (checked when given, used only with a LiDAR) |
+    | lidar | {} | dict of LidarConfig fields (checked when given, used only with a LiDAR; with LiDAR perception, ``mount_height`` above its 0.2 m ground margin) |
     | policy_frequency | 10 | agent steps per second [Hz] |
     | simulation_frequency | 20 | integration / collision steps per second [Hz], a multiple of the above |
     | steering_lag_s | 0.1 | steering lag [s] |

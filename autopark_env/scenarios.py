@@ -218,6 +218,23 @@ def _lateral_reach(vehicle: VehicleParams, yaw: float) -> tuple[float, float]:
     return half - min(rear, front), half + max(rear, front)
 
 
+def _fitting_yaw(yaw: float, vehicle: VehicleParams, aisle_width: float) -> float:
+    """``yaw`` turned toward the aisle's direction until the footprint fits across the aisle.
+
+    Across the aisle the footprint spans ``L |sin yaw| + W cos yaw``, which grows with
+    ``|yaw|`` up to 45 deg for a car no wider than long; it fills the room ``H`` (the aisle
+    less ``START_CLEARANCE`` on each side) at ``asin(H / hypot(L, W)) - atan2(W, L)``.
+    ``yaw`` is returned unchanged if the footprint fits already, or if the car is too wide
+    for the aisle even straight.
+    """
+    room = aisle_width - 2.0 * START_CLEARANCE - 1e-9
+    length, width = vehicle.length, vehicle.width
+    if length * abs(math.sin(yaw)) + width * math.cos(yaw) <= room or width >= room:
+        return yaw
+    limit = math.asin(room / math.hypot(length, width)) - math.atan2(width, length)
+    return math.copysign(min(abs(yaw), max(limit, 0.0)), yaw)
+
+
 def _inside_aisle(y: float, yaw: float, vehicle, row_depth: float, aisle_width: float) -> float:
     """The rear-axle ``y``, moved to keep the footprint ``START_CLEARANCE`` inside the aisle.
 
@@ -234,18 +251,19 @@ def _inside_aisle(y: float, yaw: float, vehicle, row_depth: float, aisle_width: 
 
 
 def check_vehicle_fits(vehicle: VehicleParams, config: SceneConfig, kinds=KINDS) -> None:
-    """Raise a ``ValueError`` if the car cannot start in the aisle of a scene of ``kinds``.
+    """Raise a ``ValueError`` if the car may not fit its start in the aisle of ``kinds``.
 
-    A start pose lies in the aisle with ``START_CLEARANCE`` on both sides, so the widest
-    aisle the config can draw must exceed the car's width by twice that.
+    A start pose lies in the aisle with ``START_CLEARANCE`` on both sides (its heading and
+    lateral offset are limited to what fits), so every aisle the config can draw must be
+    wider than the car by twice that; then every draw has a free start.
     """
     need = vehicle.width + 2.0 * START_CLEARANCE
     for kind in kinds:
         name = f"{kind}_aisle_width"
-        widest = getattr(config, name)[1]
-        if widest <= need:
+        narrowest = getattr(config, name)[0]
+        if narrowest <= need:
             raise ValueError(
-                f"scene.{name} must reach beyond {need:g} m for a car {vehicle.width:g} m "
+                f"scene.{name} must start above {need:g} m for a car {vehicle.width:g} m "
                 f"wide (its width plus {START_CLEARANCE:g} m on each side, to start in the "
                 f"aisle), got {getattr(config, name)}"
             )
@@ -280,6 +298,7 @@ def _finish(
         y = row_depth + rng.uniform(0.9, 1.5) + vehicle.width / 2
         x = front_x - vehicle.wheelbase - vehicle.front_overhang
         yaw = math.radians(rng.uniform(-2.0, 2.0))
+    yaw = _fitting_yaw(yaw, vehicle, aisle_width)
     start_pose = (x, _inside_aisle(y, yaw, vehicle, row_depth, aisle_width), yaw)
     # 12 m of room beyond the row and behind the start, and at least START_ROOM beyond the
     # start footprint (a large turning radius puts a perpendicular 'near' start past the row).

@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import sys
 import time
 import traceback
 from dataclasses import asdict, dataclass, field
@@ -189,7 +190,7 @@ def random_lidar(rng: np.random.Generator) -> dict:
 
 def random_config(rng: np.random.Generator, perception: str = "ground_truth") -> dict:
     """An env config dict drawn across the valid ranges; ``ValueError`` if :class:`EnvConfig`
-    rejects the combination (a car too wide for the widest aisle the scene can draw)."""
+    rejects the combination (a car too wide for an aisle the scene can draw, say)."""
     policy = _log_uniform(rng, 0.5, 100.0)
     substeps = int(rng.integers(1, min(10, int(1000.0 / policy)) + 1))
     config = {
@@ -366,6 +367,9 @@ def run(name: str, stream: int, n: int, args: Args, perception: str, episode, ma
                 continue
             if episode(counts, config, args.seed + i, max_steps):
                 break
+        if (i + 1) % max(1, n // 10) == 0:
+            elapsed = time.perf_counter() - t0
+            print(f"{name}: {i + 1}/{n} episodes, {elapsed:.0f} s", file=sys.stderr, flush=True)
     counts.wall_s = time.perf_counter() - t0
     return counts
 

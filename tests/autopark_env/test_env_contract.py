@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
 import autopark_env
 from autopark_env import env as env_module
-from autopark_env.collision import CollisionChecker
 from autopark_env.config import EnvConfig
 from autopark_env.scenarios import SceneConfig, generate_scene
 from autopark_env.vehicle_params import DEFAULT_CAR
@@ -170,43 +171,62 @@ def test_lengths_beyond_the_limit_are_clipped_into_the_space():
 WIDE_YAW = {"near_yaw_offset_deg": 45.0, "parallel_aisle_width": (3.0, 6.0)}
 
 
-def test_a_start_in_collision_is_drawn_again_and_a_free_one_kept():
-    env = gym.make("autopark/ParallelParking-v0", config={"scene": WIDE_YAW})
-    redrawn = 0
-    for seed in range(8):
-        first = generate_scene(
-            "parallel", np.random.default_rng(seed), DEFAULT_CAR, SceneConfig(**WIDE_YAW), "near"
-        )
-        first_hits = CollisionChecker(first, DEFAULT_CAR).check(*first.start) != 0
-        env.reset(seed=seed)
-        base = env.unwrapped
-        assert base.collision_checker.check(*base.rear_axle_pose) == 0
-        assert (base.scene.start != first.start) == first_hits
-        redrawn += first_hits
-    assert redrawn >= 1  # seed 4 draws a start in collision first
-
-
-def test_offsets_into_the_row_or_across_the_aisle_start_in_the_aisle():
-    for dy in ((-2.0, -2.0), (2.0, 2.0)):
-        scene = {"near_lateral_offset": dy, "parallel_aisle_width": (3.0, 3.0)}
+def test_wide_heading_and_lateral_offsets_still_start_free_in_the_aisle():
+    # Seed 4 draws -38.5 deg in a 3.3 m aisle: turned back to -16.3 deg, where the car fits.
+    for scene in (
+        WIDE_YAW,
+        {"near_lateral_offset": (-2.0, -2.0), "parallel_aisle_width": (3.0, 3.0)},
+        {"near_lateral_offset": (2.0, 2.0), "parallel_aisle_width": (3.0, 3.0)},
+    ):
         env = gym.make("autopark/ParallelParking-v0", config={"scene": scene})
-        for seed in range(3):
+        for seed in range(6):
             env.reset(seed=seed)
             base = env.unwrapped
-            assert base.collision_checker.check(*base.rear_axle_pose) == 0
+            assert base.collision_checker.check(*base.rear_axle_pose) == 0, (scene, seed)
 
 
-def test_no_free_start_raises_naming_the_scene_keys(monkeypatch):
-    env = gym.make("autopark/ParallelParking-v0", config={"scene": WIDE_YAW})
-    monkeypatch.setattr(env_module, "MAX_START_DRAWS", 1)
+def _first_draws_collide(monkeypatch, n: int) -> list:
+    """Make the env's first ``n`` scene draws start on the goal, inside the parked row
+    (each still drawn from the episode's generator); return the scenes handed out."""
+    real, handed = env_module.generate_scene, []
+
+    def drawn(kind, rng, vehicle, config, start):
+        scene = real(kind, rng, vehicle, config, start)
+        if len(handed) < n:
+            x, y, _ = scene.goal
+            scene = dataclasses.replace(scene, start=(x, y - 0.5, 0.0))
+        handed.append(scene)
+        return scene
+
+    monkeypatch.setattr(env_module, "generate_scene", drawn)
+    return handed
+
+
+def test_a_start_in_collision_is_drawn_again_from_the_episode_generator(monkeypatch):
+    handed = _first_draws_collide(monkeypatch, 2)
+    env = gym.make("autopark/ParallelParking-v0")
+    env.reset(seed=3)
+    base = env.unwrapped
+    assert len(handed) == 3 and base.scene is handed[2]
+    assert base.collision_checker.check(*base.rear_axle_pose) == 0
+    rng = np.random.default_rng(3)  # the episode's generator: the third draw from it
+    third = [generate_scene("parallel", rng, DEFAULT_CAR, SceneConfig(), "near") for _ in "abc"]
+    assert base.scene.start == third[2].start and base.scene.slot == third[2].slot
+
+
+def test_no_free_start_in_max_draws_raises_naming_the_scene_keys(monkeypatch):
+    handed = _first_draws_collide(monkeypatch, 10**6)
+    monkeypatch.setattr(env_module, "MAX_START_DRAWS", 3)
+    env = gym.make("autopark/ParallelParking-v0")
     with pytest.raises(ValueError, match="scene.near_yaw_offset_deg.*parallel_aisle_width"):
-        env.reset(seed=4)
+        env.reset(seed=0)
+    assert len(handed) == 3
 
 
-def test_a_car_wider_than_the_aisle_is_rejected_at_construction_and_reset():
-    with pytest.raises(ValueError, match="scene.parallel_aisle_width must reach beyond"):
+def test_a_car_too_wide_for_an_aisle_is_rejected_at_construction_and_reset():
+    with pytest.raises(ValueError, match="scene.parallel_aisle_width must start above 3.4 m"):
         EnvConfig.from_dict(
-            {"vehicle": {"width": 3.0}, "scene": {"parallel_aisle_width": (2.5, 3.3)}}
+            {"vehicle": {"width": 3.0}, "scene": {"parallel_aisle_width": (3.3, 9.0)}}
         )
     narrow_perpendicular = {
         "vehicle": {"width": 2.2},
@@ -215,6 +235,15 @@ def test_a_car_wider_than_the_aisle_is_rejected_at_construction_and_reset():
     env = gym.make("autopark/ParallelParking-v0", config=narrow_perpendicular)
     with pytest.raises(ValueError, match="scene.perpendicular_aisle_width"):
         env.reset(seed=0, options={"kind": "perpendicular"})
+
+
+def test_lidar_perception_with_a_sensor_in_the_ground_band_is_rejected_at_construction():
+    with pytest.raises(ValueError, match="config.lidar mount_height must exceed 0.2 m"):
+        EnvConfig.from_dict({"perception": "lidar", "lidar": {"mount_height": 0.15}})
+    EnvConfig.from_dict({"expose_scan": "info", "lidar": {"mount_height": 0.15}})  # no perception
+    low = {"mount_height": 0.3, "azimuth_resolution_deg": 2.0}  # just above the band
+    env = gym.make("autopark/ParallelParking-v0", config={"perception": "lidar", "lidar": low})
+    env.reset(seed=0)
 
 
 def test_a_turning_radius_beyond_the_row_keeps_the_start_inside_the_bounds():
