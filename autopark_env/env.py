@@ -210,11 +210,14 @@ class ParkingEnv(gym.Env):
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": cfg.policy_frequency}
         self.lidar = None
+        self._perception = None
         max_points = 0
         if cfg.uses_lidar:
             from autopark_env.lidar import HDL32E
+            from autopark_env.perception import PerceptionConfig
 
             self.lidar = HDL32E(cfg.lidar_config())
+            self._perception = PerceptionConfig()  # the pipeline's and the classes' settings
             lc = self.lidar.config
             max_points = lc.n_beams * lc.n_azimuth
         self.layout = ObservationLayout(cfg, max_points)
@@ -531,9 +534,9 @@ class ParkingEnv(gym.Env):
         # Each return's height class is computed once per scan, by the pipeline when it
         # runs: the exposed scan carries it, and the expert's map reads it from there.
         # (Imported here: the perception modules load only for envs with a LiDAR.)
-        from autopark_env.perception import PerceptionConfig, classify_points, perceive
+        from autopark_env.perception import classify_points, perceive
 
-        config = PerceptionConfig()
+        config = self._perception
         if self.config.perception == "lidar":
             result = perceive(points, sensor_pose, config)
             classes = result.classes

@@ -30,6 +30,7 @@ __all__ = [
     "min_area_rectangle",
     "l_shape_rectangle",
     "l_shape_rectangles",
+    "pack_clusters",
     "fit_rectangle",
 ]
 
@@ -305,6 +306,19 @@ def l_shape_rectangle(
     )[0]
 
 
+def pack_clusters(clusters: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Index arrays as one array and its bounds: cluster ``i`` is
+    ``members[bounds[i]:bounds[i + 1]]`` (the form the batched kernels take)."""
+    bounds = np.zeros(len(clusters) + 1, dtype=np.int64)
+    np.cumsum([len(c) for c in clusters], out=bounds[1:])
+    members = (
+        np.concatenate(clusters).astype(np.int64, copy=False)
+        if clusters
+        else np.zeros(0, dtype=np.int64)
+    )
+    return members, bounds
+
+
 def l_shape_rectangles(
     xy,
     clusters: list[np.ndarray],
@@ -327,10 +341,8 @@ def l_shape_rectangles(
     out = np.zeros((k, 5))
     if k == 0:
         return out
-    sizes = np.fromiter((len(c) for c in clusters), dtype=np.int64, count=k)
-    bounds = np.zeros(k + 1, dtype=np.int64)
-    np.cumsum(sizes, out=bounds[1:])
-    members = np.concatenate(clusters).astype(np.int64, copy=False)
+    members, bounds = pack_clusters(clusters)
+    sizes = np.diff(bounds)
     step = math.radians(angle_step_deg)
     thetas = np.arange(0.0, math.pi / 2, step)
     fine = (
@@ -358,23 +370,20 @@ def _l_shape_kernel(xy, members, bounds, thetas, fine, d0, max_points):
         n = bounds[ci + 1] - b0
         if n < 3:
             continue
+        pts = np.empty((n, 2))
+        for i in range(n):
+            pts[i, 0] = xy[members[b0 + i], 0]
+            pts[i, 1] = xy[members[b0 + i], 1]
         m = min(n, max_points)
         sample = np.empty((m, 2))
         if n > max_points:
             # np.linspace(0, n - 1, max_points).astype(int64), value for value.
             step = (n - 1) / (max_points - 1)
             for i in range(m - 1):
-                j = members[b0 + np.int64(float(i) * step)]
-                sample[i, 0] = xy[j, 0]
-                sample[i, 1] = xy[j, 1]
-            j = members[b0 + n - 1]
-            sample[m - 1, 0] = xy[j, 0]
-            sample[m - 1, 1] = xy[j, 1]
+                sample[i] = pts[np.int64(float(i) * step)]
+            sample[m - 1] = pts[n - 1]
         else:
-            for i in range(m):
-                j = members[b0 + i]
-                sample[i, 0] = xy[j, 0]
-                sample[i, 1] = xy[j, 1]
+            sample[:] = pts
         # Centre first: the projections then stay small and well conditioned.
         sx = 0.0
         sy = 0.0
@@ -394,18 +403,7 @@ def _l_shape_kernel(xy, members, bounds, thetas, fine, d0, max_points):
             best = cand[np.argmax(scores)]
         c = math.cos(best)
         s = math.sin(best)
-        u0 = np.inf
-        u1 = -np.inf
-        v0 = np.inf
-        v1 = -np.inf
-        for i in range(n):
-            j = members[b0 + i]
-            u = xy[j, 0] * c + xy[j, 1] * s
-            v = -xy[j, 0] * s + xy[j, 1] * c
-            u0 = min(u0, u)
-            u1 = max(u1, u)
-            v0 = min(v0, v)
-            v1 = max(v1, v)
+        u0, u1, v0, v1 = rotated_extents(pts, best)
         um = (u0 + u1) / 2
         vm = (v0 + v1) / 2
         out[ci, 0] = um * c - vm * s

@@ -31,7 +31,12 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from autopark_env.perception.boxes import hull_unsorted, min_area_angle, rotated_extents
+from autopark_env.perception.boxes import (
+    hull_unsorted,
+    min_area_angle,
+    pack_clusters,
+    rotated_extents,
+)
 
 __all__ = ["ClusteringResult", "euclidean_clustering", "merge_fragments"]
 
@@ -408,10 +413,7 @@ def _hulls(pts: np.ndarray, clusters: list[np.ndarray]):
     k = len(clusters)
     if k == 0:
         return [], np.zeros((0, 2)), np.zeros((0, 2))
-    sizes = np.fromiter((len(c) for c in clusters), dtype=np.int64, count=k)
-    bounds = np.zeros(k + 1, dtype=np.int64)
-    np.cumsum(sizes, out=bounds[1:])
-    members = np.concatenate(clusters).astype(np.int64, copy=False)
+    members, bounds = pack_clusters(clusters)
     vertices, hull_bounds, lo, hi = _hulls_kernel(pts, members, bounds)
     hulls = [vertices[hull_bounds[i] : hull_bounds[i + 1]] for i in range(k)]
     return hulls, lo, hi
