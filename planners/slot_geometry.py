@@ -172,9 +172,20 @@ def _parallel_segments(v: VehicleParams, dy: float) -> tuple[tuple[float, float]
     return ((1.0 / r, arc), (-1.0 / r, arc), (0.0, v.length))
 
 
+GRAZE_TOLERANCE = 1e-9
+"""[m] A footprint within this of an obstacle's edge touches it and does not cross it."""
+
+
 def _max_reach_below(poses: np.ndarray, v: VehicleParams, top: float) -> float:
-    """Largest x of any footprint point with y <= ``top`` over ``poses`` (slot frame)."""
+    """Largest x of any footprint point below ``top`` over ``poses`` (slot frame).
+
+    A point on the line ``y = top`` only grazes the car ahead, whose top edge it is: with
+    l_s = 0 the final straight's flank runs exactly along it, and counting that flank as a
+    hit would put the front edge at the end of the straight (13.16 m for the default car
+    instead of eq 3's 5.72 m). So the line is lowered by ``GRAZE_TOLERANCE``.
+    """
     polys = footprint_polygons(poses, v)  # (M, 4, 2)
+    top = top - GRAZE_TOLERANCE
     best = -math.inf
     # A convex polygon cut by y <= top: the largest x is at a vertex below the line or where
     # an edge crosses it.

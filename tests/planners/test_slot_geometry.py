@@ -86,6 +86,31 @@ def test_parallel_minimum_is_free_and_tight(vehicle, extra_depth):
     assert abs(hi - size.length) < 0.01
 
 
+@pytest.mark.parametrize("vehicle", VEHICLES, ids=IDS)
+def test_parallel_minimum_without_margin(vehicle):
+    # l_s = 0: the parked car's flank lies on the depth line and the final straight runs
+    # along the top edge of the car ahead. That is a graze, not a hit: the minimum is eq 3's
+    # (5.72 m for the default car), not the end of the straight (13.16 m before the fix).
+    v = vehicle
+    size = min_parallel_slot(v, 0.0)
+    assert size.depth == pytest.approx(v.width)  # eq 1 with l_s = 0
+    r = v.min_turning_radius
+    eq3 = v.rear_overhang + math.sqrt(2 * r * v.width + (v.length - v.rear_overhang) ** 2)
+    if vehicle in (DEFAULT_CAR, TPCAP_CAR):
+        assert size.length == pytest.approx(eq3, abs=1e-3)
+    assert size.length < v.length + 2 * r  # far below the straight's end in any case
+    slot = Slot(size.length / 2, size.depth / 2, 0.0, size.length, size.depth, "parallel")
+    poses = parallel_exit(slot, v, 0.0).sample(step=0.005)[0]
+    # The cars only: without a margin the rear corner swings over the kerb (by
+    # hypot(R + W/2, L_ro) - (R + W/2), 4-8 cm here), which l_s is there to absorb. The
+    # car touches both cars (bumper to bumper behind, flank along the top ahead): they are
+    # kept 1 nm away, so that rounding does not count as a hit.
+    top, gap = size.depth - 1e-9, 1e-9
+    behind = _box(-6.0, -gap, 0.0, top)
+    assert not _hits(poses, v, [behind, _box(size.length + gap, size.length + 6.0, 0.0, top)])
+    assert _hits(poses, v, [_box(size.length - 0.02, size.length + 6.0, 0.0, top)])
+
+
 @pytest.mark.parametrize("vehicle", [DEFAULT_CAR, TPCAP_CAR], ids=["default", "tpcap"])
 @pytest.mark.parametrize("l_s", [0.1, 0.2, 0.3])
 def test_parallel_eq3_closed_form(vehicle, l_s):
