@@ -57,6 +57,7 @@ from gymnasium import spaces
 
 from autopark_env.config import EnvConfig
 from autopark_env.dynamics import max_abs_acceleration
+from autopark_env.sorting import stable_argsort
 
 __all__ = [
     "ObservationLayout",
@@ -142,7 +143,7 @@ def _write_rectangles_kernel(out, offset, k, x, y, yaw, center_offset, scale, li
         u = max(abs(rc[i] * dx + rs[i] * dy) - 0.5 * rects[i, 3], 0.0)
         v = max(abs(rc[i] * dy - rs[i] * dx) - 0.5 * rects[i, 4], 0.0)
         dist[i] = u * u + v * v
-    order = np.argsort(dist, kind="mergesort")
+    order = stable_argsort(dist)
     n = min(k, m)
     for r in range(n):
         i = order[r]

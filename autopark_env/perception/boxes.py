@@ -23,6 +23,8 @@ import math
 import numba
 import numpy as np
 
+from autopark_env.sorting import stable_argsort
+
 __all__ = [
     "BOX_METHODS",
     "project_to_ground",
@@ -108,7 +110,8 @@ def _monotone_chain(pts):
             <= 0.0
         ):
             k -= 1
-        hull[k] = pts[i]
+        hull[k, 0] = pts[i, 0]
+        hull[k, 1] = pts[i, 1]
         k += 1
     lower = k + 1
     for i in range(n - 2, -1, -1):  # upper hull
@@ -119,7 +122,8 @@ def _monotone_chain(pts):
             <= 0.0
         ):
             k -= 1
-        hull[k] = pts[i]
+        hull[k, 0] = pts[i, 0]
+        hull[k, 1] = pts[i, 1]
         k += 1
     return hull[: k - 1].copy()
 
@@ -157,10 +161,21 @@ def hull_unsorted(xy):
                 inside = False
                 break
         keep[i] = not (inside and n_edges >= 3)
-    xy = xy[keep]
-    n = xy.shape[0]
-    order = np.argsort(xy[:, 0], kind="mergesort")
-    pts = xy[order]
+    n = 0
+    xs = np.empty(m)
+    rows = np.empty(m, dtype=np.int64)
+    for i in range(m):
+        if keep[i]:
+            xs[n] = xy[i, 0]
+            rows[n] = i
+            n += 1
+    order = stable_argsort(xs[:n])
+    # Element loops, not fancy indexing or row assignment: numba compiles those (and
+    # their shape-error messages) slowly, and every fresh checkout pays it.
+    pts = np.empty((n, 2))
+    for i in range(n):
+        pts[i, 0] = xy[rows[order[i]], 0]
+        pts[i, 1] = xy[rows[order[i]], 1]
     # Ties in x: order them by y (insertion sort within each run; runs are short).
     i = 0
     while i < n:
@@ -179,7 +194,8 @@ def hull_unsorted(xy):
     m = 0
     for i in range(n):
         if m == 0 or pts[i, 0] != uniq[m - 1, 0] or pts[i, 1] != uniq[m - 1, 1]:
-            uniq[m] = pts[i]
+            uniq[m, 0] = pts[i, 0]
+            uniq[m, 1] = pts[i, 1]
             m += 1
     if m <= 2:
         return uniq[:m].copy()
@@ -380,10 +396,15 @@ def _l_shape_kernel(xy, members, bounds, thetas, fine, d0, max_points):
             # np.linspace(0, n - 1, max_points).astype(int64), value for value.
             step = (n - 1) / (max_points - 1)
             for i in range(m - 1):
-                sample[i] = pts[np.int64(float(i) * step)]
-            sample[m - 1] = pts[n - 1]
+                j = np.int64(float(i) * step)
+                sample[i, 0] = pts[j, 0]
+                sample[i, 1] = pts[j, 1]
+            sample[m - 1, 0] = pts[n - 1, 0]
+            sample[m - 1, 1] = pts[n - 1, 1]
         else:
-            sample[:] = pts
+            for i in range(m):
+                sample[i, 0] = pts[i, 0]
+                sample[i, 1] = pts[i, 1]
         # Centre first: the projections then stay small and well conditioned.
         sx = 0.0
         sy = 0.0

@@ -37,6 +37,7 @@ from autopark_env.perception.boxes import (
     pack_clusters,
     rotated_extents,
 )
+from autopark_env.sorting import stable_argsort
 
 __all__ = ["ClusteringResult", "euclidean_clustering", "merge_fragments"]
 
@@ -68,6 +69,21 @@ def _find(parent, i):
 
 
 @numba.njit(cache=True)
+def _lower_bound(sorted_keys, key):
+    """The first index of ``sorted_keys`` whose key is not below ``key`` (``np.searchsorted``
+    written out: numba compiles the generic one much more slowly)."""
+    lo = 0
+    hi = sorted_keys.shape[0]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if sorted_keys[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@numba.njit(cache=True)
 def _cluster_cells(pts, order, cell_keys, starts, tol, offsets, strides, cell_of_key):
     """Union-find over occupied cells; returns the root cell of every cell.
 
@@ -76,7 +92,9 @@ def _cluster_cells(pts, order, cell_keys, starts, tol, offsets, strides, cell_of
     dense = cell_of_key.shape[0] > 0
     n_cells = starts.shape[0] - 1
     dim = pts.shape[1]
-    parent = np.arange(n_cells)
+    parent = np.empty(n_cells, dtype=np.int64)
+    for c in range(n_cells):
+        parent[c] = c
     tol2 = tol * tol
     # Bounding box of each cell's points.
     lo = np.empty((n_cells, dim))
@@ -103,7 +121,7 @@ def _cluster_cells(pts, order, cell_keys, starts, tol, offsets, strides, cell_of
                 if b < 0:
                     continue
             else:
-                b = np.searchsorted(cell_keys, key_b)
+                b = _lower_bound(cell_keys, key_b)
                 if b >= n_cells or cell_keys[b] != key_b:
                     continue
             ra = _find(parent, a)
@@ -201,7 +219,7 @@ def _components(vpts, tol, cell, reach, unit_offsets):
             order[fill[keys[i]]] = i
             fill[keys[i]] += 1
     else:
-        order = np.argsort(keys, kind="mergesort")
+        order = stable_argsort(keys)
         cell_of_key = np.empty(0, dtype=np.int64)
     # Occupied cells in key order: their keys and the start of their points in ``order``.
     n_cells = 0
@@ -221,7 +239,16 @@ def _components(vpts, tol, cell, reach, unit_offsets):
     for o in range(unit_offsets.shape[0]):
         for d in range(dim):
             raw[o] += unit_offsets[o, d] * strides[d]
-    offs = np.sort(raw[raw > 0])
+    n_pos = 0
+    for o in range(raw.shape[0]):
+        if raw[o] > 0:
+            raw[n_pos] = raw[o]
+            n_pos += 1
+    positive = raw[:n_pos]
+    rank_pos = stable_argsort(positive)
+    offs = np.empty(n_pos, dtype=np.int64)
+    for o in range(n_pos):
+        offs[o] = positive[rank_pos[o]]
     roots = _cluster_cells(vpts, order, cell_keys, starts, tol, offs, strides, cell_of_key)
     # Component of every point (named by its root cell), grouped stably by component.
     counts_all = np.zeros(n_cells, dtype=np.int64)
@@ -251,7 +278,10 @@ def _components(vpts, tol, cell, reach, unit_offsets):
         r = comp_of_point[i]
         point_order[fill[r]] = i
         fill[r] += 1
-    rank = np.argsort(-counts, kind="mergesort")
+    negated = np.empty(n_comp, dtype=np.int64)
+    for r in range(n_comp):
+        negated[r] = -counts[r]
+    rank = stable_argsort(negated)
     return point_order, bounds, counts, rank
 
 
