@@ -346,7 +346,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     from agents.evaluation.parallel import default_workers
     from agents.evaluation.plots import video_backend
     from agents.evaluation.record_log import task_key
-    from agents.evaluation.report import agent_labels, format_table, make_tasks, results_document
+    from agents.evaluation.report import (
+        agent_labels,
+        format_table,
+        format_tolerance_table,
+        make_tasks,
+        results_document,
+    )
 
     argv = list(sys.argv[1:] if argv is None else argv)
     args, parser = parse_args(argv)
@@ -396,6 +402,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return report_interrupt(results, len(records), len(tasks), args.records_path())
 
     print(format_table(results))
+    print()
+    print(format_tolerance_table(results))
     for r in records:
         if r.error is not None:
             print(

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from agents.evaluation.records import wilson_interval
+from agents.evaluation.tolerance import TOLERANCE_LADDER, success_by_tolerance, tolerance_label
 from agents.files import atomic_path, atomic_write
 
 __all__ = [
@@ -28,6 +29,7 @@ __all__ = [
     "plot_path_error",
     "plot_speed",
     "plot_success_vs_tightness",
+    "plot_success_vs_tolerance",
     "pick_episode",
     "figure_names",
     "make_all_plots",
@@ -235,6 +237,39 @@ def plot_success_vs_tightness(
     return _save(fig, path)
 
 
+def plot_success_vs_tolerance(records_by_agent: dict[str, Sequence[Any]], path: str | Path) -> Path:
+    """Success rate against the parking tolerance (:mod:`agents.evaluation.tolerance`'s
+    ladder, loose to strict), one line per agent and one panel per kind, with 95 % Wilson
+    intervals as error bars."""
+    plt = _pyplot()
+    by_agent = {a: [_as_dict(r) for r in recs] for a, recs in records_by_agent.items()}
+    kinds = sorted({r["kind"] for recs in by_agent.values() for r in recs})
+    fig, axes = plt.subplots(
+        1, max(1, len(kinds)), figsize=(6 * max(1, len(kinds)), 4), squeeze=False
+    )
+    labels = [tolerance_label(p, h) for p, h in TOLERANCE_LADDER]
+    for ax, kind in zip(axes[0], kinds, strict=False):
+        for offset, (agent, recs) in enumerate(by_agent.items()):
+            rungs = success_by_tolerance([r for r in recs if r["kind"] == kind])
+            if not rungs[0]["episodes"]:
+                continue
+            ys = np.array([r["rate"] for r in rungs])
+            yerr = np.array(
+                [[y - r["ci95"][0], r["ci95"][1] - y] for y, r in zip(ys, rungs, strict=True)]
+            ).T
+            shift = (offset - (len(by_agent) - 1) / 2) * 0.05
+            ax.errorbar(np.arange(len(rungs)) + shift, ys, yerr=np.maximum(yerr, 0.0), marker="o",
+                        capsize=3, label=agent)  # fmt: skip
+        ax.set_xticks(np.arange(len(labels)), labels, fontsize=8)
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_xlabel("tolerance (position / heading), loose to strict")
+        ax.set_ylabel("success rate")
+        ax.set_title(f"{kind}: success against tolerance")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
 def pick_episode(records: Sequence[Any], kind: str) -> dict | None:
     """The episode to draw for ``kind``: the first success with a plan (as the paper shows
     a successful parking), else the first with a plan, else the first of that kind."""
@@ -250,7 +285,7 @@ def figure_names(agents: Sequence[str], kinds: Sequence[str]) -> list[str]:
     """The files :func:`make_all_plots` can write for these agent labels and kinds."""
     per_kind = ("path", "path_error", "speed")
     names = [f"{a}_{k}_{what}.png" for a in agents for k in kinds for what in per_kind]
-    return [*names, "success_vs_tightness.png"]
+    return [*names, "success_vs_tightness.png", "success_vs_tolerance.png"]
 
 
 def make_all_plots(records_by_agent: dict[str, Sequence[Any]], out_dir: str | Path) -> list[Path]:
@@ -258,7 +293,7 @@ def make_all_plots(records_by_agent: dict[str, Sequence[Any]], out_dir: str | Pa
 
     Per agent and kind: ``<agent>_<kind>_path.png``, ``..._path_error.png``,
     ``..._speed.png`` (one episode, see :func:`pick_episode`); and
-    ``success_vs_tightness.png`` for all agents.
+    ``success_vs_tightness.png`` and ``success_vs_tolerance.png`` for all agents.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -275,6 +310,7 @@ def make_all_plots(records_by_agent: dict[str, Sequence[Any]], out_dir: str | Pa
             written.append(plot_path_error(rec, out / f"{stem}_path_error.png"))
             written.append(plot_speed(rec, out / f"{stem}_speed.png"))
     written.append(plot_success_vs_tightness(records_by_agent, out / "success_vs_tightness.png"))
+    written.append(plot_success_vs_tolerance(records_by_agent, out / "success_vs_tolerance.png"))
     return written
 
 

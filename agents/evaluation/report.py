@@ -3,7 +3,7 @@
 ``evaluate.py`` is these steps in order: :func:`make_tasks` (one task per agent, env id and
 seed), :func:`agents.evaluation.parallel.run_tasks`, :func:`results_document` (the JSON
 document: settings, per agent its summary, per-env summaries and every episode) and
-:func:`format_table`.
+:func:`format_table` (with :func:`format_tolerance_table` below it).
 """
 
 from __future__ import annotations
@@ -14,11 +14,13 @@ from typing import Any
 
 from agents.evaluation.records import EpisodeRecord, summarize
 from agents.evaluation.runner import EpisodeTask
+from agents.evaluation.tolerance import success_by_tolerance, tolerance_label
 
 __all__ = [
     "TABLE_COLUMNS",
     "agent_labels",
     "format_table",
+    "format_tolerance_table",
     "make_tasks",
     "results_document",
     "scene_mismatches",
@@ -106,10 +108,13 @@ def results_document(
     agents = {}
     for agent, recs in by_agent.items():
         summary = summarize(recs, include_series=include_series)
+        summary["success_by_tolerance"] = success_by_tolerance(recs)
         summary["by_env"] = {}
         for env_id in env_ids:
-            sub = summarize([r for r in recs if r.env_id == env_id], include_series=False)
+            env_recs = [r for r in recs if r.env_id == env_id]
+            sub = summarize(env_recs, include_series=False)
             sub.pop("episodes")
+            sub["success_by_tolerance"] = success_by_tolerance(env_recs)
             summary["by_env"][env_id] = sub
         agents[agent] = summary
     return {
@@ -149,6 +154,31 @@ TABLE_COLUMNS = (
     ("decision ms", ("decision_time_ms", 1.0, 2)),
 )
 """Columns of the results table: median (95th percentile) for the metrics."""
+
+
+def format_tolerance_table(results: dict) -> str:
+    """Success against tolerance (markdown) of a :func:`results_document`: one row per agent
+    and env id, one column per rung of the ladder (:mod:`agents.evaluation.tolerance`)."""
+    rows, head = [], ["agent", "env", "n"]
+    for agent, summary in results["agents"].items():
+        for env_id, s in summary["by_env"].items():
+            rungs = s["success_by_tolerance"]
+            if len(head) == 3:
+                head += [tolerance_label(r["position_m"], r["heading_deg"]) for r in rungs]
+            cells = ["-" if r["rate"] is None else f"{100 * r['rate']:.0f}%" for r in rungs]
+            rows.append([agent, env_id.split("/")[-1], str(s["episodes_count"]), *cells])
+    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(head)]
+
+    def line(cells: list[str]) -> str:
+        return "| " + " | ".join(c.ljust(w) for c, w in zip(cells, widths, strict=True)) + " |"
+
+    out = [line(head), "|" + "|".join("-" * (w + 2) for w in widths) + "|"]
+    out += [line(r) for r in rows]
+    out.append(
+        "Success against tolerance: the last state within the position / heading tolerance "
+        "of the goal, standing, no collision (no footprint test)."
+    )
+    return "\n".join(out)
 
 
 def format_table(results: dict) -> str:
