@@ -39,15 +39,6 @@ DEFAULT_ENV_IDS = ("autopark/ParallelParking-v0", "autopark/PerpendicularParking
 """Both kinds of the paper: parallel and perpendicular parking."""
 
 
-REALISTIC_IMPERFECTIONS = {
-    "steering_lag_s": 0.1,
-    "pedal_lag_s": 0.2,
-    "localization_noise_m": 0.03,
-}
-"""The paper's car is not ideal: steering lag 0.1 s (the steering rate limit is always on:
-``VehicleParams.max_steer_rate``), pedal lag 0.2 s, 3 cm localisation noise."""
-
-
 @dataclass
 class EvalArgs:
     """Arguments of ``evaluate.py`` (every field is a command-line option)."""
@@ -148,9 +139,11 @@ def parse_args(argv: Sequence[str]) -> tuple[EvalArgs, argparse.ArgumentParser]:
 
 def env_config_of(args: EvalArgs) -> dict[str, Any]:
     """The env config every agent starts from (its ``env_overrides`` go on top)."""
+    from agents.evaluation.runner import REALISTIC_IMPERFECTIONS
+
     config: dict[str, Any] = {"start": args.start, "perception": args.perception}
     if args.ideal:
-        config.update({"steering_lag_s": 0.0, "pedal_lag_s": 0.0, "localization_noise_m": 0.0})
+        config.update(dict.fromkeys(REALISTIC_IMPERFECTIONS, 0.0))
     else:
         config.update(REALISTIC_IMPERFECTIONS)
     config.update(parse_overrides(list(args.env_config)))

@@ -1,9 +1,11 @@
 """The env's collision check: the ego footprint against every obstacle of the scene.
 
-Exact for convex polygons (every polygon of a scene is convex: car and box outlines,
-the regular polygons that contain poles and trunks), by the separating-axis theorem:
-two convex polygons are disjoint iff their projections are disjoint on one of the edge
-normals of either. Touching counts as a collision.
+Exact for convex polygons, by the separating-axis theorem: two convex polygons are
+disjoint iff their projections are disjoint on one of the edge normals of either. Touching
+counts as a collision. The generated scenes' outlines are convex (car and box outlines, the
+regular polygons that contain poles and trunks); a non-convex outline (a TPCAP case's
+obstacle) is cut into triangles by ear clipping (:func:`convex_pieces`), whose union is the
+polygon, so the test stays exact.
 
 Made for the hot path (checked every simulation step):
 - per episode, every obstacle is padded to the same vertex count, and its edge normals
@@ -21,7 +23,8 @@ No tunnelling: between two simulation steps the rear axle moves at most
 the car's length, and turns by at most that over ``min_turning_radius`` (0.044 rad). The
 two footprints then cover the swept area except for slivers at the corners whose width is
 the arc's sagitta, ``r (1 - cos(dyaw / 2))`` with r ~ 5.5 m: about 1.3 mm, far thinner than
-the thinnest obstacle (a pole, >= 0.12 m across).
+the thinnest obstacle (a pole, >= 0.12 m across). The TPCAP car at its 2.5 m/s limit moves
+0.125 m a step, and the public cases' obstacles are decimetres to metres across.
 """
 
 from __future__ import annotations
@@ -34,7 +37,13 @@ import numpy as np
 from autopark_env.scene import Scene
 from autopark_env.vehicle_params import VehicleParams
 
-__all__ = ["CollisionChecker", "split_long_rectangle", "CONTACT_OBSTACLE", "CONTACT_BOUNDS"]
+__all__ = [
+    "CollisionChecker",
+    "split_long_rectangle",
+    "convex_pieces",
+    "CONTACT_OBSTACLE",
+    "CONTACT_BOUNDS",
+]
 
 CONTACT_OBSTACLE = 1
 """:meth:`CollisionChecker.check`: the footprint touches an obstacle."""
@@ -65,6 +74,58 @@ def split_long_rectangle(polygon: np.ndarray, max_piece_length: float) -> list[n
     bottom = p0[None, :] + t[:, None] * (p1 - p0)[None, :]
     top = p3[None, :] + t[:, None] * (p2 - p3)[None, :]
     return [np.array([bottom[i], bottom[i + 1], top[i + 1], top[i]]) for i in range(n)]
+
+
+def _cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """z of (a - o) x (b - o): > 0 when o -> a -> b turns left."""
+    return float((a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]))
+
+
+def convex_pieces(polygon: np.ndarray) -> list[np.ndarray]:
+    """Convex polygons whose union is ``polygon`` (n, 2), a simple polygon of either winding.
+
+    A convex polygon is returned as it is; a non-convex one as triangles, by ear clipping
+    (Meisters 1975: every simple polygon of more than three vertices has an ear, a vertex
+    whose triangle with its two neighbours lies inside the polygon; clip it and repeat).
+    Collinear vertices are dropped first: they carry no area.
+    """
+    poly = np.asarray(polygon, dtype=float)
+    n = len(poly)
+    turns = [_cross(poly[i - 1], poly[i], poly[(i + 1) % n]) for i in range(n)]
+    scale = float(np.ptp(poly, axis=0).max()) ** 2
+    tol = 1e-12 * scale
+    if all(t >= -tol for t in turns) or all(t <= tol for t in turns):
+        return [poly]
+    # Counter-clockwise, collinear vertices dropped.
+    area2 = float(
+        np.sum(poly[:, 0] * np.roll(poly[:, 1], -1) - np.roll(poly[:, 0], -1) * poly[:, 1])
+    )
+    ring = [poly[i] for i in (range(n) if area2 > 0 else range(n - 1, -1, -1))]
+    ring = [
+        p
+        for i, p in enumerate(ring)
+        if abs(_cross(ring[i - 1], p, ring[(i + 1) % len(ring)])) > tol
+    ]
+    triangles = []
+    while len(ring) > 3:
+        m = len(ring)
+        for i in range(m):
+            a, b, c = ring[i - 1], ring[i], ring[(i + 1) % m]
+            if _cross(a, b, c) <= tol:
+                continue  # reflex (or flat): not an ear
+            others = (ring[j] for j in range(m) if j not in (i - 1 if i else m - 1, i, (i + 1) % m))
+            if any(
+                _cross(a, b, p) >= -tol and _cross(b, c, p) >= -tol and _cross(c, a, p) >= -tol
+                for p in others
+            ):
+                continue  # another vertex inside or on the triangle: not an ear
+            triangles.append(np.array([a, b, c]))
+            del ring[i]
+            break
+        else:  # pragma: no cover - a simple polygon always has an ear
+            raise ValueError("convex_pieces: no ear found; is the polygon simple?")
+    triangles.append(np.array(ring))
+    return triangles
 
 
 @numba.njit(cache=True, nogil=True)
@@ -160,7 +221,8 @@ class CollisionChecker:
     Parameters
     ----------
     scene : Scene
-        Obstacles are ``scene.obstacle_polygons()`` (cars, kerbs, walls, trunks, poles).
+        Obstacles are ``scene.obstacle_polygons()`` (cars, kerbs, walls, trunks, poles,
+        polygon obstacles; non-convex ones cut by :func:`convex_pieces`).
     vehicle : VehicleParams
         The ego car (its footprint spans ``[-rear_overhang, wheelbase + front_overhang]``
         along the heading, ``+-width / 2`` across it, from the rear axle).
@@ -171,7 +233,8 @@ class CollisionChecker:
     def __init__(self, scene: Scene, vehicle: VehicleParams, max_piece_length: float = 4.0):
         pieces: list[np.ndarray] = []
         for poly in scene.obstacle_polygons():
-            pieces.extend(split_long_rectangle(poly, max_piece_length))
+            for piece in convex_pieces(poly):
+                pieces.extend(split_long_rectangle(piece, max_piece_length))
         self.polygons = pieces
         """Obstacle pieces checked, each (n_i, 2) [m]."""
         self.vehicle = vehicle

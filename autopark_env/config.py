@@ -9,6 +9,7 @@ documented here; the env's docstring lists them too.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any
 
@@ -33,7 +34,9 @@ __all__ = [
     "VEHICLE_PRESETS",
 ]
 
-KINDS = ("parallel", "perpendicular", "random")
+KINDS = ("parallel", "perpendicular", "random", "tpcap")
+"""Scene kinds: the generator's two, 'random' (either, drawn per episode), and 'tpcap' (the
+case of ``case_file``)."""
 START_MODES = ("search", "near")
 PERCEPTIONS = ("ground_truth", "lidar")
 ACTION_MODES = ("acceleration", "pedals")
@@ -77,7 +80,8 @@ class EnvConfig:
     """Everything that shapes a :class:`~autopark_env.env.ParkingEnv` (SI units)."""
 
     kind: str = "parallel"
-    """Scene kind: 'parallel', 'perpendicular' or 'random' (drawn per episode)."""
+    """Scene kind: 'parallel', 'perpendicular', 'random' (drawn per episode) or 'tpcap' (the
+    TPCAP case of ``case_file``, ``autopark/TPCAP-v0``)."""
     start: str = "near"
     """'near': start close to a reachable start point, with random offsets (the usual RL
     task); 'search': start behind the row, driving along the aisle (the paper's task)."""
@@ -136,6 +140,13 @@ class EnvConfig:
     """Subtracted from the reward on the step that collides or leaves the bounds."""
     success_reward: float = 5.0
     """Added to the reward on the step that parks successfully."""
+    case_file: str | None = None
+    """Path of a TPCAP case CSV (:mod:`autopark_env.tpcap_case`): required with kind
+    'tpcap', refused with any other. ``from_dict`` takes a ``case_file`` without a ``kind``
+    as kind 'tpcap', and defaults the vehicle of kind 'tpcap' to ``TPCAP_CAR``. Kind 'tpcap'
+    has ground-truth perception only and no scans (its obstacles are outlines without
+    height, which the LiDAR does not cast against), and does not read ``start`` or
+    ``scene`` (the case fixes the start, the goal and the obstacles)."""
     screen_width: int = 900
     """Rendered image width [px]."""
     screen_height: int = 500
@@ -155,8 +166,16 @@ class EnvConfig:
             )
         if not isinstance(self.scene, SceneConfig):
             raise ValueError(f"config.scene must be a SceneConfig, got {type(self.scene).__name__}")
-        kinds = SCENE_KINDS if self.kind == "random" else (self.kind,)
-        check_vehicle_fits(self.vehicle, self.scene, kinds)
+        if self.kind == "tpcap":
+            self._check_case()
+        else:
+            if self.case_file is not None:
+                raise ValueError(
+                    f"config.case_file is read only by kind 'tpcap' (autopark/TPCAP-v0), got "
+                    f"kind {self.kind!r}"
+                )
+            kinds = SCENE_KINDS if self.kind == "random" else (self.kind,)
+            check_vehicle_fits(self.vehicle, self.scene, kinds)
         if not isinstance(self.lidar, dict):
             raise ValueError(f"config.lidar must be a dict, got {type(self.lidar).__name__}")
         object.__setattr__(self, "lidar", {k: plain_number(v) for k, v in self.lidar.items()})
@@ -254,6 +273,28 @@ class EnvConfig:
     def success_heading_rad(self) -> float:
         return math.radians(self.success_heading_deg)
 
+    def _check_case(self) -> None:
+        """Kind 'tpcap': a case file named, ground-truth perception, no LiDAR."""
+        if self.case_file is None:
+            raise ValueError(
+                "config.case_file is required for kind 'tpcap' (autopark/TPCAP-v0): the path "
+                "of a TPCAP case CSV"
+            )
+        if not isinstance(self.case_file, (str, os.PathLike)):
+            raise ValueError(
+                f"config.case_file must be a path (str), got {type(self.case_file).__name__}"
+            )
+        object.__setattr__(self, "case_file", os.fspath(self.case_file))
+        if self.perception != "ground_truth" or self.expose_scan != "none":
+            raise ValueError(
+                "kind 'tpcap' (autopark/TPCAP-v0) has ground-truth perception only and no "
+                "scans: a TPCAP case gives obstacle outlines without heights, and the LiDAR "
+                "casts only against the generated scenes' boxes and cylinders; set "
+                "perception='ground_truth' and expose_scan='none' (evaluate.py "
+                f"--perception ground_truth), got perception={self.perception!r}, "
+                f"expose_scan={self.expose_scan!r}"
+            )
+
     def _check_sensor_above_ground_band(self) -> None:
         """Raise if the sensor sits so low that LiDAR perception's height filter is empty.
 
@@ -297,7 +338,8 @@ class EnvConfig:
         """Build from a highway-env style dict; an unknown key raises a ``ValueError``.
 
         ``vehicle`` may be a dict, a :class:`VehicleParams` or a preset name; ``scene`` a
-        dict or a :class:`SceneConfig`; ``lidar`` stays a dict.
+        dict or a :class:`SceneConfig`; ``lidar`` stays a dict. A ``case_file`` without a
+        ``kind`` means kind 'tpcap', whose vehicle defaults to ``TPCAP_CAR``.
         """
         if values is None:
             return cls()
@@ -310,6 +352,10 @@ class EnvConfig:
         if unknown:
             raise ValueError(f"unknown config key(s) {unknown}; known keys: {sorted(known)}")
         kwargs = dict(values)
+        if kwargs.get("case_file") is not None and "kind" not in kwargs:
+            kwargs["kind"] = "tpcap"
+        if kwargs.get("kind") == "tpcap" and "vehicle" not in kwargs:
+            kwargs["vehicle"] = TPCAP_CAR
         if "vehicle" in kwargs:
             vehicle = kwargs["vehicle"]
             if isinstance(vehicle, str):

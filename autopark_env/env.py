@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Mapping
+from dataclasses import fields
 from typing import Any
 
 import gymnasium as gym
@@ -17,6 +18,7 @@ from autopark_env.config_utils import key_names
 from autopark_env.dynamics import ACCEL_MAX, BRAKE_MAX
 from autopark_env.ego_vehicle import EgoVehicle
 from autopark_env.observation import ObservationLayout
+from autopark_env.reward import RewardSpec, reward_batch, reward_one, slot_in_goal_frame
 from autopark_env.scenarios import KINDS as SCENE_KINDS
 from autopark_env.scenarios import START_MODES as SCENE_STARTS
 from autopark_env.scenarios import check_vehicle_fits, generate_scene
@@ -37,6 +39,33 @@ _ACTION_KINDS = "iuf"
 """numpy dtype kinds an action may have: signed and unsigned integers, floats."""
 
 
+RECONFIGURABLE = (
+    "success_position_m",
+    "success_heading_deg",
+    "success_speed_mps",
+    "slot_tolerance_m",
+    "scene",
+)
+"""Config keys :meth:`ParkingEnv.reconfigure` may change between episodes."""
+
+
+def _reward_spec(cfg: EnvConfig) -> RewardSpec:
+    vp = cfg.vehicle
+    return RewardSpec(
+        weights=tuple(float(w) for w in cfg.reward_weights),
+        p=float(cfg.reward_p),
+        scale=float(cfg.position_scale_m),
+        position_m=float(cfg.success_position_m),
+        heading_rad=float(cfg.success_heading_rad),
+        speed_mps=float(cfg.success_speed_mps),
+        collision_penalty=float(cfg.collision_penalty),
+        success_reward=float(cfg.success_reward),
+        rear=float(vp.rear_overhang),
+        front=float(vp.length - vp.rear_overhang),
+        half_width=float(vp.width / 2.0),
+    )
+
+
 class ParkingEnv(gym.Env):
     """Park a car in a parallel or perpendicular slot of a seeded parking lot.
 
@@ -47,6 +76,15 @@ class ParkingEnv(gym.Env):
     (:class:`~autopark_env.ego_vehicle.EgoVehicle`), a rate-limited, lagged steering
     actuator and a longitudinal plant. Poses are rear-axle poses ``(x, y, yaw)`` in the world
     frame (x along the aisle, y to the left, the kerb face at ``y = 0``).
+
+    ``autopark/TPCAP-v0`` (kind ``'tpcap'``, ``config={"case_file": PATH}``) is a TPCAP
+    2022 case instead (:mod:`autopark_env.tpcap_case`): its start and goal poses, its
+    obstacle polygons (convex or not, colliding as their exact outlines), its bounds (the
+    box around start, goal and obstacles grown by 15 m), in the case's frame shifted to
+    the goal for the cases near 1e9 m (``env.unwrapped.case.origin``), and the competition's
+    car (``TPCAP_CAR``) unless ``vehicle`` says otherwise. The same every episode; the seed
+    draws the noise. Ground-truth perception only: the case gives outlines without
+    heights and the LiDAR casts against boxes and cylinders only.
 
     ## Action Space
 
@@ -91,8 +129,10 @@ class ParkingEnv(gym.Env):
     default car and s = 10 they are 1e3, 10 and 10.
 
     With ``perception="ground_truth"`` the rectangles are the true obstacles (cars, kerb,
-    walls, trunks and poles as squares), plus ``rectangle_noise_m``; with ``"lidar"`` those
-    found by :func:`autopark_env.perception.perceive` in the latest scan, held between scans.
+    walls, trunks and poles as squares; a TPCAP polygon as its minimum-area bounding
+    rectangle, which for a non-convex one covers its hollows too), plus
+    ``rectangle_noise_m``; with ``"lidar"`` those found by
+    :func:`autopark_env.perception.perceive` in the latest scan, held between scans.
 
     ## Rewards
 
@@ -100,9 +140,19 @@ class ParkingEnv(gym.Env):
     sequence of dicts, as SB3's HER passes) is highway-env parking's weighted p-norm
     ``-(w . |achieved - desired|) ** p`` (``reward_weights``, ``reward_p``), minus
     ``collision_penalty`` if ``info["collision"]`` or ``info["out_of_bounds"]``, plus
-    ``success_reward`` if ``info["is_success"]``. The step reward equals
-    ``compute_reward(obs["achieved_goal"], obs["desired_goal"], info)``. Under HER
-    relabelling the penalty and the bonus keep the flags of the original transition.
+    ``success_reward`` when the achieved goal is parked at the desired one: within
+    ``success_position_m`` and ``success_heading_deg`` of it, the footprint inside the slot
+    carried to the desired goal (``info["slot_in_goal_frame"]``; no slot test in a TPCAP
+    case), standing (``|info["speed"]| <= success_speed_mps``), not crashed. The step reward
+    equals ``compute_reward(obs["achieved_goal"], obs["desired_goal"], info)``.
+
+    It is HER-correct (:mod:`autopark_env.reward`): every goal-dependent term is computed
+    from the two goal vectors, so a relabelled goal the car reached earns the bonus and an
+    original success relabelled with a missed goal does not; only the goal-independent
+    flags (crash, speed) come from the stored ``info``. At the episode's own goal the bonus
+    is ``is_success`` judged on the observed pose (the achieved goal): without localisation
+    noise the two agree, with it the reward follows what the agent observes while
+    ``is_success``, the termination and the evaluation use the true pose.
 
     ## Starting State
 
@@ -118,16 +168,20 @@ class ParkingEnv(gym.Env):
     Should a start still touch an obstacle or leave the bounds, the whole scene is drawn
     again from the same generator, at most ``MAX_START_DRAWS`` (100) times, after which
     ``reset`` raises a ``ValueError`` naming the scene keys. A free first draw is kept as
-    drawn (one scene per episode). Everything is drawn from ``self.np_random``:
+    drawn (one scene per episode). A TPCAP case starts at its start pose, at rest; a
+    start that touches an obstacle or leaves the bounds raises ``ValueError`` when the env
+    is made. Everything is drawn from ``self.np_random``:
     ``reset(seed=s)`` fixes the whole episode (scene, start, noise, scans); ``options``
-    (a dict, or None) may set ``kind`` and ``start`` for one episode.
+    (a dict, or None) may set ``kind`` and ``start`` for one episode (neither, for a TPCAP
+    case).
 
     ## Episode End
 
     Terminated on success (``|speed| <= success_speed_mps``, the footprint inside the slot
     polygon within ``slot_tolerance_m``, rear-axle distance to the goal
     ``<= success_position_m`` (0.20 m) and heading error ``<= success_heading_deg``
-    (3 deg): far stricter than highway-env parking's, which accepts about 1.4 m and 34 deg),
+    (3 deg): far stricter than highway-env parking's, which accepts about 1.4 m and 34 deg;
+    a TPCAP case has no slot, so there the footprint test is left out),
     on a collision (footprint touches an obstacle, checked every simulation step) or on
     leaving ``scene.bounds``. Truncated by the registry's ``max_episode_steps`` (1000 = 100 s
     at 10 Hz); an env built without ``gym.make`` never truncates.
@@ -141,8 +195,9 @@ class ParkingEnv(gym.Env):
 
     | key | default | meaning |
     |-----|---------|---------|
-    | kind | id's | 'parallel', 'perpendicular', 'random' (drawn per episode) |
-    | start | 'near' | 'near' or 'search' |
+    | kind | id's | 'parallel', 'perpendicular', 'random' (drawn per episode), 'tpcap' |
+    | case_file | None | path of a TPCAP case CSV: required by kind 'tpcap' (a ``case_file`` alone means that kind), refused by the others; a missing or malformed file raises ``ValueError`` |
+    | start | 'near' | 'near' or 'search' (not read by kind 'tpcap') |
     | perception | 'ground_truth' | 'ground_truth' or 'lidar' |
     | action_mode | 'acceleration' | 'acceleration' or 'pedals' |
     | vehicle | DEFAULT_CAR | dict of VehicleParams fields, or 'default' / 'tpcap' |
@@ -167,7 +222,8 @@ class ParkingEnv(gym.Env):
     | trail_length | 400 | past positions drawn |
 
     ``info``: ``is_success``, ``collision``, ``out_of_bounds``, ``slot``
-    (``Slot.as_dict()``, the true slot), ``goal`` (rear-axle pose), ``position_error_m``,
+    (``Slot.as_dict()``, the true slot; for a TPCAP case, kind 'tpcap', the car's footprint
+    at the goal), ``goal`` (rear-axle pose), ``position_error_m``,
     ``heading_error_deg``, ``speed``, ``kind``, ``rear_axle_pose`` (true), ``time`` [s],
     ``detected_slot`` (``Slot.as_dict()`` or None; None unless ``perception="lidar"``),
     and with ``expose_scan="info"``: ``lidar_points`` (n, 5) ``[x, y, z, intensity, class]``
@@ -185,6 +241,7 @@ class ParkingEnv(gym.Env):
     >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     >>> info["is_success"], info["slot"]["kind"]
     (False, 'parallel')
+    >>> env = gym.make("autopark/TPCAP-v0", config={"case_file": "Case1.csv"})  # doctest: +SKIP
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
@@ -237,8 +294,8 @@ class ParkingEnv(gym.Env):
         self._max_dec = v.max_deceleration
         self._substeps = cfg.substeps
         self._sim_dt = cfg.simulation_dt
-        self._w = cfg.reward_weights
-        self._p = cfg.reward_p
+        self._reward = _reward_spec(cfg)
+        self._pending_config: EnvConfig | None = None
         self._noise_m = cfg.localization_noise_m
         self._noise_rad = math.radians(cfg.localization_noise_deg)
         self._scan_period = 1.0 / cfg.lidar_rate_hz
@@ -252,15 +309,25 @@ class ParkingEnv(gym.Env):
         self._renderer = None
         self._collision = False
         self._out_of_bounds = False
+        self.case = None
+        """The :class:`~autopark_env.tpcap_case.TpcapCase` of kind 'tpcap' (None otherwise)."""
+        if cfg.kind == "tpcap":
+            self._load_case()
 
     # Gymnasium API ----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        if self._pending_config is not None:
+            self.config, self._pending_config = self._pending_config, None
+            self._reward = _reward_spec(self.config)
         cfg = self.config
-        kind, start = self._episode_choices(options)
-        if kind == "random":
-            kind = SCENE_KINDS[int(self.np_random.integers(len(SCENE_KINDS)))]
-        scene, self.collision_checker = self._draw_scene(kind, start)
+        if self.case is not None:
+            scene, self.collision_checker = self._case_scene(options)
+        else:
+            kind, start = self._episode_choices(options)
+            if kind == "random":
+                kind = SCENE_KINDS[int(self.np_random.integers(len(SCENE_KINDS)))]
+            scene, self.collision_checker = self._draw_scene(kind, start)
         self.scene = scene
         self.vehicle = EgoVehicle(
             cfg.vehicle, scene.start, 0.0, cfg.action_mode, cfg.steering_lag_s, cfg.pedal_lag_s
@@ -275,6 +342,13 @@ class ParkingEnv(gym.Env):
             math.sin(slot.yaw),
             slot.length / 2.0 + cfg.slot_tolerance_m,
             slot.depth / 2.0 + cfg.slot_tolerance_m,
+        )
+        # The slot as the reward sees it: in the goal's frame, so that it moves with a
+        # relabelled goal (:mod:`autopark_env.reward`). A TPCAP case has no slot.
+        self._slot_in_goal = (
+            None
+            if self.case is not None
+            else slot_in_goal_frame((slot.x, slot.y, slot.yaw), *self._slot_frame[4:], self._goal)
         )
         self._set_rectangles(scene.obstacle_rectangles())
         self.time = 0.0
@@ -325,16 +399,51 @@ class ParkingEnv(gym.Env):
             self.render()
         return obs, reward, terminated, False, info
 
+    def reconfigure(self, changes: Mapping[str, Any]) -> None:
+        """Change the task from the next ``reset`` on: a training curriculum's tolerances and
+        start ranges (:data:`RECONFIGURABLE`; ``scene`` as a dict of the
+        :class:`~autopark_env.scenarios.SceneConfig` fields to change).
+
+        Validated at once (``ValueError`` naming the key, as at construction); the
+        observation and action spaces stay the same. Reached through a vector env with
+        ``env_method("reconfigure", changes)``.
+        """
+        if not isinstance(changes, Mapping):
+            raise ValueError(f"reconfigure takes a dict, got {type(changes).__name__}")
+        bad = sorted(str(k) for k in changes if k not in RECONFIGURABLE)
+        if bad:
+            raise ValueError(
+                f"reconfigure cannot change {bad}: only {list(RECONFIGURABLE)} (the others "
+                "fix the spaces or the simulation; make a new env for them)"
+            )
+        values = dict(changes)
+        base = self._pending_config or self.config
+        if "scene" in values:
+            if self.case is not None:
+                raise ValueError("reconfigure: a TPCAP case has no scene ranges to change")
+            scene = values["scene"]
+            if isinstance(scene, Mapping):
+                current = {f.name: getattr(base.scene, f.name) for f in fields(base.scene)}
+                values["scene"] = {**current, **scene}
+        merged = {f.name: getattr(base, f.name) for f in fields(base)}
+        merged.update(values)
+        new = EnvConfig.from_dict(merged)
+        if ObservationLayout(new, self.layout.max_points).observation_space() != (
+            self.observation_space
+        ):
+            raise ValueError(f"reconfigure {sorted(values)} would change the observation space")
+        self._pending_config = new
+
     def compute_reward(self, achieved_goal, desired_goal, info) -> float | np.ndarray:
-        """Weighted p-norm goal reward, collision penalty and success bonus (see class doc).
+        """The reward of the class doc, from the goal vectors (:mod:`autopark_env.reward`).
 
         Parameters
         ----------
         achieved_goal, desired_goal : array, shape (4,) or (B, 4)
         info : dict, or a sequence / array of B dicts
-        Returns a float for one transition, an array (B,) for a batch.
+        Returns a float for one transition, an array (B,) for a batch; the two agree bit
+        for bit.
         """
-        cfg = self.config
         ag = np.asarray(achieved_goal, dtype=np.float64)
         dg = np.asarray(desired_goal, dtype=np.float64)
         if ag.shape != dg.shape or ag.shape[-1:] != (4,):
@@ -342,44 +451,22 @@ class ParkingEnv(gym.Env):
                 "achieved_goal and desired_goal must both have shape (4,) or (B, 4), got "
                 f"{ag.shape} and {dg.shape}"
             )
-        # One expression for one transition and for a batch, element by element, so both
-        # give bit-identical rewards (SB3's check_env and HER compare them exactly).
-        # p = 0.5 takes a square root, correctly rounded in Python and numpy alike, so the
-        # step's fast scalar path matches the batch exactly too.
-        w0, w1, w2, w3 = self._w
-        p = self._p
-        if ag.ndim == 1 and isinstance(info, dict) and p == 0.5:
-            a, d = ag.tolist(), dg.tolist()
-            dist = (
-                abs(a[0] - d[0]) * w0
-                + abs(a[1] - d[1]) * w1
-                + abs(a[2] - d[2]) * w2
-                + abs(a[3] - d[3]) * w3
-            )
-            crash = bool(info.get("collision", False) or info.get("out_of_bounds", False))
-            success = bool(info.get("is_success", False))
-            return -math.sqrt(dist) - cfg.collision_penalty * crash + cfg.success_reward * success
-        diff = np.abs(ag - dg)
-        dist = diff[..., 0] * w0 + diff[..., 1] * w1 + diff[..., 2] * w2 + diff[..., 3] * w3
-        reward = -np.sqrt(dist) if p == 0.5 else -np.power(dist, p)
         if ag.ndim == 1:
             if not isinstance(info, dict):
                 raise ValueError(
                     f"info must be a dict for one transition, got {type(info).__name__}"
                 )
-            infos = [info]
-        elif isinstance(info, dict):
-            infos = [info] * dist.size
+            return reward_one(self._reward, ag.tolist(), dg.tolist(), info)
+        batch = ag.shape[:-1]
+        n = int(np.prod(batch))
+        if isinstance(info, dict):
+            infos = [info] * n
         else:
             infos = list(np.asarray(info, dtype=object).ravel())
-        if len(infos) != dist.size:
-            raise ValueError(f"info must hold {dist.size} dicts, got {len(infos)}")
-        crash = np.array(
-            [bool(i.get("collision", False) or i.get("out_of_bounds", False)) for i in infos]
-        ).reshape(dist.shape)
-        success = np.array([bool(i.get("is_success", False)) for i in infos]).reshape(dist.shape)
-        out = reward - cfg.collision_penalty * crash + cfg.success_reward * success
-        return float(out) if ag.ndim == 1 else out
+        if len(infos) != n:
+            raise ValueError(f"info must hold {n} dicts, got {len(infos)}")
+        rewards = reward_batch(self._reward, ag.reshape(n, 4), dg.reshape(n, 4), infos)
+        return rewards.reshape(batch)
 
     def render(self):
         if self.render_mode is None:
@@ -452,6 +539,34 @@ class ParkingEnv(gym.Env):
         if not isinstance(start, str) or start not in SCENE_STARTS:
             raise ValueError(f"options['start'] must be one of {list(SCENE_STARTS)}, got {start!r}")
         return kind, start
+
+    def _load_case(self) -> None:
+        """Kind 'tpcap': read the case once, build its scene and checker, check its start."""
+        from autopark_env.tpcap_case import case_scene, read_case
+
+        cfg = self.config
+        self.case = read_case(cfg.case_file)
+        scene = case_scene(self.case, cfg.vehicle)
+        checker = CollisionChecker(scene, cfg.vehicle)
+        contact = checker.check(*scene.start)
+        if contact:
+            what = "touches an obstacle" if contact == CONTACT_OBSTACLE else "leaves the bounds"
+            raise ValueError(
+                f"{cfg.case_file}: the case's start pose {scene.start} {what} for the car "
+                f"({cfg.vehicle.length:g} m x {cfg.vehicle.width:g} m)"
+            )
+        self._tpcap = (scene, checker)
+
+    def _case_scene(self, options) -> tuple[Scene, CollisionChecker]:
+        """Kind 'tpcap': the case's scene (the same every episode); no reset option applies."""
+        if options is not None and not isinstance(options, Mapping):
+            raise ValueError(f"reset options must be a dict or None, got {type(options).__name__}")
+        if options:
+            raise ValueError(
+                f"reset option(s) {key_names(options)} do not apply to kind 'tpcap': the case "
+                "fixes the start, the goal and the obstacles"
+            )
+        return self._tpcap
 
     def _draw_scene(self, kind: str, start: str) -> tuple[Scene, CollisionChecker]:
         """Draw scenes from ``self.np_random`` until the start pose is free; its checker too.
@@ -602,13 +717,15 @@ class ParkingEnv(gym.Env):
         gx, gy, gyaw = self._goal
         pos_err = math.hypot(x - gx, y - gy)
         head_err = abs(math.remainder(yaw - gyaw, _TWO_PI))
+        # A TPCAP case has no slot, only its goal pose (its "slot" is the car's footprint
+        # there, which a car within the tolerances necessarily pokes out of).
         success = (
             not self._collision
             and not self._out_of_bounds
             and abs(v.speed) <= cfg.success_speed_mps
             and pos_err <= cfg.success_position_m
             and head_err <= cfg.success_heading_rad
-            and self._in_slot()
+            and (self.case is not None or self._in_slot())
         )
         info = {
             "is_success": bool(success),
@@ -619,6 +736,7 @@ class ParkingEnv(gym.Env):
             "position_error_m": pos_err,
             "heading_error_deg": math.degrees(head_err),
             "speed": v.speed,
+            "slot_in_goal_frame": self._slot_in_goal,
             "kind": self.scene.kind,
             "rear_axle_pose": (x, y, yaw),
             "time": self.time,

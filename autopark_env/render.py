@@ -4,8 +4,9 @@ The env hands the renderer a :class:`Snapshot` of what to draw; the renderer kno
 of the env. Draws the lot (asphalt, sidewalk, kerb, walls, markings), the parked cars (body, cabin,
 wheels), trees and poles, the free slot and the goal footprint, the ego car with its
 steered front wheels, its trail, and the path an agent handed to ``set_display_path``;
-with LiDAR perception also the perceived rectangles and the detected slot (yellow).
-World frame: x to the right, y up on the screen.
+with LiDAR perception also the perceived rectangles and the detected slot (yellow). A scene
+without a row (a TPCAP case) is drawn as its polygon obstacles, filled, and the view fits
+them with the start and the goal. World frame: x to the right, y up on the screen.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ ASPHALT = (72, 74, 78)
 SIDEWALK = (168, 166, 158)
 KERB = (214, 212, 204)
 WALL = (128, 112, 96)
+OUTLINE_OBSTACLE = (150, 96, 84)
 MARKING = (236, 236, 230)
 SLOT = (90, 210, 120)
 GOAL = (120, 220, 255)
@@ -84,6 +86,11 @@ def _shade(color, factor: float):
     return tuple(max(0, min(255, int(c * factor))) for c in color[:3])
 
 
+def _has_row(scene: Scene) -> bool:
+    """Whether the scene is a generated lot (a kerb-side row), not a TPCAP case."""
+    return math.isfinite(scene.row_depth)
+
+
 class Renderer:
     """Draw an env's state to an image (``rgb_array``) or a window (``human``)."""
 
@@ -117,14 +124,21 @@ class Renderer:
 
     # View -----------------------------------------------------------------------------
     def _fit_view(self, scene: Scene) -> None:
-        row = [c for c in scene.cars if c.y < scene.row_depth]
-        xs = [float(c.polygon()[:, 0].min()) for c in row] + [
-            float(c.polygon()[:, 0].max()) for c in row
-        ]
-        xs += [scene.start[0] - 3.0, scene.start[0] + 6.0, scene.goal[0]]
-        x0, x1 = min(xs) - 3.0, max(xs) + 3.0
-        y0 = -4.0
-        y1 = scene.row_depth + scene.aisle_width + 3.0
+        if _has_row(scene):
+            row = [c for c in scene.cars if c.y < scene.row_depth]
+            xs = [float(c.polygon()[:, 0].min()) for c in row] + [
+                float(c.polygon()[:, 0].max()) for c in row
+            ]
+            xs += [scene.start[0] - 3.0, scene.start[0] + 6.0, scene.goal[0]]
+            x0, x1 = min(xs) - 3.0, max(xs) + 3.0
+            y0 = -4.0
+            y1 = scene.row_depth + scene.aisle_width + 3.0
+        else:
+            pts = np.concatenate(
+                [np.array([scene.start[:2], scene.goal[:2]])]
+                + [p.polygon() for p in scene.polygon_obstacles]
+            )
+            (x0, y0), (x1, y1) = pts.min(axis=0) - 3.0, pts.max(axis=0) + 3.0
         w, h = self.size
         self.scale = min(w / (x1 - x0), h / (y1 - y0))
         # Centre the fitted region on the screen.
@@ -196,10 +210,15 @@ class Renderer:
         pg = self.pygame
         surf = self.surface
         surf.fill(ASPHALT)
-        x_far0, x_far1 = self.x0 - 100.0, self.x0 + 1000.0
-        self._poly(
-            surf, SIDEWALK, [(x_far0, -0.3), (x_far1, -0.3), (x_far1, -50.0), (x_far0, -50.0)]
-        )
+        if _has_row(scene):
+            x_far0, x_far1 = self.x0 - 100.0, self.x0 + 1000.0
+            self._poly(
+                surf, SIDEWALK, [(x_far0, -0.3), (x_far1, -0.3), (x_far1, -50.0), (x_far0, -50.0)]
+            )
+        for obstacle in scene.polygon_obstacles:
+            # pygame fills non-convex polygons as they are (even-odd scanlines).
+            self._poly(surf, WALL, obstacle.polygon())
+            self._poly(surf, OUTLINE_OBSTACLE, obstacle.polygon(), 1)
         for box in scene.boxes:
             color = {"kerb": KERB, "wall": WALL, "marking": MARKING}.get(box.kind, WALL)
             self._poly(surf, color, box.polygon())

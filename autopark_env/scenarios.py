@@ -7,12 +7,17 @@ Layout (world frame, x along the aisle, y to the left): a kerb with its face at 
 and a sidewalk behind it (trees, poles); the parked row at ``0 < y < row_depth`` with one
 free slot; the aisle ``row_depth < y < row_depth + aisle_width``; beyond it a wall or a
 row of cars (parallel) or the opposite perpendicular row.
+
+Scene families (:data:`FAMILIES`) are named presets of :class:`SceneConfig` for the cases
+beyond the paper's two scenes: narrow aisles that need the paper's Fig 3b manoeuvre, slots
+down to the one-manoeuvre minimum, and rows with gaps too small to park in before the slot.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +26,15 @@ from autopark_env.geometry import pose_from_body_center
 from autopark_env.scene import INTENSITY, Box, Cylinder, ParkedCar, Scene, Slot
 from autopark_env.vehicle_params import VehicleParams
 
-__all__ = ["SceneConfig", "generate_scene", "check_vehicle_fits", "KINDS", "START_MODES"]
+__all__ = [
+    "SceneConfig",
+    "SceneFamily",
+    "FAMILIES",
+    "generate_scene",
+    "check_vehicle_fits",
+    "KINDS",
+    "START_MODES",
+]
 
 KINDS = ("parallel", "perpendicular")
 START_MODES = ("search", "near")
@@ -35,11 +48,72 @@ _FLOAT_RANGES = (
     ("perpendicular_slot_width", 0.8, 4.0),
     ("parallel_aisle_width", 2.5, 20.0),
     ("perpendicular_aisle_width", 2.5, 20.0),
+    ("perpendicular_opposite_gap", 0.0, 2.0),
+    ("parallel_decoy_length", 0.3, 4.0),
+    ("perpendicular_decoy_width", 0.3, 4.0),
     ("near_longitudinal_offset", -5.0, 5.0),
     ("near_lateral_offset", -2.0, 2.0),
     ("search_start_distance", 0.5, 30.0),
 )
 """The (min, max) fields of :class:`SceneConfig` and the limits of their values."""
+_COUNT_RANGES = ("cars_before_slot", "cars_after_slot", "trees", "poles", "decoys")
+"""The (min, max) integer fields of :class:`SceneConfig` (each within [0, 20])."""
+
+
+@dataclass(frozen=True)
+class SceneFamily:
+    """A named preset of :class:`SceneConfig` fields and what its scenes test."""
+
+    fields: dict[str, Any]
+    """The :class:`SceneConfig` values the family sets (the others keep their defaults)."""
+    tests: str
+    """What the family's scenes exercise, in one sentence (the README's scenario table)."""
+
+
+FAMILIES: dict[str, SceneFamily] = {
+    "default": SceneFamily(
+        {}, "the paper's two scenes: slots 1.07-1.43x the one-manoeuvre minimum, wide aisles"
+    ),
+    "narrow_aisle": SceneFamily(
+        {
+            "perpendicular_aisle_width": (4.1, 4.5),
+            "perpendicular_slot_width": (1.6, 1.8),
+            "perpendicular_opposite_gap": (0.0, 0.0),
+        },
+        "perpendicular bays off aisles of 4.1-4.5 m, narrower than the 4.56 m that the exit "
+        "of eq 5-6 sweeps (DEFAULT_CAR): the turn out starts deeper (Fig 3b, eq 7-8); bays "
+        "of 1.6-1.8 car widths (2.86-3.22 m), wider than eq 8's minimum for the aisle (2.45 m "
+        "at 4.1 m), some too narrow to turn out of from their centre",
+    ),
+    "tight": SceneFamily(
+        {
+            "parallel_slot_length": (1.407, 1.5),
+            "perpendicular_slot_width": (1.224, 1.31),
+            "exact_slot": True,
+        },
+        "free slots 1.00-1.07x the one-manoeuvre minimum (eq 3, eq 6; DEFAULT_CAR), measured "
+        "between the neighbours' tilted outlines",
+    ),
+    "decoys": SceneFamily(
+        {"decoys": (1, 2), "cars_before_slot": (3, 5)},
+        "one or two gaps too small to park in (parallel 1.1-1.3 car lengths, 0.78-0.92x "
+        "eq 3; perpendicular 0.9-1.05 car widths, 0.74-0.86x eq 6) before the real slot",
+    ),
+}
+"""The scene families, by name: ``SceneConfig(family=name)``, or ``config={"scene":
+{"family": name}}`` at ``gym.make``. Sizes are in the generator's units (car lengths, car
+widths, metres), so the multiples of the minima quoted hold for ``DEFAULT_CAR``."""
+
+_FAMILY_DEFAULTS: dict[str, Any] = {
+    "parallel_slot_length": (1.5, 1.9),
+    "perpendicular_slot_width": (1.4, 1.75),
+    "perpendicular_aisle_width": (6.0, 7.5),
+    "perpendicular_opposite_gap": (0.1, 0.4),
+    "cars_before_slot": (2, 4),
+    "exact_slot": False,
+    "decoys": (0, 0),
+}
+"""Values of the fields a family may set (default None), where the family leaves them."""
 START_CLEARANCE = 0.2
 """Least gap [m] a start footprint keeps from the parked row and the far side of the aisle."""
 START_ROOM = 2.0
@@ -48,20 +122,49 @@ START_ROOM = 2.0
 
 @dataclass(frozen=True)
 class SceneConfig:
-    """Ranges the scene generator draws from (uniformly, unless said otherwise)."""
+    """Ranges the scene generator draws from (uniformly, unless said otherwise).
 
-    parallel_slot_length: tuple[float, float] = (1.5, 1.9)
-    """Free length of a parallel slot, in multiples of the ego car's length. The paper's
-    one-manoeuvre minimum (eq 3, l_s = 0.2 m) is 6.02 m = 1.41 car lengths for the
+    A field whose default is None takes its value from ``family`` (:data:`FAMILIES`), or,
+    where the family does not set it, the default its docstring names; a value given
+    explicitly overrides the family's.
+    """
+
+    family: str = "default"
+    """Named preset, one of :data:`FAMILIES`."""
+    parallel_slot_length: tuple[float, float] | None = None
+    """Free length of a parallel slot, in multiples of the ego car's length; default
+    (1.5, 1.9). The paper's one-manoeuvre minimum (eq 3, l_s = 0.2 m) is 6.02 m = 1.406 car
+    lengths for the default car."""
+    perpendicular_slot_width: tuple[float, float] | None = None
+    """Free width of a perpendicular slot, in multiples of the ego car's width; default
+    (1.4, 1.75). The minimum of eq 6 (l_s = 0.2 m) is 2.19 m = 1.223 car widths for the
     default car."""
-    perpendicular_slot_width: tuple[float, float] = (1.4, 1.75)
-    """Free width of a perpendicular slot, in multiples of the ego car's width."""
+    exact_slot: bool | None = None
+    """Whether the drawn slot length is the free gap between the neighbours' tilted outlines
+    (the cars after the slot move along the row to make it so); default False: it is the gap
+    between their untilted extents, and tilted neighbours take up to a few centimetres
+    (parallel) or about 0.15 m (perpendicular) off it."""
     parallel_aisle_width: tuple[float, float] = (5.0, 7.0)
     """Clear width between the parallel row and the obstacles opposite [m]."""
-    perpendicular_aisle_width: tuple[float, float] = (6.0, 7.5)
-    """Clear width between the perpendicular row and the opposite row [m]."""
-    cars_before_slot: tuple[int, int] = (2, 4)
-    """Parked cars passed before the slot (inclusive range)."""
+    perpendicular_aisle_width: tuple[float, float] | None = None
+    """Clear width between the perpendicular row and the opposite row [m] (the drivable
+    bounds end there); default (6.0, 7.5). The wide-aisle exit of eq 5-6 sweeps 4.56 m for
+    the default car."""
+    perpendicular_opposite_gap: tuple[float, float] | None = None
+    """Gap between the far side of a perpendicular aisle (where the drivable bounds end)
+    and the nearest bumpers of the opposite row [m]; default (0.1, 0.4)."""
+    cars_before_slot: tuple[int, int] | None = None
+    """Parked cars passed before the slot (inclusive range); default (2, 4)."""
+    decoys: tuple[int, int] | None = None
+    """Gaps too small to park in among the cars before the slot (inclusive range), each
+    between two of them, at random places; default (0, 0). At most
+    ``cars_before_slot[0] - 1``."""
+    parallel_decoy_length: tuple[float, float] = (1.1, 1.3)
+    """Length of a parallel decoy gap, in multiples of the ego car's length (eq 3's minimum
+    is 1.406 for the default car)."""
+    perpendicular_decoy_width: tuple[float, float] = (0.9, 1.05)
+    """Width of a perpendicular decoy gap, in multiples of the ego car's width (eq 6's
+    minimum is 1.223 for the default car)."""
     cars_after_slot: tuple[int, int] = (1, 3)
     """Parked cars after the slot (inclusive range)."""
     trees: tuple[int, int] = (1, 3)
@@ -78,11 +181,16 @@ class SceneConfig:
     """'search' start: distance of the front bumper behind the first parked car [m]."""
 
     def __post_init__(self) -> None:
+        check_choice("scene.family", self.family, tuple(FAMILIES))
+        preset = FAMILIES[self.family].fields
+        for name, default in _FAMILY_DEFAULTS.items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, preset.get(name, default))
         # Ranges are stored as checked: tuples of Python floats (ints for the counts).
         for name, low, high in _FLOAT_RANGES:
             value = check_interval(f"scene.{name}", getattr(self, name), low, high)
             object.__setattr__(self, name, value)
-        for name in ("cars_before_slot", "cars_after_slot", "trees", "poles"):
+        for name in _COUNT_RANGES:
             value = getattr(self, name)
             lo, hi = check_interval(f"scene.{name}", value, 0, 20)
             if lo != int(lo) or hi != int(hi):
@@ -90,6 +198,15 @@ class SceneConfig:
             object.__setattr__(self, name, (int(lo), int(hi)))
         if self.cars_before_slot[0] < 1 or self.cars_after_slot[0] < 1:
             raise ValueError("scene.cars_before_slot and scene.cars_after_slot must start at >= 1")
+        if self.decoys[1] > self.cars_before_slot[0] - 1:
+            raise ValueError(
+                f"scene.decoys must stay below scene.cars_before_slot's minimum (a decoy lies "
+                f"between two cars before the slot), got decoys {self.decoys} with "
+                f"cars_before_slot {self.cars_before_slot}"
+            )
+        if not isinstance(self.exact_slot, (bool, np.bool_)):
+            raise ValueError(f"scene.exact_slot must be True or False, got {self.exact_slot!r}")
+        object.__setattr__(self, "exact_slot", bool(self.exact_slot))
         yaw = check_range("scene.near_yaw_offset_deg", self.near_yaw_offset_deg, 0.0, 45.0)
         object.__setattr__(self, "near_yaw_offset_deg", yaw)
 
@@ -139,13 +256,15 @@ def generate_scene(
     return _perpendicular(rng, vehicle, config, start)
 
 
-def _row(rng, n_before, n_after, slot_length, gap_range, place):
+def _row(rng, n_before, n_after, slot_length, gap_range, place, decoys=()):
     """Lay a row of cars along +x with one free gap of ``slot_length``.
 
-    ``place(rng, x_start, extent_along_row_fn)`` makes one car whose row extent starts at
-    ``x_start``; it returns the car and its extent along the row. Returns the cars and the
-    x interval of the free slot.
+    ``place(rng, x_start)`` makes one car whose row extent starts at ``x_start``; it returns
+    the car and its extent along the row. ``decoys``: ``(index, length)`` pairs, the gap
+    before car ``index`` (of the cars before the slot) made ``length`` long instead of
+    drawn from ``gap_range``. Returns the cars and the x interval of the free slot.
     """
+    decoy_lengths = dict(decoys)
     cars = []
     x = 0.0
     slot = None
@@ -153,12 +272,42 @@ def _row(rng, n_before, n_after, slot_length, gap_range, place):
         if i == n_before:
             slot = (x, x + slot_length)
             x += slot_length
+        elif i in decoy_lengths:
+            x += decoy_lengths[i]
         elif i > 0:
             x += rng.uniform(*gap_range)
         car, extent = place(rng, x)
         cars.append(car)
         x += extent
     return cars, slot
+
+
+def _draw_decoys(rng, config, n_before, unit, sizes) -> tuple[tuple[int, float], ...]:
+    """``(index, length)`` of the decoy gaps (see :func:`_row`): how many from
+    ``config.decoys``, before which of the cars 1 .. n_before - 1, and their lengths,
+    ``sizes`` (multiples of ``unit`` [m]). No draw at all when the config has no decoys, so
+    that the scenes of a config without them keep their draws."""
+    if config.decoys == (0, 0):
+        return ()
+    count = _integers(rng, config.decoys)  # at most n_before - 1 (SceneConfig checks)
+    where = sorted(int(i) + 1 for i in rng.choice(n_before - 1, size=count, replace=False))
+    return tuple((i, float(rng.uniform(*sizes)) * unit) for i in where)
+
+
+def _free_gap(cars, n_before: int) -> tuple[float, float]:
+    """The x interval between the outlines of the slot's neighbours (tilted cars reach a
+    little beyond their nominal extent)."""
+    return float(cars[n_before - 1].polygon()[:, 0].max()), float(
+        cars[n_before].polygon()[:, 0].min()
+    )
+
+
+def _exact_slot(cars, n_before: int, slot_length: float) -> list:
+    """The row with the cars after the slot moved along x so that the free gap between the
+    neighbours' outlines is ``slot_length``."""
+    s0, s1 = _free_gap(cars, n_before)
+    shift = slot_length - (s1 - s0)
+    return cars[:n_before] + [replace(c, x=c.x + shift) for c in cars[n_before:]]
 
 
 def _sidewalk(rng, config, x_min, x_max) -> list[Cylinder]:
@@ -333,11 +482,12 @@ def _parallel(rng, vehicle, config, start) -> Scene:
         car = _draw_parked_car(rng, x0 + length / 2, kerb_gap + width / 2, yaw, length, width)
         return car, length
 
-    cars, (s0, s1) = _row(rng, n_before, n_after, slot_length, (0.8, 2.0), place)
-    # Tilted cars reach a little beyond their nominal extent: measure the true free gap.
+    decoys = _draw_decoys(rng, config, n_before, vehicle.length, config.parallel_decoy_length)
+    cars, _ = _row(rng, n_before, n_after, slot_length, (0.8, 2.0), place, decoys)
+    if config.exact_slot:
+        cars = _exact_slot(cars, n_before, slot_length)
     before, after = cars[n_before - 1], cars[n_before]
-    s0 = float(before.polygon()[:, 0].max())
-    s1 = float(after.polygon()[:, 0].min())
+    s0, s1 = _free_gap(cars, n_before)
     outer = [float(c.polygon()[:, 1].max()) for c in cars]
     row_depth = max(max(outer), vehicle.width + 0.4)
     slot_depth = max(
@@ -426,10 +576,12 @@ def _perpendicular(rng, vehicle, config, start) -> Scene:
         car = _draw_parked_car(rng, x0 + width / 2, y, yaw, length, width)
         return car, width
 
-    cars, (s0, s1) = _row(rng, n_before, n_after, slot_width, (0.5, 0.9), place)
-    before, after = cars[n_before - 1], cars[n_before]
-    s0 = float(before.polygon()[:, 0].max())
-    s1 = float(after.polygon()[:, 0].min())
+    decoys = _draw_decoys(rng, config, n_before, vehicle.width, config.perpendicular_decoy_width)
+    cars, _ = _row(rng, n_before, n_after, slot_width, (0.5, 0.9), place, decoys)
+    if config.exact_slot:
+        cars = _exact_slot(cars, n_before, slot_width)
+    before = cars[n_before - 1]
+    s0, s1 = _free_gap(cars, n_before)
     row_depth = max(bay_depth, max(float(c.polygon()[:, 1].max()) for c in cars))
     slot_depth = row_depth
     slot = Slot((s0 + s1) / 2, slot_depth / 2, 0.0, s1 - s0, slot_depth, "perpendicular")
@@ -469,7 +621,12 @@ def _perpendicular(rng, vehicle, config, start) -> Scene:
         )
         cars.append(
             _draw_parked_car(
-                rng, x + width / 2, top + rng.uniform(0.1, 0.4) + length / 2, yaw, length, width
+                rng,
+                x + width / 2,
+                top + rng.uniform(*config.perpendicular_opposite_gap) + length / 2,
+                yaw,
+                length,
+                width,
             )
         )
         x += width + rng.uniform(0.5, 1.2)

@@ -5,6 +5,8 @@ LiDAR reads the 3-D shapes, the collision checker and the planners the 2-D outli
 
 World frame: x along the aisle (the direction the car searches in), y to the left. The
 parked row lies at ``0 < y < row_depth`` with its kerb face at ``y = 0``; the aisle above it.
+A TPCAP case (:func:`autopark_env.tpcap_case.case_scene`) is a scene of another kind: only
+polygon obstacles (:class:`PolygonObstacle`) in the case's own frame, no row.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ __all__ = [
     "ParkedCar",
     "Box",
     "Cylinder",
+    "PolygonObstacle",
     "Slot",
     "Scene",
     "INTENSITY",
@@ -106,6 +109,26 @@ class Cylinder:
 
 
 @dataclass(frozen=True)
+class PolygonObstacle:
+    """An obstacle known only by its ground outline: any simple polygon (a TPCAP case's).
+
+    It collides as its exact outline (:mod:`autopark_env.collision` cuts a non-convex one
+    into triangles); the observation shows it as ``rectangle``. It has no height: the LiDAR
+    does not cast against it (``autopark/TPCAP-v0`` refuses LiDAR perception).
+    """
+
+    vertices: tuple[tuple[float, float], ...]
+    """The outline's vertices (x, y) [m], either winding, convex or not."""
+    rectangle: tuple[float, float, float, float, float]
+    """Its minimum-area bounding rectangle ``(cx, cy, yaw, length, width)`` [m, m, rad, m,
+    m]: the rectangle of the observation. For a non-convex outline it covers the hollows."""
+
+    def polygon(self) -> np.ndarray:
+        """Ground outline, shape (n, 2) [m]."""
+        return np.array(self.vertices, dtype=float)
+
+
+@dataclass(frozen=True)
 class Slot:
     """A free parking space.
 
@@ -121,7 +144,8 @@ class Slot:
     length: float
     depth: float
     kind: str
-    """'parallel' or 'perpendicular'."""
+    """'parallel' or 'perpendicular'; 'tpcap': a case has no slot, this is the car's
+    footprint at the case's goal."""
 
     def polygon(self) -> np.ndarray:
         return rectangle_polygon(self.x, self.y, self.yaw, self.length, self.depth)
@@ -151,31 +175,38 @@ class Scene:
     bounds: tuple[float, float, float, float]
     """Drivable area (x_min, x_max, y_min, y_max) [m]; outside it the episode ends."""
     row_depth: float
-    """Depth of the parked row from the kerb face [m]; the aisle starts above it."""
+    """Depth of the parked row from the kerb face [m]; the aisle starts above it (NaN: the
+    scene has no row, a TPCAP case)."""
     aisle_width: float
-    """Clear width of the aisle between the row and the obstacles opposite [m]."""
+    """Clear width of the aisle between the row and the obstacles opposite [m] (NaN: no row)."""
+    polygon_obstacles: tuple[PolygonObstacle, ...] = ()
+    """Obstacles known only by their outline (a TPCAP case's)."""
     _polygons: list = field(default=None, repr=False, compare=False)
 
     def obstacle_polygons(self, max_height: float = 1.5) -> list[np.ndarray]:
         """Ground outlines of everything a car body can hit, each (N, 2) [m].
 
-        Markings are flat and tree crowns start above ``max_height``, so neither counts.
+        Markings are flat and tree crowns start above ``max_height``, so neither counts;
+        polygon obstacles always count (they have no height).
         """
         if self._polygons is None:
             polys = [c.polygon() for c in self.cars]
             polys += [b.polygon() for b in self.boxes if b.kind != "marking"]
             polys += [c.polygon() for c in self.cylinders if c.z_min < max_height]
+            polys += [p.polygon() for p in self.polygon_obstacles]
             object.__setattr__(self, "_polygons", polys)
         return self._polygons
 
     def obstacle_rectangles(self) -> np.ndarray:
         """Oriented rectangles ``(cx, cy, yaw, length, width)``, shape (K, 5), of every obstacle.
 
-        Cylinders appear as squares of side 2r; markings and crowns are left out.
+        Cylinders appear as squares of side 2r, polygon obstacles as their minimum-area
+        bounding rectangle; markings and crowns are left out.
         """
         rows = [(c.x, c.y, c.yaw, c.length, c.width) for c in self.cars]
         rows += [(b.x, b.y, b.yaw, b.length, b.width) for b in self.boxes if b.kind != "marking"]
         rows += [
             (c.x, c.y, 0.0, 2 * c.radius, 2 * c.radius) for c in self.cylinders if c.kind != "crown"
         ]
+        rows += [p.rectangle for p in self.polygon_obstacles]
         return np.array(rows, dtype=float).reshape(-1, 5)

@@ -16,8 +16,19 @@ The anchor of ``--compare`` is the reference table of ``README.md`` in the cases
 (PythonRobotics Hybrid A* 15/20 at a median of about 11 s; OMPL RRT 13/20; RRT* 10/20),
 measured earlier on this kind of machine; OMPL runs in the same run when installed.
 
+With ``--closed-loop`` each case is also driven closed loop, as the competition scored it:
+the agent (default ``expert-hybrid-astar``: Hybrid A* on the case's map, the path tracker
+and the fuzzy pedals) in ``autopark/TPCAP-v0`` under ``evaluate.py``'s imperfections
+(steering lag 0.1 s, pedal lag 0.2 s, localisation noise 0.03 m; ground-truth perception,
+the only one the scene has), one episode per case, through the evaluation's own episode
+runner. Columns: parked (the env's success: standing within 0.20 m and 3 deg of the goal),
+collision (or leaving the bounds), the largest distance of the driven rear axle from the
+path in hand, time to park (simulated, from the first plan), gear shifts, final errors,
+planning wall time; for a case not parked, the agent's last error or the env's ending.
+
     python benchmarks/tpcap.py --json runs/tpcap.json
     python benchmarks/tpcap.py --planners HybridAStar --episodes 20 --seed 0
+    python benchmarks/tpcap.py --closed-loop --no-open-loop --json runs/tpcap_closed.json
 """
 
 from __future__ import annotations
@@ -32,6 +43,7 @@ import time
 import numpy as np
 import shapely
 
+from agents.evaluation.runner import REALISTIC_IMPERFECTIONS
 from agents.files import write_text
 from autopark_env.geometry import footprint_polygons, wrap_angle
 from planners import CollisionChecker, Plan, PlanningProblem
@@ -46,6 +58,9 @@ REFERENCE = {
     "OMPL RRT* (RS, 10 s)": "10/20",
     "all three": "none solved cases 7, 19, 20",
 }
+TPCAP_ENV = "autopark/TPCAP-v0"
+CLOSED_LOOP_CONFIG = {"perception": "ground_truth", **REALISTIC_IMPERFECTIONS}
+"""evaluate.py's imperfections, with the only perception a TPCAP scene has."""
 TOL_POSE = 0.05  # [m] start / goal position tolerance of the re-check
 TOL_YAW = math.radians(2.0)
 
@@ -266,6 +281,97 @@ class OmplPlanner:
         return Plan(True, poses=poses, directions=dirs, planning_time_s=wall, stats=stats)
 
 
+# ----------------------------------------------------------------------------- closed loop
+def closed_loop(cases: list[tuple[int, str]], agent_name: str, seed: int) -> list[dict]:
+    """Drive each ``(number, path)`` case closed loop once; one row of figures per case."""
+    from agents.evaluation.runner import run_episode
+    from agents.policies.registry import make_agent
+
+    rows = []
+    for i, path in cases:
+        config = {"case_file": path, **CLOSED_LOOP_CONFIG}
+        agent = make_agent(agent_name, env_config=config, seed=seed)
+        t0 = time.perf_counter()
+        record = run_episode(TPCAP_ENV, config, agent, seed)
+        wall = time.perf_counter() - t0
+        why = ""
+        if not record.success:
+            last_error = getattr(agent, "last_error", None)
+            why = (
+                record.error
+                or (last_error.splitlines()[0] if last_error else "")
+                or ("collision" if record.collision else "")
+                or ("out of bounds" if record.out_of_bounds else "")
+                or ("time limit" if record.truncated else "")
+            )
+        row = {
+            "case": i,
+            "parked": record.success,
+            "collision": record.collision or record.out_of_bounds,
+            "max_tracking_error_m": record.max_tracking_error_m,
+            "time_to_park_s": record.time_to_park_s,
+            "gear_shifts": record.gear_shifts,
+            "final_position_error_m": record.final_position_error_m,
+            "final_heading_error_deg": record.final_heading_error_deg,
+            "path_length_m": record.path_length_m,
+            "planning_time_s": record.planning_time_s,
+            "sim_time_s": record.sim_time_s,
+            "steps": record.steps,
+            "wall_time_s": wall,
+            "why_not_parked": why,
+        }
+        rows.append(row)
+        print(
+            f"closed loop case {i:2d} {'parked' if row['parked'] else 'NOT parked':10s} "
+            f"collision {str(row['collision']):5s} track {100 * row['max_tracking_error_m']:5.1f} cm "
+            f"park {row['time_to_park_s']:6.1f} s  shifts {row['gear_shifts']:3d}  "
+            f"final {100 * row['final_position_error_m']:5.1f} cm {row['final_heading_error_deg']:4.2f} deg  "
+            f"plan {row['planning_time_s']:5.2f} s  wall {wall:5.1f} s  {why[:70]}",
+            flush=True,
+        )
+    return rows
+
+
+def _fmt(value: float, scale: float = 1.0, digits: int = 1) -> str:
+    return "-" if not math.isfinite(value) else f"{scale * value:.{digits}f}"
+
+
+def print_closed_loop(rows: list[dict], agent_name: str) -> dict:
+    """The closed-loop table (markdown) and its summary."""
+    print(f"\nClosed loop ({agent_name}, {TPCAP_ENV}, evaluate.py's imperfections)")
+    print(
+        "| case | parked | collision | max track err cm | time to park s | gear shifts "
+        "| final err cm / deg | planning s |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['case']} | {'yes' if r['parked'] else 'no'} | "
+            f"{'yes' if r['collision'] else 'no'} | {_fmt(r['max_tracking_error_m'], 100)} | "
+            f"{_fmt(r['time_to_park_s'])} | {r['gear_shifts']} | "
+            f"{_fmt(r['final_position_error_m'], 100)} / {_fmt(r['final_heading_error_deg'], 1, 2)} "
+            f"| {_fmt(r['planning_time_s'], 1, 2)} |"
+        )
+    parked = [r for r in rows if r["parked"]]
+    summary = {
+        "parked": len(parked),
+        "collision_free": sum(not r["collision"] for r in rows),
+        "cases": len(rows),
+        "median_time_to_park_s": (
+            statistics.median(r["time_to_park_s"] for r in parked) if parked else math.nan
+        ),
+        "median_max_tracking_error_m": (
+            statistics.median(r["max_tracking_error_m"] for r in parked) if parked else math.nan
+        ),
+        "not_parked": {r["case"]: r["why_not_parked"] for r in rows if not r["parked"]},
+    }
+    print(
+        f"parked {summary['parked']}/{len(rows)}, collision-free "
+        f"{summary['collision_free']}/{len(rows)}; not parked: {summary['not_parked'] or '-'}"
+    )
+    return summary
+
+
 # ----------------------------------------------------------------------------- main
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
@@ -279,12 +385,45 @@ def main() -> None:
                    help="planning cap of our planners [s] (the target is 2 s)")  # fmt: skip
     p.add_argument("--ompl-rrt-time", type=float, default=20.0, help="OMPL RRT cap [s]")
     p.add_argument("--ompl-rrtstar-time", type=float, default=10.0, help="OMPL RRT* budget [s]")
+    p.add_argument("--open-loop", action=argparse.BooleanOptionalAction, default=True,
+                   help="plan every case with every planner and re-check the paths")  # fmt: skip
+    p.add_argument("--closed-loop", action="store_true",
+                   help="also drive every case closed loop in autopark/TPCAP-v0")  # fmt: skip
+    p.add_argument("--agent", default="expert-hybrid-astar",
+                   help="the agent of --closed-loop (an evaluate.py agent name)")  # fmt: skip
+    p.add_argument("--closed-loop-seed", type=int, default=1_000_000,
+                   help="reset seed of each closed-loop episode (evaluate.py's first)")  # fmt: skip
     args = p.parse_args()
     if not 1 <= args.episodes <= 20:
         p.error(f"--episodes must lie in 1..20, got {args.episodes}")
     if not os.path.isdir(args.cases):
         p.error(f"--cases {args.cases!r} is not a folder")
 
+    if not (args.open_loop or args.closed_loop):
+        p.error("--no-open-loop without --closed-loop leaves nothing to run")
+    paths = [(i, os.path.join(args.cases, f"Case{i}.csv")) for i in range(1, args.episodes + 1)]
+    report: dict = {"args": vars(args)}
+    if args.open_loop:
+        report.update(open_loop(p, args, paths))
+    if args.closed_loop:
+        from agents.policies.registry import AGENT_NAMES
+
+        if args.agent not in AGENT_NAMES:
+            p.error(f"unknown --agent {args.agent!r}; known: {', '.join(AGENT_NAMES)}")
+        t0 = time.perf_counter()
+        rows = closed_loop(paths, args.agent, args.closed_loop_seed)
+        summary = print_closed_loop(rows, args.agent)
+        summary["wall_time_s"] = time.perf_counter() - t0
+        print(f"closed loop: {summary['wall_time_s']:.0f} s of wall clock")
+        report["closed_loop"] = {"agent": args.agent, "summary": summary, "results": rows}
+    if args.json:
+        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
+        write_text(args.json, json.dumps(report, indent=1))
+        print(f"wrote {args.json}")
+
+
+def open_loop(p: argparse.ArgumentParser, args: argparse.Namespace, paths) -> dict:
+    """Every planner on every case, each path re-checked; the summary printed."""
     factories = our_planners(args.seed, args.time_limit)
     try:
         import ompl  # noqa: F401
@@ -302,8 +441,8 @@ def main() -> None:
         factories = {k: v for k, v in factories.items() if k in args.planners}
 
     problems = []
-    for i in range(1, args.episodes + 1):
-        problem, origin = load_case_with_origin(os.path.join(args.cases, f"Case{i}.csv"))
+    for i, path in paths:
+        problem, origin = load_case_with_origin(path)
         problems.append((i, problem, origin))
     # Warm-up: numba kernels compile (or load from cache) outside the timings.
     warm = problems[0][1]
@@ -381,11 +520,7 @@ def main() -> None:
     print("Reference (README of the cases, earlier runs):")
     for k, val in REFERENCE.items():
         print(f"  {k}: {val}")
-    if args.json:
-        os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
-        report = {"args": vars(args), "summary": summary, "results": results}
-        write_text(args.json, json.dumps(report, indent=1))
-        print(f"wrote {args.json}")
+    return {"summary": summary, "results": results}
 
 
 if __name__ == "__main__":

@@ -347,9 +347,14 @@ def min_perpendicular_slot(
     the right neighbour's corner must sit ``R - sqrt((R - W/2)^2 - d^2)`` right of the rear
     axle, ``d`` the height of the bay's front above O, and the outer rear corner (radius
     hypot(R + W/2, L_ro)) swings ``hypot(R + W/2, L_ro) - R`` left of it. Their sum is the
-    corrected eq 8, ``W_p2 = x_C - x_B``, which as printed mixes symbols. Each side is at
-    least ``W/2 + l_s``. Raises ``ValueError`` when no one-manoeuvre exit exists (the turn
-    would have to start behind the parking pose, or ``d > R - W/2``).
+    corrected eq 8, ``W_p2 = x_C - x_B = hypot(R + W/2, L_ro) - sqrt((R - W/2)^2 - d^2)``.
+    As printed, eq 8 reads ``hypot(R + W/2, L_ro) - (2 sqrt(2) R - W) / 4``: that is this
+    formula with the corner B met at 45 deg on the inner circle (``d = (R - W/2) / sqrt(2)``,
+    whose ``sqrt(...)`` is ``(2 sqrt(2) R - 2 sqrt(2) W / 2) / 4 = (2R - W) / (2 sqrt(2))``),
+    with ``sqrt(2) W`` misprinted as ``W``; the paper's fixed 45 deg does not follow the
+    aisle, d does. Each side is at least ``W/2 + l_s``. Raises ``ValueError`` when no
+    one-manoeuvre exit exists (the turn would have to start behind the parking pose, or
+    ``d > R - W/2``).
     """
     safety = _check(vehicle, safety)
     v = vehicle
@@ -388,11 +393,13 @@ def perpendicular_exit(
     S (eq 14-15): centred across the bay, rear axle ``L_ro + l_s`` from its back, nose
     toward the aisle (``yaw = slot.yaw + pi/2``). ``L_z`` is the shortest straight that lets
     the full-lock right turn clear the right neighbour's front corner (corrected eq 18).
-    With ``aisle_width`` given and too narrow for that turn, the car parks off-centre, as
-    far left as its swinging rear corner allows (the layout of :func:`min_perpendicular_slot`,
-    Fig 3b), and a ``ValueError`` says when even that does not let it turn out. E is one
-    R_min ahead of S along the row and ``R + L_z`` toward the aisle (eq 16-17); the start
-    is E plus one car length along the row.
+    With ``aisle_width`` given and too narrow for that turn (Fig 3b, eq 7-8), the turn
+    starts as deep as the aisle demands (its outer front corner grazes the far side) and
+    the car parks off-centre, to the left by the least shift that gives the turn the room
+    ``R - sqrt((R - W/2)^2 - d^2)`` on the right (eq 8's x_B), and no further than its
+    swinging rear corner allows on the left (eq 8's x_C); a ``ValueError`` says when no
+    shift lets it turn out. E is one R_min ahead of S along the row and ``R + L_z`` toward
+    the aisle (eq 16-17); the start is E plus one car length along the row.
     """
     safety = _check(vehicle, safety)
     frame = _slot_frame(slot)
@@ -415,15 +422,27 @@ def perpendicular_exit(
                 f"turn would have to start {y_s - latest:.2f} m behind the parking pose"
             )
         if y_o > latest:
-            # Fig 3b: park off-centre, as far left as the swinging rear corner allows, to
-            # give the turn room on the right (the layout of min_perpendicular_slot).
-            u_s = min(0.0, -slot.length / 2 + max(v.width / 2 + safety, r_ro - r))
-            y_o = max(y_s, _perp_turn_centre_lower_bound(v, slot.length / 2 - u_s, slot.depth))
-            if y_o > latest + 1e-9:
+            # Fig 3b: the turn starts at the latest height the aisle allows; the right
+            # neighbour's corner must then lie `right` right of the rear axle (eq 8's x_B),
+            # so the car parks left of centre by the least shift that gives it that room,
+            # and no further left than its swinging rear corner allows (eq 8's x_C).
+            d = slot.depth - latest
+            r_in = r - v.width / 2
+            if d > r_in:
+                raise ValueError(
+                    f"aisle_width {aisle_width:.2f} m is too narrow: the bay front lies "
+                    f"{d:.2f} m above the turning centre, more than R_min - W/2 = {r_in:.2f} m"
+                )
+            right = r - math.sqrt(r_in**2 - d**2)
+            u_s = min(0.0, slot.length / 2 - right)
+            limit = -slot.length / 2 + max(v.width / 2 + safety, r_ro - r)
+            if u_s < limit - 1e-9:
                 raise ValueError(
                     f"bay {slot.length:.2f} m is too narrow for aisle_width {aisle_width:.2f} m: "
-                    f"the turn must start {y_o - latest:.2f} m further out than the aisle allows"
+                    f"the turn needs {right:.2f} m right of the rear axle, the bay leaves at "
+                    f"most {slot.length / 2 - limit:.2f} m"
                 )
+            y_o = latest
     l_z = y_o - y_s
     park = _to_world(frame, u_s, -slot.depth / 2 + y_s, math.pi / 2)
     segments = ((0.0, l_z), (-1.0 / r, r * math.pi / 2), (0.0, v.length))

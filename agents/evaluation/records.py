@@ -22,6 +22,7 @@ __all__ = [
     "to_jsonable",
     "wilson_interval",
     "minimum_slot_length",
+    "wrong_slots",
     "polyline_distance",
     "cumulative_length",
     "count_gear_shifts",
@@ -103,6 +104,16 @@ class EpisodeRecord:
     scene_key: list
     """``[slot centre x, y, yaw, length, depth, goal x, y, yaw]`` rounded to 1e-6: equal for
     every agent given the same env id, config and seed (checked by ``evaluate.py``)."""
+    slots_taken: int | None = None
+    """How many slots the agent took to park in (its ``slots_taken``); None for an agent
+    that does not search for its slot."""
+    wrong_slots_taken: int | None = None
+    """How many of those were not the scene's free slot (:func:`wrong_slots`): gaps too
+    small to park in (the scene's free slot is its only gap the size of a slot), or a car
+    taken for a gap from afar."""
+    wrong_slot_attempts: int | None = None
+    """How many of those wrong slots the agent planned a parking manoeuvre into (its
+    ``slots_attempted``), rather than giving them up on a closer look first."""
     video_path: str | None = None
     error: str | None = None
     """The exception that ended the episode, if one did (then nothing else is measured)."""
@@ -161,6 +172,17 @@ def minimum_slot_length(kind: str, vehicle) -> float:
     if kind == "perpendicular":
         return float(min_perpendicular_slot(vehicle).length)
     return math.nan
+
+
+def wrong_slots(taken, true_slot_polygon: np.ndarray) -> int:
+    """How many of the slots ``taken`` (objects with ``x``, ``y``) have their centre outside
+    the scene's free slot, ``true_slot_polygon`` (4, 2) [m]."""
+    from autopark_env.geometry import points_in_polygon
+
+    if not taken:
+        return 0
+    centres = np.array([[float(s.x), float(s.y)] for s in taken])
+    return int(np.count_nonzero(~points_in_polygon(centres, true_slot_polygon)))
 
 
 def cumulative_length(xy: np.ndarray) -> np.ndarray:
@@ -241,6 +263,8 @@ def summarize(records: list[EpisodeRecord] | list[dict], include_series: bool = 
 
     Returns a dict with ``episodes_count``; ``success_rate``, ``collision_rate`` and their
     95 % Wilson intervals ``success_rate_ci95``, ``collision_rate_ci95`` (``[low, high]``);
+    ``wrong_slots_taken`` and ``wrong_slot_attempts``, totals over the episodes that count
+    them (None if none does);
     for each of :data:`SUMMARY_METRICS` a dict ``{"median", "p95", "n"}`` over the episodes
     where that metric is finite (``None`` where there are none; an episode that ended in an
     exception counts as a failure and adds to no metric); and ``episodes``, one
@@ -259,6 +283,8 @@ def summarize(records: list[EpisodeRecord] | list[dict], include_series: bool = 
         "success_rate_ci95": list(wilson_interval(successes, n)),
         "collision_rate": collisions / n if n else math.nan,
         "collision_rate_ci95": list(wilson_interval(collisions, n)),
+        "wrong_slots_taken": _total(r.wrong_slots_taken for r in recs),
+        "wrong_slot_attempts": _total(r.wrong_slot_attempts for r in recs),
     }
     measured = [r for r in recs if r.error is None]
     for name in SUMMARY_METRICS:
@@ -281,6 +307,12 @@ def _rounded(value: Any, decimals: int) -> Any:
     if isinstance(value, (float, np.floating)) and math.isfinite(value):
         return round(float(value), decimals)
     return value
+
+
+def _total(values) -> int | None:
+    """Sum of the values that are not None; None when all are."""
+    known = [int(v) for v in values if v is not None]
+    return sum(known) if known else None
 
 
 def _as_float(value: Any) -> float:

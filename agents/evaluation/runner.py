@@ -31,11 +31,13 @@ from agents.evaluation.records import (
     cumulative_length,
     minimum_slot_length,
     polyline_distance,
+    wrong_slots,
 )
 from agents.policies.base import agent_attribute
 from autopark_env.geometry import rectangle_polygon
 
 __all__ = [
+    "REALISTIC_IMPERFECTIONS",
     "EpisodeLog",
     "EpisodeTask",
     "check_learned_agent",
@@ -44,6 +46,15 @@ __all__ = [
     "run_task",
     "video_stem",
 ]
+
+REALISTIC_IMPERFECTIONS = {
+    "steering_lag_s": 0.1,
+    "pedal_lag_s": 0.2,
+    "localization_noise_m": 0.03,
+}
+"""The paper's car is not ideal: steering lag 0.1 s (the steering rate limit is always on:
+``VehicleParams.max_steer_rate``), pedal lag 0.2 s, 3 cm localisation noise. ``evaluate.py``
+applies them unless ``--ideal``; benchmarks and tests that score as it does read them here."""
 
 
 class EpisodeLog:
@@ -163,6 +174,9 @@ class EpisodeLog:
             time_to_park = self.parked_time - (self.parking_started or 0.0)
         tracking = np.asarray(self.errors, dtype=float)
         planning = agent_attribute(self.agent, "planning_time_s", None)
+        taken = agent_attribute(self.agent, "slots_taken", None)
+        attempted = agent_attribute(self.agent, "slots_attempted", None)
+        true_slot = series["slot_polygon"]
         decisions = outcome.decision_times_s
         return EpisodeRecord(
             agent=label,
@@ -190,6 +204,17 @@ class EpisodeLog:
             sim_time_s=self.times[-1] if self.times else 0.0,
             wall_time_s=outcome.wall_time_s,
             scene_key=[round(v, 6) for v in (*centre, slot_length, depth, *goal.tolist())],
+            slots_taken=None if taken is None else len(taken),
+            wrong_slots_taken=(
+                None
+                if taken is None or true_slot is None
+                else wrong_slots(taken, np.asarray(true_slot))
+            ),
+            wrong_slot_attempts=(
+                None
+                if attempted is None or true_slot is None
+                else wrong_slots(attempted, np.asarray(true_slot))
+            ),
             series=series,
         )
 

@@ -25,8 +25,10 @@ from agents.evaluation.plots import Line, Panel, plot_curves
 from agents.evaluation.records import summarize
 from agents.evaluation.runner import evaluate
 from agents.files import write_csv
+from agents.learning.curriculum import Curriculum
 from agents.learning.envs import make_vec_env
 from agents.policies.sb3 import SB3Agent, algo_class, load_model, save_model
+from autopark_env.config import EnvConfig
 
 __all__ = [
     "PeriodicEvaluation",
@@ -276,6 +278,7 @@ def train_rl(
     checkpoint_minutes: float = 5.0,
     device: str = "cpu",
     progress: bool = True,
+    curriculum: bool = False,
 ):
     """Train ``algo`` (sac-her, tqc-her, ppo) for ``timesteps`` env steps; save ``model.zip``.
 
@@ -292,6 +295,8 @@ def train_rl(
     :param max_episode_steps: time limit of the training episodes (None: the registry's)
     :param max_minutes: stop after this much wall-clock time (then save as usual)
     :param checkpoint_minutes: wall-clock minutes between checkpoints (0: none)
+    :param curriculum: train along :data:`agents.learning.curriculum.LADDER` (writes
+        ``curriculum.csv``); the periodic evaluation keeps ``env_config``'s tolerances
     :return: ``(model, model_path, timesteps trained)``
     """
     if algo not in RL_ALGOS:
@@ -313,6 +318,8 @@ def train_rl(
             callbacks.append(ProgressBar(timesteps, run_dir.name))
         if checkpoint_minutes > 0:
             callbacks.append(TimeCheckpoint(run_dir / "checkpoints", checkpoint_minutes))
+        if curriculum:
+            callbacks.append(Curriculum(EnvConfig.from_dict(env_config), run_dir))
         if eval_freq > 0:
             callbacks.append(
                 PeriodicEvaluation(

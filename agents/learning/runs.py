@@ -138,6 +138,10 @@ class TrainConfig:
     """torch device ('cpu', 'cuda', 'auto')."""
     progress: bool = True
     """Show progress."""
+    curriculum: bool = False
+    """SAC/TQC/PPO: train from loose tolerances and near starts to the env's own
+    (:mod:`agents.learning.curriculum`), one level stricter whenever 60 of the last 100
+    training episodes succeed; evaluations use the env's own tolerances throughout."""
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -164,6 +168,8 @@ class TrainConfig:
             raise ValueError(f"threads must be >= 1, got {self.threads}")
         if self.n_envs not in (None, 1) and self.algo != "ppo":
             raise ValueError(f"n_envs applies to ppo; {self.algo} trains on one env")
+        if self.curriculum and self.algo not in RL_ALGOS:
+            raise ValueError(f"curriculum applies to {', '.join(RL_ALGOS)}, not to {self.algo}")
         if self.init_from is not None:
             if self.algo not in RL_ALGOS:
                 raise ValueError(f"init_from applies to {', '.join(RL_ALGOS)}, not to {self.algo}")
@@ -357,6 +363,7 @@ def train(config: TrainConfig) -> TrainResult:
             checkpoint_minutes=config.checkpoint_minutes,
             device=config.device,
             progress=config.progress,
+            curriculum=config.curriculum,
         )
     wall = time.monotonic() - t0
     seeds = evaluation_seeds(config.eval_seed, config.eval_episodes)

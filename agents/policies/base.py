@@ -23,6 +23,11 @@ parking_started_time_s : float or None
     paper's "from the start point to stopped"); None while it has not begun.
 desired_speed : float or None
     The speed the agent's controller is asking for at this step [m/s, signed].
+slots_taken : list of autopark_env.scene.Slot
+    An agent that finds its own slot: every slot it took to park in this episode so far,
+    in order (the evaluation counts those that are not the scene's free slot).
+slots_attempted : list of autopark_env.scene.Slot
+    Those of ``slots_taken`` that it planned a parking manoeuvre into (not given up before).
 reset(seed) : method
     Called after every ``env.reset(seed=seed)``, before the first ``predict``.
 """
@@ -41,6 +46,8 @@ OPTIONAL_ATTRIBUTES = (
     "planning_time_s",
     "parking_started_time_s",
     "desired_speed",
+    "slots_taken",
+    "slots_attempted",
 )
 """Attributes the evaluation reads when an agent exposes them (see the module docstring)."""
 

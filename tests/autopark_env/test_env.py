@@ -15,8 +15,11 @@ import autopark_env
 from autopark_env.config import EnvConfig
 from autopark_env.env import ParkingEnv
 from autopark_env.geometry import rectangle_polygon
+from autopark_env.registration import TPCAP_ENV_ID
 
-IDS = autopark_env.ENV_IDS
+# The ids that make without a config; autopark/TPCAP-v0 needs a case file, and
+# test_env_tpcap.py runs these checks on it.
+IDS = tuple(i for i in autopark_env.ENV_IDS if i != TPCAP_ENV_ID)
 
 
 def _make(env_id="autopark/ParallelParking-v0", **config) -> gym.Env:
@@ -155,9 +158,14 @@ def test_step_reward_equals_compute_reward_and_batches_agree():
         rewards.append(reward)
         if terminated:
             break
-    # A crash and a success, hand-made, exercise the penalty and the bonus in the batch.
+    # A crash, and a goal relabelled to the pose reached while standing (HER's relabelling),
+    # hand-made, exercise the penalty and the bonus in the batch.
     infos[0] = {**infos[0], "collision": True}
-    infos[1] = {**infos[1], "is_success": True}
+    infos[1] = {**infos[1], "speed": 0.0}
+    dgs[1] = ags[1]
+    # The stored is_success (judged against the original goal) earns nothing by itself.
+    claimed = {**infos[2], "is_success": True}
+    assert base.compute_reward(ags[2], dgs[2], claimed) == rewards[2]
     single = [base.compute_reward(a, d, i) for a, d, i in zip(ags, dgs, infos, strict=True)]
     batch_list = base.compute_reward(np.array(ags), np.array(dgs), infos)
     batch_array = base.compute_reward(np.array(ags), np.array(dgs), np.array(infos, dtype=object))
@@ -173,7 +181,7 @@ def test_step_reward_equals_compute_reward_and_batches_agree():
         [base.compute_reward(a, d, i) for a, d, i in zip(many_a, many_d, many_i, strict=True)],
     )
     assert single[0] == pytest.approx(rewards[0] - base.config.collision_penalty)
-    assert single[1] == pytest.approx(rewards[1] + base.config.success_reward)
+    assert single[1] == base.config.success_reward  # at the goal: distance 0, parked
     # highway-env parking's weighted p-norm, recomputed by hand.
     w = np.array(base.config.reward_weights)
     expected = -np.power(np.abs(np.array(ags[5]) - dgs[5]) @ w, base.config.reward_p)

@@ -248,6 +248,46 @@ def test_perpendicular_narrow_aisle_minimum(vehicle):
                                 "perpendicular"), vehicle, L_S, aisle_width=aisle)  # fmt: skip
 
 
+@pytest.mark.parametrize("vehicle", VEHICLES, ids=IDS)
+def test_perpendicular_narrow_aisle_exit_parks_as_near_the_centre_as_it_can(vehicle):
+    # A bay wider than eq 8's minimum for the aisle, narrower than a turn from its centre
+    # needs: S moves left of centre by the least shift that lets the turn out (Fig 3b).
+    wide = min_perpendicular_slot(vehicle, L_S)
+    aisle = wide.aisle_width - 0.4
+    length = min_perpendicular_slot(vehicle, L_S, aisle_width=aisle).length + 0.1
+    depth = wide.depth
+    slot = Slot(0.0, depth / 2, 0.0, length, depth, "perpendicular")
+    m = perpendicular_exit(slot, vehicle, L_S, aisle_width=aisle)
+    u_s = float(m.park[0])
+    assert u_s < -0.01
+    poses = m.sample(step=0.005)[0]
+    assert not _hits(poses, vehicle, _perp_world(-length / 2, length / 2, depth, aisle))
+    # Any nearer the centre and the turn hits: the right neighbour 2 cm closer to S, or the
+    # far side of the aisle 2 cm nearer.
+    assert _hits(poses, vehicle, _perp_world(-length / 2, length / 2 - 0.02, depth, aisle))
+    assert _hits(poses, vehicle, _perp_world(-length / 2, length / 2, depth, aisle - 0.02))
+    # Without the aisle, S is centred (eq 14) and that exit crosses the far side.
+    centred = perpendicular_exit(slot, vehicle, L_S)
+    assert centred.park[0] == pytest.approx(0.0)
+    far_side = [_box(-30.0, 30.0, depth + aisle, depth + aisle + 1.0)]
+    assert _hits(centred.sample(step=0.005)[0], vehicle, far_side)
+
+
+def test_eq8_as_printed_is_the_contact_at_45_degrees():
+    # Eq 8 reads W_p2 = hypot(R + W/2, L_ro) - (2 sqrt(2) R - W) / 4. The corrected eq 8 at
+    # the aisle where the neighbour's corner B meets the inner circle at 45 deg gives the
+    # printed formula with sqrt(2) W for W (l_s = 0, the rear corner's swing binding).
+    v = DEFAULT_CAR
+    r, w = v.min_turning_radius, v.width
+    r_in = r - w / 2
+    r_fo = math.hypot(r + w / 2, v.wheelbase + v.front_overhang)
+    r_ro = math.hypot(r + w / 2, v.rear_overhang)
+    assert r_ro - r > w / 2  # the rear corner's swing, not W/2, bounds the left side
+    size = min_perpendicular_slot(v, 0.0, aisle_width=r_fo - r_in / math.sqrt(2))
+    assert size.length == pytest.approx(r_ro - (2 * math.sqrt(2) * r - math.sqrt(2) * w) / 4)
+    assert size.length - (r_ro - (2 * math.sqrt(2) * r - w) / 4) > 0.15  # the misprint
+
+
 def test_perpendicular_poses_match_the_paper():
     v = DEFAULT_CAR
     slot = Slot(5.0, 2.75, 0.0, 2.6, 5.5, "perpendicular")

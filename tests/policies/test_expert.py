@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import autopark_env  # noqa: F401  (registers the envs)
+from agents.evaluation.runner import REALISTIC_IMPERFECTIONS
 from agents.policies.expert import ExpertAgent, ExpertConfig, PoseFilter
 from agents.policies.expert.faces import face_position
 from agents.policies.expert.lidar_map import LidarMap, RowFrame
@@ -16,12 +17,7 @@ from agents.policies.expert.paths import quintic_lane_change
 from agents.policies.expert.slot_estimate import bay_depth_from_markings, fit_kerb_line
 from autopark_env import DEFAULT_CAR
 
-REALISTIC = {
-    "perception": "lidar",
-    "steering_lag_s": 0.1,
-    "pedal_lag_s": 0.2,
-    "localization_noise_m": 0.03,
-}
+REALISTIC = {"perception": "lidar", **REALISTIC_IMPERFECTIONS}
 ENV_IDS = {
     "parallel": "autopark/ParallelParking-v0",
     "perpendicular": "autopark/PerpendicularParking-v0",

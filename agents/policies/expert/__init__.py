@@ -32,6 +32,11 @@ A state machine, as the paper's car (section 5), one unit per phase:
 Nothing inside an episode raises: an exception is caught, written to ``last_error``,
 and the car brakes (phase ``failed``).
 
+On a TPCAP case (env kind 'tpcap', ``autopark/TPCAP-v0``) the expert is handed the map
+instead, as the competition hands it to the planner: the case file's polygons and goal
+(:mod:`.known_map`, privileged); it starts in ``plan`` and never searches, and asks the env
+for no scans. Its pose, speed and steering are sensed as on any scene.
+
 The goal is the env's: the rear-axle pose of the car body centred in the slot (parallel:
 heading along the row; perpendicular: reversed in, heading row + pi / 2), estimated from the
 detections. The car's pose is the localisation fused with odometry (:class:`PoseFilter`).

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from agents.policies.expert import park, plan, search, track
+from agents.policies.expert import known_map, park, plan, search, track
 from agents.policies.expert.config import PLANNERS, ExpertConfig
 from agents.policies.expert.episode import PHASES, Episode, Setup
 from agents.policies.expert.pedals import brake, hold
@@ -22,7 +22,7 @@ __all__ = ["ExpertAgent"]
 
 _UNITS = {
     "search": search.step,
-    "approach": track.step,
+    "approach": search.approach,
     "park": track.step,
     "nudge": track.step,
     "plan": plan.step,
@@ -32,6 +32,8 @@ _UNITS = {
 }
 """The phase unit of each of :data:`PHASES`: ``unit(episode) -> action``, or None after
 handing over to the phase it set, which acts at the same step."""
+_KNOWN_MAP_UNITS = {**_UNITS, "plan": known_map.plan_step}
+"""The same on a known map (a TPCAP case, :mod:`.known_map`): plan to the map's goal."""
 
 
 class ExpertAgent:
@@ -53,7 +55,8 @@ class ExpertAgent:
         Tuning.
 
     Attributes read by the evaluation: :attr:`env_overrides`, :attr:`planned_path`,
-    :attr:`planning_time_s`, :attr:`parking_started_time_s`, :attr:`desired_speed`; and for
+    :attr:`planning_time_s`, :attr:`parking_started_time_s`, :attr:`desired_speed`,
+    :attr:`slots_taken`, :attr:`slots_attempted`; and for
     diagnosis :attr:`phase`, :attr:`last_error`, :attr:`events`, :attr:`estimate`. The
     whole episode's state is :attr:`episode`.
     """
@@ -75,6 +78,8 @@ class ExpertAgent:
         base = env_config if isinstance(env_config, EnvConfig) else None
         if base is None:
             base = EnvConfig.from_dict(dict(env_config or {}))
+        if base.kind == "tpcap":
+            self.env_overrides = dict(known_map.MAP_OVERRIDES)
         env_cfg = base.with_(**self.env_overrides)
         if vehicle is not None:
             if not isinstance(vehicle, VehicleParams):
@@ -95,7 +100,12 @@ class ExpertAgent:
         episode_seed = int(seed) if seed is not None else self.episode.seed
         setup = self.setup
         pose_filter = PoseFilter(setup.vehicle.wheelbase, *setup.pose_gains)
-        self.episode = Episode(setup=setup, seed=episode_seed, pose_filter=pose_filter)
+        self.episode = Episode(
+            setup=setup,
+            seed=episode_seed,
+            pose_filter=pose_filter,
+            phase="search" if setup.known_map is None else "plan",
+        )
         self._started = False
 
     def predict(
@@ -163,11 +173,22 @@ class ExpertAgent:
         """The slot taken, as last measured (None before one is taken)."""
         return self.episode.estimate
 
+    @property
+    def slots_taken(self) -> list:
+        """Every slot taken this episode (:class:`autopark_env.scene.Slot`, as first measured)."""
+        return [e.slot for e in self.episode.taken]
+
+    @property
+    def slots_attempted(self) -> list:
+        """The slots of :attr:`slots_taken` that a parking path was planned into."""
+        return [e.slot for e in self.episode.attempted]
+
 
 def _act(ep: Episode) -> np.ndarray:
     """Run the phase units from the current phase until one returns the action."""
+    units = _UNITS if ep.setup.known_map is None else _KNOWN_MAP_UNITS
     for _ in PHASES:
-        action = _UNITS[ep.phase](ep)
+        action = units[ep.phase](ep)
         if action is not None:
             return action
     raise RuntimeError(f"the phase units handed over without acting (now {ep.phase!r})")
@@ -198,4 +219,5 @@ def _make_setup(env_cfg: EnvConfig, planner: str, seed: int, config: ExpertConfi
             config.pose_gain if env_cfg.localization_noise_m > 0 else 1.0,
             config.pose_gain if env_cfg.localization_noise_deg > 0 else 1.0,
         ),
+        known_map=known_map.known_map(env_cfg),
     )

@@ -21,16 +21,23 @@ _POSITIVE = (
     "confirm_distance",
     "end_of_row",
     "planner_time_s",
+    "map_planner_time_s",
     "nudge_distance",
     "max_deviation",
     "final_position",
     "final_heading_deg",
     "kerb_depth",
     "max_search_time_s",
+    "map_curvature_window",
+    "map_approach_speed",
+    "map_cusp_position",
+    "map_cusp_heading_deg",
+    "map_settle_s",
 )
 _CLEARANCES = (
     "search_gap",
     "safety",
+    "slot_tolerance",
     "start_lateral_extra",
     "start_lateral_window",
     "obstacle_inflation",
@@ -57,6 +64,10 @@ class ExpertConfig:
     """Stop searching when the front bumper is this far past the last object of the row [m]."""
     safety: float = 0.2
     """Safety distance l_s of the slot geometry (paper eq 1-18) [m]."""
+    slot_tolerance: float = 0.1
+    """A slot measured up to this much shorter than the one-manoeuvre minimum (eq 3, eq 6,
+    or eq 8 for the aisle measured) is still taken, and parked in several moves where one
+    does not fit: the measurement's error [m]. Shorter slots are too small."""
     start_lateral_extra: float = 0.3
     """Extra lateral offset of the start point away from the row, over the paper's [m]
     (the paper's E leaves only l_s to the parked cars beside it)."""
@@ -70,6 +81,30 @@ class ExpertConfig:
     """Aisle width assumed where nothing is seen across it [m]."""
     planner_margin: float = 0.05
     """Clearance the planners keep around the car's body, on top of the inflation [m]."""
+    map_clearances: tuple[float, ...] = (0.1, 0.05)
+    """On a known map (a TPCAP case, :mod:`.known_map`): the clearances [m] the planner
+    keeps around the car's body, tried in turn until one gives a path."""
+    map_steer_reserve: float = 0.05
+    """On a known map: the share of the steering range the plans leave for the tracker's
+    feedback (the planner's car turns no tighter than ``(1 - reserve) * max_steer``)."""
+    map_planner_time_s: float = 5.0
+    """On a known map: time cap of one planner call [s] (the car stands while it plans)."""
+    map_settle_s: float = 1.0
+    """On a known map: stand this long before the first plan [s], so that the pose filter
+    averages that many fixes (10 at 10 Hz: a third of the localisation noise)."""
+    map_cusp_position: float = 0.05
+    """On a known map: a stop at a cusp further than this from the plan's cusp [m] ..."""
+    map_cusp_heading_deg: float = 1.0
+    """... or with a heading further off than this [deg] plans again from there."""
+    map_curvature_window: float = 0.3
+    """On a known map: the tracker's curvature and steering-rate windows [m] (elsewhere the
+    tracker's default, 1 m). A planner path that flips from full lock to full lock, as
+    Hybrid A*'s Reeds-Shepp shots do, averaged over 1 m is a path 5 deg off in heading
+    halfway through the flip: a body corner 0.3 m off, more than a case's gaps allow."""
+    map_approach_speed: float = 0.1
+    """On a known map: the tracker's least speed while moving [m/s] (``approach_speed``
+    elsewhere), so that its steering-rate limit can slow the car through a flip of the
+    wheels; above the env's 0.05 m/s of standing still."""
     kerb_depth: float = 0.5
     """Depth of the kerb obstacle behind its face line [m]."""
     planner_time_s: float = 3.0
@@ -123,6 +158,19 @@ class ExpertConfig:
             ("pure_pursuit", "rear_wheel_feedback"),
         )
         check_range("ExpertConfig.pose_gain", self.pose_gain, 0.0, 1.0, low_inclusive=False)
+        check_range("ExpertConfig.map_steer_reserve", self.map_steer_reserve, 0.0, 0.5)
+        try:
+            clearances = tuple(self.map_clearances)
+        except TypeError:
+            raise ValueError(
+                f"ExpertConfig.map_clearances must be a sequence of numbers, got "
+                f"{self.map_clearances!r}"
+            ) from None
+        if not clearances:
+            raise ValueError("ExpertConfig.map_clearances must hold at least one clearance")
+        for i, value in enumerate(clearances):
+            check_range(f"ExpertConfig.map_clearances[{i}]", value, 0.0, 5.0)
+        object.__setattr__(self, "map_clearances", tuple(float(v) for v in clearances))
         for name in _COUNTS:
             least = 0 if name == "corrections" else 1
             check_count(f"ExpertConfig.{name}", getattr(self, name), least)

@@ -9,6 +9,16 @@ measurements in a row put its goal within ``confirm_distance`` and 2 deg of each
 a kerb line, a length of at least the minimum and the depth of a car: a slot first seen from
 afar, through a few returns, is not acted upon before the car has come close enough to see
 it well.
+
+While the car drives to the start point the slot taken is looked at again (:func:`recheck`),
+and measured again when the car stands there (:func:`not_parkable`); one that turns out to
+hold an obstacle (a car hidden behind its longer neighbours when seen from afar) or to be
+shorter than the minimum is given up (:func:`give_up`), not taken again, and the search
+goes on. The minimum is
+the one-manoeuvre minimum of the slot's kind (eq 3, eq 6; eq 8 for a bay off
+an aisle too narrow for eq 6's exit, :func:`~.start_point.one_manoeuvre_minimum`) less
+``slot_tolerance``, the measurement's error: a gap shorter than that is too small, and the
+car drives on past it.
 """
 
 from __future__ import annotations
@@ -19,11 +29,12 @@ import numpy as np
 
 from agents.policies.expert.episode import Episode, Search, Setup
 from agents.policies.expert.lidar_map import RowFrame
-from agents.policies.expert.slot_estimate import SlotEstimate, estimate_slot
+from agents.policies.expert.slot_estimate import SlotEstimate, estimate_slot, intruders
+from agents.policies.expert.start_point import one_manoeuvre_minimum
 from autopark_env.geometry import wrap_angle
 from autopark_env.scene import Slot
 
-__all__ = ["detect", "implausible"]
+__all__ = ["detect", "implausible", "occupied", "not_parkable", "recheck", "give_up"]
 
 
 def detect(ep: Episode, rects: np.ndarray, row: RowFrame) -> bool:
@@ -37,6 +48,7 @@ def detect(ep: Episode, rects: np.ndarray, row: RowFrame) -> bool:
     if not _agrees(ep.search, estimate, ep.setup):
         return False
     ep.estimate = estimate
+    ep.taken.append(estimate)
     ep.event(
         f"slot: {slot.kind}, {estimate.slot.length:.2f} x {estimate.slot.depth:.2f} m, "
         f"kerb {'seen' if estimate.kerb_seen else 'not seen'}"
@@ -49,20 +61,92 @@ def implausible(setup: Setup, estimate: SlotEstimate) -> str:
     v, slot = setup.vehicle, estimate.slot
     if not estimate.kerb_seen:
         return "without a kerb line"
-    if slot.length < setup.min_slot_length[slot.kind]:
-        return f"{slot.length:.2f} m long, under the minimum"
+    least = one_manoeuvre_minimum(setup, estimate)
+    if slot.length < least - setup.config.slot_tolerance:
+        aisle = estimate.aisle_width
+        where = (
+            f" for the {aisle:.2f} m aisle"
+            if aisle is not None and slot.kind == "perpendicular"
+            else ""
+        )
+        return f"{slot.length:.2f} m long, under the minimum {least:.2f} m{where}"
     need = v.length + 0.2 if slot.kind == "perpendicular" else v.width + 0.2
     if slot.depth < need:
         return f"{slot.depth:.2f} m deep, too shallow for the car"
     return ""
 
 
+def occupied(rects: np.ndarray, estimate: SlotEstimate) -> str:
+    """Why the estimated slot is not free ('' when it is): a rectangle of ``rects`` (k, 5)
+    reaches into it (:func:`~.slot_estimate.intruders`)."""
+    inside = intruders(rects, estimate)
+    if len(inside) == 0:
+        return ""
+    r = rects[inside[0]]
+    return f"holding an obstacle ({r[3]:.2f} x {r[4]:.2f} m at {r[0]:.2f}, {r[1]:.2f})"
+
+
+def not_parkable(setup: Setup, estimate: SlotEstimate, rects: np.ndarray) -> str:
+    """Why a slot taken, measured again as ``estimate``, is no slot after all ('' when it
+    still is one): shorter than the minimum less ``slot_tolerance``, or holding one of
+    ``rects`` (k, 5)."""
+    least = one_manoeuvre_minimum(setup, estimate)
+    if estimate.slot.length < least - setup.config.slot_tolerance:
+        return f"{estimate.slot.length:.2f} m long, under the minimum {least:.2f} m"
+    return occupied(rects, estimate)
+
+
+def recheck(ep: Episode) -> str:
+    """Why the slot taken, seen again on the map as it is now, is no slot after all ('' when
+    it may still be one): holding an obstacle (:func:`occupied`, measured afresh;
+    ``ep.estimate`` is left as it is).
+
+    Its length is checked again only at the start point (:func:`not_parkable`): seen from
+    afar, a bay's depth, and with it the aisle in front of it and eq 8's minimum, may still
+    be off by half a metre.
+    """
+    rects = ep.map.rectangles()
+    try:
+        estimate = estimate_slot(
+            ep.map,
+            rects,
+            ep.estimate.slot,
+            ep.setup.vehicle,
+            rng=np.random.default_rng(ep.steps),
+            aisle_reach=ep.setup.config.plan_half_length,
+        )
+    except ValueError:
+        return ""
+    return occupied(rects, estimate)
+
+
+def give_up(ep: Episode, why: str) -> None:
+    """Forget the slot taken (it is not taken again) and search on: phase 'search', the
+    row's end to be measured anew from the map before the search may end."""
+    ep.event(f"slot given up: {why}; searching on")
+    ep.search.given_up.append(np.array([ep.estimate.slot.x, ep.estimate.slot.y]))
+    ep.search.candidate, ep.search.agreeing = None, 0
+    ep.search.row_end = None
+    ep.estimate = None
+    ep.parking_started_time_s = None
+    ep.planned_path = None
+    ep.phase = "search"
+
+
 def _nearest_ahead(ep: Episode, rects: np.ndarray, row: RowFrame) -> Slot | None:
     from autopark_env.perception import detect_slots
 
-    slots = detect_slots(rects, ep.pose, ep.setup.min_slot_length)
+    tolerance = ep.setup.config.slot_tolerance
+    least = {kind: length - tolerance for kind, length in ep.setup.min_slot_length.items()}
+    slots = detect_slots(rects, ep.pose, least)
     ego_u = row.to_row(ep.pose[None, :2])[0, 0]
-    ahead = [s for s in slots if row.to_row(np.array([s.x, s.y]))[0] > ego_u - 8.0]
+    given_up = ep.search.given_up
+    ahead = [
+        s
+        for s in slots
+        if row.to_row(np.array([s.x, s.y]))[0] > ego_u - 8.0
+        and not any(math.hypot(s.x - c[0], s.y - c[1]) < 1.0 for c in given_up)
+    ]
     if not ahead:
         return None
     return min(ahead, key=lambda s: row.to_row(np.array([s.x, s.y]))[0])
@@ -72,12 +156,17 @@ def _measure(ep: Episode, rects: np.ndarray, slot: Slot) -> SlotEstimate | None:
     """The slot's estimate, or None (noted) while it is not measurable or implausible."""
     try:
         estimate = estimate_slot(
-            ep.map, rects, slot, ep.setup.vehicle, rng=np.random.default_rng(ep.steps)
+            ep.map,
+            rects,
+            slot,
+            ep.setup.vehicle,
+            rng=np.random.default_rng(ep.steps),
+            aisle_reach=ep.setup.config.plan_half_length,
         )
     except ValueError as exc:
         ep.note_once(f"slot not measurable yet ({exc}); still looking")
         return None
-    problem = implausible(ep.setup, estimate)
+    problem = implausible(ep.setup, estimate) or occupied(rects, estimate)
     if problem:
         # Seen from afar a row shows only its cars' ends: keep driving and looking.
         ep.note_once(f"slot {problem}; still looking")

@@ -44,6 +44,9 @@ class Setup:
     """Shortest slot the planners can park in, per kind ('parallel', 'perpendicular') [m]."""
     pose_gains: tuple[float, float]
     """Gains of the :class:`PoseFilter` for position and heading."""
+    known_map: Any = None
+    """The map a TPCAP case hands the planner (:class:`~.known_map.KnownMap`), or None:
+    the car searches for a slot with its LiDAR."""
 
 
 @dataclass
@@ -64,6 +67,8 @@ class Search:
     """The latest measurement of the nearest slot ahead."""
     agreeing: int = 0
     """How many measurements in a row agreed with ``candidate``."""
+    given_up: list[np.ndarray] = field(default_factory=list)
+    """Centres (x, y) [m] of the slots given up on a closer look: not taken again."""
 
 
 @dataclass
@@ -78,6 +83,8 @@ class Drive:
     """What the path is for: 'approach', 'park' or 'nudge'."""
     hold_gear: int = 1
     """Gear of the last pedal action, held while braking."""
+    rest: tuple[np.ndarray, np.ndarray] | None = None
+    """On a known map: the plan after the move being driven, poses (N, 3) and directions (N,)."""
 
 
 @dataclass
@@ -106,6 +113,11 @@ class Episode:
     """Sensor pose of the last scan added to the map."""
     estimate: SlotEstimate | None = None
     """The slot taken, as last measured."""
+    taken: list[SlotEstimate] = field(default_factory=list)
+    """Every slot taken, as first measured, in order (a slot given up on a closer look is
+    followed by the next one taken)."""
+    attempted: list[SlotEstimate] = field(default_factory=list)
+    """The slots of ``taken`` that a parking path was planned into, in order."""
     attempts: int = 0
     """Planner calls for the current manoeuvre."""
     corrections: int = 0
@@ -119,6 +131,13 @@ class Episode:
     last_error: str | None = None
     events: list[tuple[float, str]] = field(default_factory=list)
     """``(time [s], what happened)``, in order."""
+
+    @property
+    def goal(self) -> np.ndarray | None:
+        """The goal pose (3,) being parked at: the known map's, else the slot estimate's."""
+        if self.setup.known_map is not None:
+            return self.setup.known_map.goal
+        return None if self.estimate is None else self.estimate.goal
 
     def event(self, text: str) -> None:
         """Log ``text`` at the current time."""

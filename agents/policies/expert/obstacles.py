@@ -7,7 +7,7 @@ import numpy as np
 from agents.policies.expert.config import ExpertConfig
 from agents.policies.expert.episode import Episode
 from agents.policies.expert.lidar_map import LidarMap
-from agents.policies.expert.slot_estimate import SlotEstimate
+from agents.policies.expert.slot_estimate import SlotEstimate, aisle_far_side
 from autopark_env.geometry import rectangle_polygon
 
 __all__ = ["planning_obstacles", "planning_bounds", "collides"]
@@ -57,21 +57,11 @@ def planning_bounds(
 
 
 def _aisle_far_side(rects: np.ndarray, estimate: SlotEstimate, u0: float, cfg: ExpertConfig):
-    """Row-frame ``v`` [m] of the nearest face across the aisle from the slot at ``u0``, else
-    the slot's depth plus ``default_aisle``."""
-    row, top = estimate.row, estimate.slot.depth
-    far = top + cfg.default_aisle
-    if len(rects):
-        corners = row.to_row(np.array([rectangle_polygon(*r) for r in rects]))
-        u, v = corners[..., 0], corners[..., 1]
-        across = (
-            (u.max(axis=1) > u0 - cfg.plan_half_length)
-            & (u.min(axis=1) < u0 + cfg.plan_half_length)
-            & (v.min(axis=1) > top + 2.5)
-        )
-        if np.any(across):
-            far = min(far, float(v.min(axis=1)[across].min()))
-    return far
+    """Row-frame ``v`` [m] of the nearest face across the aisle from the slot at ``u0``
+    (:func:`~.slot_estimate.aisle_far_side`), else the slot's depth plus ``default_aisle``."""
+    top = estimate.slot.depth
+    far = aisle_far_side(rects, estimate.row, u0, top, cfg.plan_half_length)
+    return top + cfg.default_aisle if far is None else min(far, top + cfg.default_aisle)
 
 
 def collides(ep: Episode, poses: np.ndarray) -> bool:

@@ -1,7 +1,8 @@
 """The phase unit of 'parked': hold the brake, or plan a correction when parked too far off.
 
-Parked with an error to its own goal estimate above ``final_position`` [m] or
-``final_heading_deg`` [deg], standing, the car plans again, up to ``corrections`` times.
+Parked with an error to its goal (its own estimate, or a known map's) above
+``final_position`` [m] or ``final_heading_deg`` [deg], standing, the car plans again, up to
+``corrections`` times.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ __all__ = ["step"]
 def step(ep: Episode) -> np.ndarray:
     """Hold the brake; start a correction when it is due (planned from the next step on)."""
     cfg = ep.setup.config
-    goal = ep.estimate.goal
+    goal = ep.goal
     err = math.hypot(*(ep.pose[:2] - goal[:2]))
     herr = abs(wrap_angle(ep.pose[2] - goal[2]))
     off = err > cfg.final_position or herr > math.radians(cfg.final_heading_deg)

@@ -5,15 +5,18 @@ Standing, the slot is measured again from everything seen
 facing edges, the bay lines), and the improved RRT (default) or Hybrid A* plans from the
 car's pose to the goal, with the map's rectangles slightly inflated and the kerb as
 obstacles (:mod:`agents.policies.expert.obstacles`). No path: move ``nudge_distance`` and
-plan again, up to ``plan_attempts`` times.
+plan again, up to ``plan_attempts`` times. A slot that, measured again, is shorter than the
+minimum or holds an obstacle is given up (:func:`~.detect.give_up`): the car searches on.
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 
+from agents.policies.expert.detect import give_up, not_parkable
 from agents.policies.expert.episode import Episode, Setup
 from agents.policies.expert.obstacles import collides, planning_bounds, planning_obstacles
 from agents.policies.expert.paths import (
@@ -25,7 +28,7 @@ from agents.policies.expert.paths import (
 )
 from agents.policies.expert.pedals import hold
 from agents.policies.expert.slot_estimate import SlotEstimate, estimate_slot
-from agents.policies.expert.start_point import parallel_park
+from agents.policies.expert.start_point import parallel_park, perpendicular_manoeuvre
 from agents.policies.expert.track import set_path
 
 __all__ = ["step", "planner_target", "draw_plan", "begin_nudge"]
@@ -39,6 +42,10 @@ def step(ep: Episode) -> np.ndarray | None:
         ep.parking_started_time_s = ep.time_s
     if ep.corrections == 0 and ep.attempts == 0:
         _measure_again(ep)
+        problem = not_parkable(ep.setup, ep.estimate, ep.map.rectangles())
+        if problem:
+            give_up(ep, problem)
+            return hold(ep)
     plan = _timed_plan(ep)
     if plan.success and len(plan.poses) >= 2:
         ep.event(
@@ -46,6 +53,8 @@ def step(ep: Episode) -> np.ndarray | None:
             f"(last move {last_move_length(plan):.2f} m) in {plan.planning_time_s:.2f} s"
         )
         set_path(ep, plan.poses, plan.directions, "park")
+        if not ep.attempted or ep.attempted[-1] is not ep.taken[-1]:
+            ep.attempted.append(ep.taken[-1])
         ep.phase = "park"
         return None
     return _no_path(ep, plan.reason)
@@ -62,6 +71,7 @@ def _measure_again(ep: Episode) -> None:
             ep.estimate.slot,
             ep.setup.vehicle,
             rng=np.random.default_rng(ep.steps),
+            aisle_reach=ep.setup.config.plan_half_length,
         )
     except ValueError as exc:
         ep.event(f"re-measuring the slot failed ({exc}); keeping the first estimate")
@@ -105,12 +115,21 @@ def planner_target(
     Parallel, slot too short for S to sit on the goal: the planner parks at S (the
     paper's one manoeuvre) and the car then pulls forward along the slot's centreline
     to the goal, a last move of at least ``min_last_move`` (a cusp near the goal would
-    already count as parked, centimetres short). Otherwise (and for a correction) the
-    goal itself.
+    already count as parked, centimetres short). Perpendicular, off an aisle too narrow
+    to turn out of the bay's centre (Fig 3b): the goal moved along the row to the S of
+    :func:`~.start_point.perpendicular_manoeuvre`, as far off centre as the one manoeuvre
+    needs. Otherwise (and for a correction) the goal itself.
     """
     goal = estimate.goal
-    if estimate.slot.kind != "parallel" or corrections > 0:
+    if corrections > 0:
         return goal, None
+    if estimate.slot.kind == "perpendicular":
+        park = perpendicular_manoeuvre(setup, estimate).park
+        ux, uy = math.cos(estimate.slot.yaw), math.sin(estimate.slot.yaw)
+        shift = float((park[0] - goal[0]) * ux + (park[1] - goal[1]) * uy)
+        if abs(shift) < 1e-9:
+            return goal, None
+        return goal + np.array([shift * ux, shift * uy, 0.0]), None
     _, park, on_goal = parallel_park(setup, estimate)
     length = float(np.hypot(*(goal[:2] - park[:2])))
     if on_goal or length < setup.config.min_last_move:
@@ -173,13 +192,29 @@ def draw_plan(ep: Episode, problem, goal: np.ndarray, tail: np.ndarray | None):
 
 def begin_nudge(ep: Episode) -> None:
     """Set a straight path of ``nudge_distance`` (forward, else backward) to plan again
-    from (phase 'nudge'); with both blocked, plan again from here."""
+    from (phase 'nudge'); with both blocked (by an obstacle, or leaving the planners'
+    bounds, from where no plan can start), plan again from here."""
     cfg = ep.setup.config
     for direction in (1, -1):
         poses = straight_line(ep.pose, cfg.nudge_distance, direction)
-        if not collides(ep, poses):
+        if not collides(ep, poses) and _inside_bounds(ep, poses[-1]):
             set_path(ep, poses, np.full(len(poses), direction, dtype=int), "nudge")
             ep.phase = "nudge"
             ep.event(f"nudging {'forward' if direction > 0 else 'backward'}")
             return
     ep.phase = "plan"
+
+
+def _inside_bounds(ep: Episode, pose: np.ndarray) -> bool:
+    """Whether the car's footprint at ``pose`` (3,) lies inside the planners' bounds (no
+    slot taken: no bounds)."""
+    from autopark_env.geometry import footprint_polygon
+
+    if ep.estimate is None:
+        return True
+    x_min, x_max, y_min, y_max = planning_bounds(ep.map, ep.estimate, ep.setup.config)
+    corners = footprint_polygon(pose, ep.setup.vehicle)
+    return bool(
+        np.all((corners[:, 0] >= x_min) & (corners[:, 0] <= x_max))
+        and np.all((corners[:, 1] >= y_min) & (corners[:, 1] <= y_max))
+    )

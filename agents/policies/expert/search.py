@@ -5,7 +5,7 @@ The car drives at ``search_speed`` (pure pursuit on a line along the row), keepi
 (:mod:`agents.policies.expert.sense`). Every ``detect_every`` steps the map's rectangles are
 searched for a slot (:mod:`agents.policies.expert.detect`); a slot taken starts the approach
 to the paper's start point. No slot and the row has ended (or ``max_search_time_s`` passed):
-'stopped'.
+'stopped'. On the way to the start point the slot is checked again (:func:`approach`).
 """
 
 from __future__ import annotations
@@ -14,7 +14,8 @@ import math
 
 import numpy as np
 
-from agents.policies.expert.detect import detect
+from agents.policies.expert import track
+from agents.policies.expert.detect import detect, give_up, recheck
 from agents.policies.expert.episode import Episode
 from agents.policies.expert.lidar_map import RowFrame
 from agents.policies.expert.pedals import hold, pedal_action
@@ -22,7 +23,7 @@ from agents.policies.expert.slot_estimate import fit_kerb_line
 from agents.policies.expert.start_point import begin_approach
 from autopark_env.geometry import rectangle_polygon, wrap_angle
 
-__all__ = ["step", "row_frame"]
+__all__ = ["step", "approach", "row_frame"]
 
 
 def step(ep: Episode) -> np.ndarray | None:
@@ -42,6 +43,19 @@ def step(ep: Episode) -> np.ndarray | None:
     if _stop_searching(ep, ego_uv[0]):
         return hold(ep)
     return _drive_along(ep, row, ego_uv)
+
+
+def approach(ep: Episode) -> np.ndarray | None:
+    """The unit of 'approach': follow the path to the start point (:func:`.track.step`);
+    every ``detect_every`` steps look at the slot again on the growing map, and give up one
+    that holds an obstacle after all (:func:`.detect.recheck`), handing over to 'search' at
+    once."""
+    if ep.estimate is not None and ep.steps % ep.setup.config.detect_every == 0:
+        problem = recheck(ep)
+        if problem:
+            give_up(ep, problem)
+            return None
+    return track.step(ep)
 
 
 def row_frame(ep: Episode) -> RowFrame:

@@ -4,7 +4,8 @@
 the map's rectangles into a :class:`SlotEstimate`: the slot spans the free space from the
 kerb face (:func:`fit_kerb_line`) to the row's aisle edge, between the facing edges of its two
 neighbours; perpendicular bays are as deep as their painted lines
-(:func:`bay_depth_from_markings`) when those are seen.
+(:func:`bay_depth_from_markings`) when those are seen. The aisle in front of the slot is as
+wide as the nearest face across it (:func:`aisle_far_side`).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from autopark_env.vehicle_params import VehicleParams
 __all__ = [
     "SlotEstimate",
     "estimate_slot",
+    "aisle_far_side",
+    "intruders",
     "fit_kerb_line",
     "bay_depth_from_markings",
     "line_end",
@@ -165,6 +168,10 @@ class SlotEstimate:
     """Rectangle (5,) of the neighbour behind the slot (smaller u)."""
     after: np.ndarray
     """Rectangle (5,) of the neighbour ahead of the slot."""
+    aisle_width: float | None = None
+    """Clear width of the aisle in front of the slot [m]: from the row's aisle edge (the
+    slot's depth) to the nearest face across it (:func:`aisle_far_side`); None when nothing
+    is seen across."""
 
 
 def _uv_extents(rects: np.ndarray, row: RowFrame) -> tuple[np.ndarray, np.ndarray]:
@@ -227,6 +234,47 @@ def bay_depth_from_markings(
     return float(np.median(ends)) if ends else None
 
 
+def aisle_far_side(
+    rects: np.ndarray, row: RowFrame, u0: float, top: float, reach: float
+) -> float | None:
+    """Row-frame ``v`` [m] of the nearest face across the aisle from the row's aisle edge
+    ``top``, among the rectangles (k, 5) within ``reach`` along the row of ``u0``, or None.
+
+    A face counts as across the aisle when all of its rectangle lies more than 2.5 m beyond
+    ``top`` (no aisle is narrower than a car is wide, so nothing of the row itself).
+    """
+    if len(rects) == 0:
+        return None
+    corners = row.to_row(np.array([rectangle_polygon(*r) for r in rects]))
+    u, v = corners[..., 0], corners[..., 1]
+    across = (
+        (u.max(axis=1) > u0 - reach) & (u.min(axis=1) < u0 + reach) & (v.min(axis=1) > top + 2.5)
+    )
+    return float(v.min(axis=1)[across].min()) if np.any(across) else None
+
+
+def intruders(rects: np.ndarray, estimate: SlotEstimate, inset: float = 0.15) -> np.ndarray:
+    """Indices of the rectangles (k, 5) that reach into the estimated slot's free space.
+
+    A car standing in what looks like a slot from afar, its front recessed behind its
+    longer neighbours, shows only its front face: a thin rectangle across the row that the
+    slot detector does not count as part of the row. A rectangle that overlaps the slot,
+    inset by ``inset`` [m] on every side (against the neighbours' edge noise), by at least
+    ``inset`` along and across the row marks the slot as taken.
+    """
+    rects = np.asarray(rects, dtype=float).reshape(-1, 5)
+    if len(rects) == 0:
+        return np.zeros(0, dtype=int)
+    row, slot = estimate.row, estimate.slot
+    u_mid = float(row.to_row(np.array([slot.x, slot.y]))[0])
+    ue, ve = _uv_extents(rects, row)
+    along = np.minimum(ue[:, 1], u_mid + slot.length / 2 - inset) - np.maximum(
+        ue[:, 0], u_mid - slot.length / 2 + inset
+    )
+    across = np.minimum(ve[:, 1], slot.depth - inset) - np.maximum(ve[:, 0], inset)
+    return np.flatnonzero((along >= inset) & (across >= inset))
+
+
 def estimate_slot(
     lidar_map: LidarMap,
     rectangles: np.ndarray,
@@ -234,6 +282,7 @@ def estimate_slot(
     vehicle: VehicleParams,
     min_parallel_depth: float | None = None,
     rng: np.random.Generator | None = None,
+    aisle_reach: float = 12.0,
 ) -> SlotEstimate:
     """Measure ``detected`` (a ``detect_slots`` slot) in the row frame; see :class:`SlotEstimate`.
 
@@ -251,6 +300,8 @@ def estimate_slot(
         0.15 m on each side), when its neighbours are narrower.
     rng : numpy.random.Generator or None
         For the kerb line's RANSAC (:func:`fit_kerb_line`).
+    aisle_reach : float
+        How far along the row either side of the slot the aisle's far side is looked for [m].
 
     Raises
     ------
@@ -275,6 +326,7 @@ def estimate_slot(
     centre = row.to_world(np.array([(s0 + s1) / 2, depth / 2]))
     goal = pose_from_body_center((float(centre[0]), float(centre[1]), yaw), vehicle)
     slot = Slot(float(centre[0]), float(centre[1]), float(row.yaw), s1 - s0, depth, detected.kind)
+    far = aisle_far_side(rects, row, (s0 + s1) / 2, depth, aisle_reach)
     return SlotEstimate(
         slot=slot,
         goal=goal,
@@ -283,6 +335,7 @@ def estimate_slot(
         bay_depth=bay,
         before=rects[b].copy(),
         after=rects[a].copy(),
+        aisle_width=None if far is None else far - depth,
     )
 
 

@@ -2,9 +2,12 @@
 
 The start point is E plus its run of one car length (eq 12-13 for parallel, 16-18 for
 perpendicular slots; :func:`planners.slot_geometry.parallel_parking_poses`,
-:func:`~planners.slot_geometry.perpendicular_parking_poses`), moved ``start_lateral_extra``
-further from the row. The car drives there along a smooth lane change (a quintic lateral
-offset), else a Reeds-Shepp path, and stops.
+:func:`~planners.slot_geometry.perpendicular_exit`), moved ``start_lateral_extra``
+further from the row. A perpendicular bay off an aisle too narrow for the turn of eq 18
+gets the exit of Fig 3b (eq 7-8) for the aisle measured (:func:`perpendicular_manoeuvre`),
+and its minimum length follows that aisle (:func:`one_manoeuvre_minimum`). The car drives
+there along a smooth lane change (a quintic lateral offset), else a Reeds-Shepp path, and
+stops.
 """
 
 from __future__ import annotations
@@ -19,8 +22,15 @@ from agents.policies.expert.paths import quintic_lane_change
 from agents.policies.expert.slot_estimate import SlotEstimate
 from agents.policies.expert.track import set_path
 from autopark_env.geometry import wrap_angle
+from autopark_env.scene import Slot
 
-__all__ = ["parallel_park", "start_pose", "begin_approach"]
+__all__ = [
+    "parallel_park",
+    "perpendicular_manoeuvre",
+    "one_manoeuvre_minimum",
+    "start_pose",
+    "begin_approach",
+]
 
 
 def parallel_park(setup: Setup, estimate: SlotEstimate) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -45,20 +55,81 @@ def parallel_park(setup: Setup, estimate: SlotEstimate) -> tuple[np.ndarray, np.
     return start, park, False
 
 
+def _planner_clearance(setup: Setup) -> float:
+    """How much nearer every obstacle is in the planners' world than on the map [m]."""
+    return setup.config.obstacle_inflation + setup.config.planner_margin
+
+
+def _usable_aisle(setup: Setup, estimate: SlotEstimate) -> float | None:
+    """The aisle width measured in front of the slot, less the planners' clearance [m];
+    None when nothing is seen across."""
+    if estimate.aisle_width is None:
+        return None
+    return estimate.aisle_width - _planner_clearance(setup)
+
+
+def perpendicular_manoeuvre(setup: Setup, estimate: SlotEstimate):
+    """The paper's drive-out of the estimated bay (:class:`planners.slot_geometry.ExitManoeuvre`).
+
+    Eq 14-18 (:func:`~planners.slot_geometry.perpendicular_exit`: S centred in the bay, the
+    turn after the shortest straight that clears the right neighbour), unless the aisle
+    measured, less the planners' clearance, is too narrow for that turn: then Fig 3b's
+    exit for that aisle (eq 7-8: the turn starts deeper and S moves left of centre), on
+    the bay narrowed by the planners' clearance on each side, so that the planners, whose
+    obstacles are that much nearer, can drive it. Where even that exit does not fit, the
+    exit of the bay as measured, then eq 14-18's: the planners must find several moves.
+    """
+    from planners.slot_geometry import perpendicular_exit
+
+    v, safety, slot = setup.vehicle, setup.config.safety, estimate.slot
+    wide = perpendicular_exit(slot, v, safety)
+    aisle = _usable_aisle(setup, estimate)
+    if aisle is None:
+        return wide
+    try:
+        fitted = perpendicular_exit(slot, v, safety, aisle_width=aisle)
+    except ValueError:
+        return wide
+    if np.array_equal(fitted.park, wide.park) and fitted.segments == wide.segments:
+        return wide
+    c = _planner_clearance(setup)
+    narrowed = Slot(slot.x, slot.y, slot.yaw, slot.length - 2.0 * c, slot.depth, slot.kind)
+    try:
+        return perpendicular_exit(narrowed, v, safety, aisle_width=aisle)
+    except ValueError:
+        return fitted
+
+
+def one_manoeuvre_minimum(setup: Setup, estimate: SlotEstimate) -> float:
+    """The shortest slot of the estimate's kind that the car parks in with one manoeuvre [m].
+
+    Parallel: eq 3; perpendicular: eq 6, or eq 8 where the aisle measured in front of the
+    bay (less the planners' clearance) is narrower than eq 6's exit sweeps; infinite when
+    that aisle is too narrow for any one-manoeuvre exit.
+    """
+    from planners.slot_geometry import min_perpendicular_slot
+
+    kind = estimate.slot.kind
+    aisle = _usable_aisle(setup, estimate) if kind == "perpendicular" else None
+    if aisle is None:
+        return setup.min_slot_length[kind]
+    try:
+        return min_perpendicular_slot(setup.vehicle, setup.config.safety, aisle).length
+    except ValueError:
+        return math.inf
+
+
 def start_pose(setup: Setup, estimate: SlotEstimate) -> np.ndarray:
     """The paper's start point (E plus its run of L) for the estimated slot, (3,).
 
-    Parallel: see :func:`parallel_park`. Perpendicular: S and the goal lie on the same
-    line out of the bay, so the start point serves both.
+    Parallel: see :func:`parallel_park`. Perpendicular: :func:`perpendicular_manoeuvre`.
     """
-    from planners.slot_geometry import perpendicular_parking_poses
-
     slot = estimate.slot
     ux, uy = math.cos(slot.yaw), math.sin(slot.yaw)
     if slot.kind == "parallel":
         start, _, _ = parallel_park(setup, estimate)
     else:
-        start, _ = perpendicular_parking_poses(slot, setup.vehicle, setup.config.safety)
+        start = perpendicular_manoeuvre(setup, estimate).start
     extra = setup.config.start_lateral_extra
     return np.array([start[0] - uy * extra, start[1] + ux * extra, wrap_angle(start[2])])
 

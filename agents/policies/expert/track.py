@@ -30,17 +30,26 @@ def _make_tracker(ep: Episode):
     from controllers import PathTracker
     from controllers.tracking import TrackerConfig
 
-    cfg = ep.setup.config
+    cfg, vehicle = ep.setup.config, ep.setup.vehicle
+    # On a known map (a TPCAP case) the paths flip the wheels in tight gaps: short windows
+    # and a slower crawl (see ExpertConfig.map_curvature_window).
+    on_map = ep.setup.known_map is not None
+    windows = {
+        "curvature_window": cfg.map_curvature_window,
+        "steer_rate_window": cfg.map_curvature_window,
+    }
     return PathTracker(
-        ep.setup.vehicle,
+        vehicle,
         TrackerConfig(
             method=cfg.tracking_method,
             # The expert hands over its own filtered pose (PoseFilter).
             pose_filter_gain=1.0,
             lookahead_min=cfg.lookahead_min,
-            approach_speed=cfg.approach_speed,
+            approach_speed=cfg.map_approach_speed if on_map else cfg.approach_speed,
             stop_delay_s=cfg.stop_delay_s,
-            stop_deceleration=cfg.stop_deceleration,
+            # No car stops harder than its brakes: the TPCAP car brakes at 1 m/s^2.
+            stop_deceleration=min(cfg.stop_deceleration, vehicle.max_deceleration),
+            **(windows if on_map else {}),
         ),
     )
 
