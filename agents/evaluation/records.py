@@ -23,6 +23,8 @@ __all__ = [
     "wilson_interval",
     "minimum_slot_length",
     "wrong_slots",
+    "slot_values",
+    "SLOT_SHARE",
     "polyline_distance",
     "cumulative_length",
     "count_gear_shifts",
@@ -104,13 +106,14 @@ class EpisodeRecord:
     scene_key: list
     """``[slot centre x, y, yaw, length, depth, goal x, y, yaw]`` rounded to 1e-6: equal for
     every agent given the same env id, config and seed (checked by ``evaluate.py``)."""
-    slots_taken: int | None = None
-    """How many slots the agent took to park in (its ``slots_taken``); None for an agent
-    that does not search for its slot."""
+    slots_taken: list | None = None
+    """The slots the agent took to park in (its ``slots_taken``), each ``[x, y, yaw, length,
+    depth]`` [m, rad] as first measured; None for an agent that does not search for its
+    slot."""
     wrong_slots_taken: int | None = None
-    """How many of those were not the scene's free slot (:func:`wrong_slots`): gaps too
+    """How many of those were not the scene's free slot (:func:`wrong_slots`): a gap too
     small to park in (the scene's free slot is its only gap the size of a slot), or a car
-    taken for a gap from afar."""
+    hidden in what looked from afar like a slot."""
     wrong_slot_attempts: int | None = None
     """How many of those wrong slots the agent planned a parking manoeuvre into (its
     ``slots_attempted``), rather than giving them up on a closer look first."""
@@ -174,15 +177,36 @@ def minimum_slot_length(kind: str, vehicle) -> float:
     return math.nan
 
 
-def wrong_slots(taken, true_slot_polygon: np.ndarray) -> int:
-    """How many of the slots ``taken`` (objects with ``x``, ``y``) have their centre outside
-    the scene's free slot, ``true_slot_polygon`` (4, 2) [m]."""
-    from autopark_env.geometry import points_in_polygon
+SLOT_SHARE = 0.8
+"""A slot taken is the scene's free slot when at least this share of its length along the
+row lies in the free slot, and its centre lies within the free slot's depth."""
 
-    if not taken:
-        return 0
-    centres = np.array([[float(s.x), float(s.y)] for s in taken])
-    return int(np.count_nonzero(~points_in_polygon(centres, true_slot_polygon)))
+
+def wrong_slots(taken, true_slot) -> int:
+    """How many of the slots ``taken`` (objects with ``x, y, yaw, length, depth``, or such
+    lists) are not the scene's free slot ``true_slot`` (see :data:`SLOT_SHARE`): a slot
+    reaching far past the free one spans a neighbour, one beside it is another gap."""
+    x0, y0, yaw0 = float(true_slot.x), float(true_slot.y), float(true_slot.yaw)
+    c, s = math.cos(yaw0), math.sin(yaw0)
+    half = 0.5 * float(true_slot.length)
+    wrong = 0
+    for slot in taken:
+        x, y, yaw, length, _ = _slot_values(slot)
+        du, dv = c * (x - x0) + s * (y - y0), -s * (x - x0) + c * (y - y0)
+        reach = 0.5 * length * abs(math.cos(yaw - yaw0))
+        inside = min(du + reach, half) - max(du - reach, -half)
+        if length <= 0 or inside < SLOT_SHARE * length or abs(dv) > 0.5 * float(true_slot.depth):
+            wrong += 1
+    return wrong
+
+
+def slot_values(slot) -> list[float]:
+    """``[x, y, yaw, length, depth]`` of a slot (an object with those attributes)."""
+    return [float(slot.x), float(slot.y), float(slot.yaw), float(slot.length), float(slot.depth)]
+
+
+def _slot_values(slot) -> list[float]:
+    return [float(v) for v in slot] if isinstance(slot, (list, tuple)) else slot_values(slot)
 
 
 def cumulative_length(xy: np.ndarray) -> np.ndarray:
@@ -322,9 +346,12 @@ def _as_float(value: Any) -> float:
 def to_jsonable(value: Any) -> Any:
     """``value`` as nested containers of Python scalars (for ``json.dumps(allow_nan=False)``).
 
-    Dataclasses become dicts, numpy arrays lists, numpy scalars Python numbers; NaN and
-    infinities become None (JSON has no such numbers).
+    Dataclasses become dicts, numpy arrays lists, numpy scalars Python numbers, classes
+    their dotted names (a policy's features extractor); NaN and infinities become None
+    (JSON has no such numbers).
     """
+    if isinstance(value, type):
+        return f"{value.__module__}.{value.__qualname__}"
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
         return to_jsonable(asdict(value))
     if isinstance(value, dict):

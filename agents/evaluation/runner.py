@@ -31,10 +31,12 @@ from agents.evaluation.records import (
     cumulative_length,
     minimum_slot_length,
     polyline_distance,
+    slot_values,
     wrong_slots,
 )
 from agents.policies.base import agent_attribute
 from autopark_env.geometry import rectangle_polygon
+from autopark_env.scene import Slot
 
 __all__ = [
     "REALISTIC_IMPERFECTIONS",
@@ -176,7 +178,7 @@ class EpisodeLog:
         planning = agent_attribute(self.agent, "planning_time_s", None)
         taken = agent_attribute(self.agent, "slots_taken", None)
         attempted = agent_attribute(self.agent, "slots_attempted", None)
-        true_slot = series["slot_polygon"]
+        true_slot = Slot(*centre, slot_length, depth, kind) if slot else None
         decisions = outcome.decision_times_s
         return EpisodeRecord(
             agent=label,
@@ -204,16 +206,14 @@ class EpisodeLog:
             sim_time_s=self.times[-1] if self.times else 0.0,
             wall_time_s=outcome.wall_time_s,
             scene_key=[round(v, 6) for v in (*centre, slot_length, depth, *goal.tolist())],
-            slots_taken=None if taken is None else len(taken),
+            slots_taken=None if taken is None else [slot_values(t) for t in taken],
             wrong_slots_taken=(
-                None
-                if taken is None or true_slot is None
-                else wrong_slots(taken, np.asarray(true_slot))
+                None if taken is None or true_slot is None else wrong_slots(taken, true_slot)
             ),
             wrong_slot_attempts=(
                 None
                 if attempted is None or true_slot is None
-                else wrong_slots(attempted, np.asarray(true_slot))
+                else wrong_slots(attempted, true_slot)
             ),
             series=series,
         )

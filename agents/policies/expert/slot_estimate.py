@@ -257,10 +257,10 @@ def intruders(rects: np.ndarray, estimate: SlotEstimate, inset: float = 0.15) ->
     """Indices of the rectangles (k, 5) that reach into the estimated slot's free space.
 
     A car standing in what looks like a slot from afar, its front recessed behind its
-    longer neighbours, shows only its front face: a thin rectangle across the row that the
-    slot detector does not count as part of the row. A rectangle that overlaps the slot,
-    inset by ``inset`` [m] on every side (against the neighbours' edge noise), by at least
-    ``inset`` along and across the row marks the slot as taken.
+    longer neighbours, shows only a few returns of its front face: a short line or a blob
+    that the slot detector does not count as part of the row. Any rectangle that reaches
+    into the slot inset by ``inset`` [m] on every side (against the neighbours' edge noise),
+    by more than 5 cm along the row, marks the slot as taken.
     """
     rects = np.asarray(rects, dtype=float).reshape(-1, 5)
     if len(rects) == 0:
@@ -272,7 +272,7 @@ def intruders(rects: np.ndarray, estimate: SlotEstimate, inset: float = 0.15) ->
         ue[:, 0], u_mid - slot.length / 2 + inset
     )
     across = np.minimum(ve[:, 1], slot.depth - inset) - np.maximum(ve[:, 0], inset)
-    return np.flatnonzero((along >= inset) & (across >= inset))
+    return np.flatnonzero((along > 0.05) & (across > 0.0))
 
 
 def estimate_slot(
