@@ -20,6 +20,8 @@ from __future__ import annotations
 import copy
 from typing import Any
 
+from agents.policies.features import EgoFrameFeatures
+
 __all__ = [
     "ALGOS",
     "CONFIG_ALGOS",
@@ -47,8 +49,15 @@ _OFF_POLICY_BASE: dict[str, Any] = {
     "train_freq": 1,
     "gradient_steps": 1,
     "replay_buffer_kwargs": dict(_HER),
-    # zoo's [512, 512, 512] with batch 1024 runs a few gradient steps/s on one core.
-    "policy_kwargs": {"net_arch": [256, 256]},
+    "policy_kwargs": {
+        # zoo's [512, 512, 512] with batch 1024 runs a few gradient steps/s on one core;
+        # [256, 256] 27/s, [128, 128] 51/s, [64, 64] 55/s; 8 goal rays: 48 -> 30/s.
+        "net_arch": [128, 128],
+        # The goal and the nearest cars in the ego frame (the DAgger clones' input), the
+        # goal read from desired_goal so that HER's relabelled goals reach the policy.
+        "features_extractor_class": EgoFrameFeatures,
+        "features_extractor_kwargs": {"rectangles": 4, "goal_from_desired": True},
+    },
 }
 
 HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
@@ -59,7 +68,7 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
         "default": {
             **copy.deepcopy(_OFF_POLICY_BASE),
             "top_quantiles_to_drop_per_net": 2,
-            "policy_kwargs": {"net_arch": [256, 256], "n_critics": 2},
+            "policy_kwargs": {**copy.deepcopy(_OFF_POLICY_BASE["policy_kwargs"]), "n_critics": 2},
         },
     },
     "ppo": {

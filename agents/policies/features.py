@@ -28,6 +28,7 @@ __all__ = [
     "EGO_FRAME_START",
     "MIN_STD",
     "goal_ray_distances",
+    "with_goal",
     "ray_distances",
     "set_feature_statistics",
 ]
@@ -117,6 +118,12 @@ class EgoFrameFeatures(BaseFeaturesExtractor):
     :param rectangles: how many of the observation's nearest-first obstacle rectangles to
         keep (None: all); the goal rays describe the slot with fewer inputs
     :param goal_rays: rays of free distance from the goal pose (0: none)
+    :param goal_from_desired: compute the goal in the ego frame (``observation[8:12]``)
+        from ``desired_goal`` and the observed pose ``observation[:4]`` instead of reading
+        it. Needed with HER: a relabelled transition carries a new ``desired_goal`` but the
+        ``observation`` of the original goal, and a policy reading ``observation[8:12]``
+        would be told one goal and rewarded for another. Without relabelling the two agree
+        up to float32 rounding.
     """
 
     def __init__(
@@ -124,6 +131,7 @@ class EgoFrameFeatures(BaseFeaturesExtractor):
         observation_space: spaces.Dict,
         rectangles: int | None = None,
         goal_rays: int = 0,
+        goal_from_desired: bool = False,
     ) -> None:
         from autopark_env.observation import EGO_SIZE, RECT_SIZE
 
@@ -142,6 +150,13 @@ class EgoFrameFeatures(BaseFeaturesExtractor):
             raise ValueError(f"rectangles must lie in [0, {available}], got {rectangles}")
         if isinstance(goal_rays, bool) or not isinstance(goal_rays, int) or goal_rays < 0:
             raise ValueError(f"goal_rays must be an integer >= 0, got {goal_rays!r}")
+        if not isinstance(goal_from_desired, bool):
+            raise ValueError(f"goal_from_desired must be True or False, got {goal_from_desired!r}")
+        if goal_from_desired and "desired_goal" not in observation_space.spaces:
+            raise ValueError(
+                "goal_from_desired needs a 'desired_goal' key in the observation space"
+            )
+        self.goal_from_desired = goal_from_desired
         keep = available if rectangles is None else int(rectangles)
         self.end = EGO_SIZE + RECT_SIZE * keep
         self.goal_rays = int(goal_rays)
@@ -158,7 +173,22 @@ class EgoFrameFeatures(BaseFeaturesExtractor):
         return torch.cat([ego, goal_ray_distances(observation, self.goal_rays)], dim=1)
 
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
-        return (self.raw(observations["observation"]) - self.mean) / self.std
+        observation = observations["observation"]
+        if self.goal_from_desired:
+            observation = with_goal(observation, observations["desired_goal"])
+        return (self.raw(observation) - self.mean) / self.std
+
+
+def with_goal(observation: torch.Tensor, desired_goal: torch.Tensor) -> torch.Tensor:
+    """``observation`` (B, D) with entries 8-11 (the goal in the observed ego frame) computed
+    from ``desired_goal`` (B, 4), ``[x / s, y / s, cos yaw, sin yaw]`` in the world frame,
+    and the observed pose ``observation[:, :4]`` in the same units: the layout's formula
+    (:meth:`autopark_env.observation.ObservationLayout.build`)."""
+    x, y, c, s = (observation[:, k] for k in range(4))
+    dx, dy = desired_goal[:, 0] - x, desired_goal[:, 1] - y
+    gc, gs = desired_goal[:, 2], desired_goal[:, 3]
+    goal = torch.stack([c * dx + s * dy, c * dy - s * dx, gc * c + gs * s, gs * c - gc * s], 1)
+    return torch.cat([observation[:, :8], goal, observation[:, 12:]], dim=1)
 
 
 def set_feature_statistics(model, observations: np.ndarray) -> int:

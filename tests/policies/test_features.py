@@ -105,3 +105,24 @@ def test_ego_frame_features_keep_the_nearest_rectangles_only():
     with pytest.raises(ValueError, match="Dict observation space"):
         EgoFrameFeatures(space["observation"])
     env.close()
+
+
+def test_the_goal_from_desired_goal_is_the_observed_one_and_follows_a_relabelled_goal():
+    # HER stores the observation of the episode's goal beside a relabelled desired_goal:
+    # with goal_from_desired the policy reads the relabelled one, the layout's way.
+    env = gym.make(ENV_ID, config={**BASE, "localization_noise_m": 0.05})
+    obs, _ = env.reset(seed=3)
+    obs, *_ = env.step(env.action_space.sample())
+    space = env.observation_space
+    env.close()
+    batch = {k: torch.as_tensor(v[None]) for k, v in obs.items()}
+    plain = EgoFrameFeatures(space)
+    her = EgoFrameFeatures(space, goal_from_desired=True)
+    assert torch.allclose(her(batch), plain(batch), atol=1e-5)
+    # The achieved goal as desired goal: the goal is where the car stands.
+    batch["desired_goal"] = batch["achieved_goal"]
+    ego_goal = her(batch)[0, 8 - EGO_FRAME_START : 12 - EGO_FRAME_START]
+    assert torch.allclose(ego_goal, torch.tensor([0.0, 0.0, 1.0, 0.0]), atol=1e-6)
+    assert not torch.allclose(her(batch), plain(batch), atol=1e-3)
+    with pytest.raises(ValueError, match="goal_from_desired"):
+        EgoFrameFeatures(space, goal_from_desired=1)
