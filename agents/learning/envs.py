@@ -15,7 +15,8 @@ range                       used by                               function
 ``EVAL_SEED_BASE`` ..       ``evaluate.py``'s default episodes,   :func:`evaluation_seeds`
                             held-out evaluation of training runs
 ``DEMO_SEED_BASE`` ..       BC demonstrations, DAgger rounds      :func:`training_seeds`
-``SELECT_SEED_BASE`` ..     DAgger's round selection and refits   :func:`validation_seeds`
+``SELECT_SEED_BASE`` ..     DAgger's round selection and refits,  :func:`validation_seeds`
+                            RL's periodic evaluation
 ==========================  ====================================  =============================
 
 A run with ``seed`` S takes ``BASE + 10_000 * S + k`` from the last two ranges, so runs of
@@ -68,7 +69,8 @@ def training_seeds(seed: int, episodes: int) -> list[int]:
 
 
 def validation_seeds(seed: int, episodes: int) -> list[int]:
-    """The episode seeds DAgger's round selection (and a refit) of a run with ``seed`` use."""
+    """The episode seeds DAgger's round selection (and a refit) and RL's periodic evaluation
+    (``best_model.zip``) of a run with ``seed`` use."""
     return [SELECT_SEED_BASE + _SEEDS_PER_RUN_SEED * int(seed) + k for k in range(episodes)]
 
 

@@ -36,7 +36,14 @@ from agents.evaluation.runner import evaluate
 from agents.files import write_json, write_text
 from agents.learning.bc import BCConfig, train_bc
 from agents.learning.dagger import DaggerConfig, train_dagger
-from agents.learning.envs import EVAL_SEED_BASE, check_env_id, evaluation_seeds, make_env_config
+from agents.learning.envs import (
+    EVAL_SEED_BASE,
+    check_env_id,
+    evaluation_seeds,
+    make_env_config,
+    validation_seeds,
+)
+from agents.learning.finetune import clone_policy_kwargs
 from agents.learning.hyperparams import ALGOS, default_timesteps, get_hyperparams
 from agents.learning.rl import RL_ALGOS, plot_training_curve, train_rl
 from agents.policies.registry import AGENT_NAMES, LEARNED_AGENTS
@@ -125,7 +132,8 @@ class TrainConfig:
     eval_max_episode_steps: int | None = None
     """Time limit of evaluation episodes; None: the registry's (what evaluate.py uses)."""
     eval_freq: int = 10_000
-    """SAC/TQC/PPO: steps between periodic evaluations (0: none); best_model.zip keeps the best."""
+    """SAC/TQC/PPO: steps between periodic evaluations (0: none), on the run's validation
+    seeds (:func:`~agents.learning.envs.validation_seeds`); best_model.zip keeps the best."""
     eval_freq_episodes: int = 10
     """Episodes per periodic evaluation."""
     max_minutes: float | None = None
@@ -216,7 +224,11 @@ class TrainConfig:
 
     def algorithm_config(self) -> dict[str, Any] | BCConfig | DaggerConfig:
         """The algorithm's hyperparameters: SB3 keyword arguments, or BC's / DAgger's config."""
-        params = get_hyperparams(self.algo, self.env, self.hyperparams)
+        finetune = self.init_from is not None and self.algo in ("sac-her", "tqc-her")
+        params = get_hyperparams(self.algo, self.env, self.hyperparams, finetune=finetune)
+        if finetune and "policy_kwargs" not in self.hyperparams:
+            # The clone's architecture and inputs (agents.learning.finetune).
+            params["policy_kwargs"] = clone_policy_kwargs(self.init_from, self.trust_model)
         if self.algo == "bc":
             return BCConfig.from_dict(params)
         if self.algo == "dagger":
@@ -352,7 +364,8 @@ def train(config: TrainConfig) -> TrainResult:
             run_dir,
             seed=config.seed,
             timesteps=config.timesteps,
-            eval_seeds=evaluation_seeds(config.eval_seed, config.eval_freq_episodes),
+            # best_model.zip is chosen on these: validation scenes, not the held-out ones.
+            eval_seeds=validation_seeds(config.seed, config.eval_freq_episodes),
             n_envs=config.n_envs,
             init_from=config.init_from,
             trust_model=config.trust_model,
