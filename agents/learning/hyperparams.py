@@ -27,8 +27,6 @@ __all__ = [
     "CONFIG_ALGOS",
     "HYPERPARAMS",
     "DEFAULT_TIMESTEPS",
-    "FINETUNE",
-    "FINETUNE_KEYS",
     "get_hyperparams",
     "default_timesteps",
 ]
@@ -116,26 +114,6 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
 }
 """``HYPERPARAMS[algo][env_id or "default"]``: an env-specific entry replaces keys of the default."""
 
-FINETUNE: dict[str, Any] = {
-    # A clone's actor, a fresh critic: a smaller step, so that the first, poor critic
-    # gradients move the clone little.
-    "learning_rate": 3e-4,
-    # SB3's "auto" starts the entropy coefficient at 1, which pays the clone to drive at
-    # random; 0.01 against rewards of about -1 per step, then tuned as usual.
-    "ent_coef": "auto_0.01",
-    # The prefilled episodes are in the buffer: the policy drives from the first step.
-    "learning_starts": 0,
-    # agents.learning.finetune, not SB3 arguments:
-    "prefill_episodes": 20,
-    "critic_warmup_steps": 5_000,
-    "initial_action_std": 0.1,
-}
-"""SAC/TQC started from a clone (``train.py --init-from``): over the algorithm's entries,
-under ``--config`` (:mod:`agents.learning.finetune` says why each)."""
-
-FINETUNE_KEYS = ("prefill_episodes", "critic_warmup_steps", "initial_action_std")
-"""The entries of :data:`FINETUNE` that :mod:`agents.learning.finetune` takes (not SB3's)."""
-
 DEFAULT_TIMESTEPS: dict[str, int] = {
     "sac-her": 400_000,
     "tqc-her": 300_000,
@@ -152,10 +130,9 @@ keys itself."""
 
 
 def get_hyperparams(
-    algo: str, env_id: str, overrides: dict[str, Any] | None = None, finetune: bool = False
+    algo: str, env_id: str, overrides: dict[str, Any] | None = None
 ) -> dict[str, Any]:
-    """The hyperparameters of ``algo`` on ``env_id``: default, env entry, :data:`FINETUNE`
-    with ``finetune`` (SAC/TQC started from a clone), then ``overrides``.
+    """The hyperparameters of ``algo`` on ``env_id``: default, env entry, then ``overrides``.
 
     Raises ``ValueError`` for an unknown algorithm or, for SAC/TQC/PPO, an override key the
     algorithm does not have (a misspelled key must not be silently ignored; the BC and
@@ -167,10 +144,6 @@ def get_hyperparams(
     table = HYPERPARAMS[algo]
     params = copy.deepcopy(table["default"])
     params.update(copy.deepcopy(table.get(env_id, {})))
-    if finetune:
-        if algo not in ("sac-her", "tqc-her"):
-            raise ValueError(f"starting from a clone's actor applies to SAC/TQC, not {algo}")
-        params.update(copy.deepcopy(FINETUNE))
     for key, value in (overrides or {}).items():
         if algo not in CONFIG_ALGOS and key not in params and key not in _EXTRA_KEYS[algo]:
             raise ValueError(

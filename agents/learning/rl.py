@@ -1,8 +1,8 @@
 """Reinforcement learning with Stable-Baselines3: SAC / TQC + HER and PPO.
 
 :func:`train_rl` builds the model of the algorithm from its hyperparameters
-(:mod:`agents.learning.hyperparams`), optionally starts its policy from a clone (PPO:
-:func:`init_policy_from`; SAC/TQC: :mod:`agents.learning.finetune`), and trains it on vectorised training envs with the callbacks:
+(:mod:`agents.learning.hyperparams`), optionally starts its policy from a BC clone
+(:func:`init_policy_from`), and trains it on vectorised training envs with the callbacks:
 a progress bar, time-based checkpoints, a periodic deterministic evaluation on held-out
 seeds (``eval_curve.csv``, ``best_model.zip``) and a wall-clock limit. Training episodes go
 to SB3 ``Monitor`` files; :func:`plot_training_curve` draws them with the evaluation curve.
@@ -24,11 +24,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from agents.evaluation.plots import Line, Panel, plot_curves
 from agents.evaluation.records import summarize
 from agents.evaluation.runner import evaluate
-from agents.files import write_csv, write_json
+from agents.files import write_csv
 from agents.learning.curriculum import Curriculum
 from agents.learning.envs import make_vec_env
-from agents.learning.finetune import CriticWarmup, prefill_replay_buffer, start_from_clone
-from agents.learning.hyperparams import FINETUNE_KEYS
 from agents.policies.sb3 import SB3Agent, algo_class, load_model, save_model
 from autopark_env.config import EnvConfig
 
@@ -59,7 +57,7 @@ def build_model(
     verbose: int = 0,
 ):
     """Construct the SB3 model of ``algo`` on ``env`` (a VecEnv) from ``hyperparams``."""
-    params = {k: v for k, v in hyperparams.items() if k not in FINETUNE_KEYS}
+    params = dict(hyperparams)
     policy = params.pop("policy", "MultiInputPolicy")
     params.pop("n_envs", None)
     if algo in ("sac-her", "tqc-her"):
@@ -311,17 +309,9 @@ def train_rl(
         model = build_model(
             algo, env, hyperparams, seed, tensorboard_log=str(run_dir / "tb"), device=device
         )
-        callbacks: list[BaseCallback] = []
-        if init_from is not None and algo == "ppo":
+        if init_from is not None:
             init_policy_from(model, init_from, trust=trust_model)
-        elif init_from is not None:
-            start_from_clone(model, init_from, hyperparams["initial_action_std"], trust_model)
-            steps = prefill_replay_buffer(model, hyperparams["prefill_episodes"])
-            write_json(
-                run_dir / "prefill.json",
-                {"episodes": hyperparams["prefill_episodes"], "steps": steps},
-            )
-            callbacks.append(CriticWarmup(hyperparams["critic_warmup_steps"]))
+        callbacks: list[BaseCallback] = []
         if max_minutes is not None:
             callbacks.append(WallClockLimit(max_minutes))
         if progress:

@@ -43,7 +43,6 @@ from agents.learning.envs import (
     make_env_config,
     validation_seeds,
 )
-from agents.learning.finetune import clone_policy_kwargs
 from agents.learning.hyperparams import ALGOS, default_timesteps, get_hyperparams
 from agents.learning.rl import RL_ALGOS, plot_training_curve, train_rl
 from agents.policies.registry import AGENT_NAMES, LEARNED_AGENTS
@@ -224,11 +223,7 @@ class TrainConfig:
 
     def algorithm_config(self) -> dict[str, Any] | BCConfig | DaggerConfig:
         """The algorithm's hyperparameters: SB3 keyword arguments, or BC's / DAgger's config."""
-        finetune = self.init_from is not None and self.algo in ("sac-her", "tqc-her")
-        params = get_hyperparams(self.algo, self.env, self.hyperparams, finetune=finetune)
-        if finetune and "policy_kwargs" not in self.hyperparams:
-            # The clone's architecture and inputs (agents.learning.finetune).
-            params["policy_kwargs"] = clone_policy_kwargs(self.init_from, self.trust_model)
+        params = get_hyperparams(self.algo, self.env, self.hyperparams)
         if self.algo == "bc":
             return BCConfig.from_dict(params)
         if self.algo == "dagger":
