@@ -10,7 +10,13 @@ row of cars (parallel) or the opposite perpendicular row.
 
 Scene families (:data:`FAMILIES`) are named presets of :class:`SceneConfig` for the cases
 beyond the paper's two scenes: narrow aisles that need the paper's Fig 3b manoeuvre, slots
-down to the one-manoeuvre minimum, and rows with gaps too small to park in before the slot.
+down to the one-manoeuvre minimum, rows with gaps too small to park in before the slot, and
+rows of bays marked by painted lines whose free bay has no parked car on one side or both.
+
+Painted lines (``Box`` of kind 'marking', height 0) are :data:`MARKING_WIDTH` (0.12 m)
+wide, the middle of the 0.10-0.15 m of road-marking standards, with the reflectivity of
+road paint, ``INTENSITY["marking"]`` (0.85), on asphalt of 0.08: the LiDAR's ground returns
+on a line are about ten times brighter than beside it.
 """
 
 from __future__ import annotations
@@ -56,7 +62,21 @@ _FLOAT_RANGES = (
     ("search_start_distance", 0.5, 30.0),
 )
 """The (min, max) fields of :class:`SceneConfig` and the limits of their values."""
-_COUNT_RANGES = ("cars_before_slot", "cars_after_slot", "trees", "poles", "decoys")
+_FLOAT_RANGES += (
+    ("parallel_bay_length", 0.8, 4.0),
+    ("perpendicular_bay_width", 0.8, 4.0),
+    ("parallel_narrow_bay_length", 0.3, 4.0),
+    ("perpendicular_narrow_bay_width", 0.3, 4.0),
+)
+_COUNT_RANGES = (
+    "cars_before_slot",
+    "cars_after_slot",
+    "trees",
+    "poles",
+    "decoys",
+    "narrow_bays",
+    "empty_bays_after",
+)
 """The (min, max) integer fields of :class:`SceneConfig` (each within [0, 20])."""
 
 
@@ -99,6 +119,15 @@ FAMILIES: dict[str, SceneFamily] = {
         "one or two gaps too small to park in (parallel 1.1-1.3 car lengths, 0.78-0.92x "
         "eq 3; perpendicular 0.9-1.05 car widths, 0.74-0.86x eq 6) before the real slot",
     ),
+    "painted": SceneFamily(
+        {"painted": True},
+        "bays marked only by painted lines (0.12 m wide, reflectivity 0.85 on asphalt 0.08), "
+        "the free bay with no parked car on one side or on both: a narrow marked bay before it "
+        "(parallel 0.90-1.15 car lengths, <= 0.80x eq 3; perpendicular 0.75-1.0 car widths, "
+        "<= 0.76x eq 6) and/or 1-2 empty bays after it; bays of 1.55-1.8 car lengths "
+        "(parallel, 1.08-1.26x eq 3 between the lines) or 1.45-1.65 car widths "
+        "(perpendicular, 1.13-1.29x eq 6)",
+    ),
 }
 """The scene families, by name: ``SceneConfig(family=name)``, or ``config={"scene":
 {"family": name}}`` at ``gym.make``. Sizes are in the generator's units (car lengths, car
@@ -112,6 +141,7 @@ _FAMILY_DEFAULTS: dict[str, Any] = {
     "cars_before_slot": (2, 4),
     "exact_slot": False,
     "decoys": (0, 0),
+    "painted": False,
 }
 """Values of the fields a family may set (default None), where the family leaves them."""
 START_CLEARANCE = 0.2
@@ -171,6 +201,35 @@ class SceneConfig:
     """Trees on the sidewalk behind the kerb (inclusive range)."""
     poles: tuple[int, int] = (1, 3)
     """Lamp posts on the sidewalk (inclusive range)."""
+    painted: bool | None = None
+    """Whether the row is laid out in bays marked by painted lines, the free bay with no
+    parked car on one side or on both; default False. Every bay of a painted row has the
+    same size; the cars stand in bays, at least 0.15 m from the lines where the bay allows.
+    Along the row, in the search direction: ``cars_before_slot`` occupied bays, then
+    ``narrow_bays`` empty marked bays too small to park in, the free bay (``scene.slot``,
+    between the inner edges of its two lines), ``empty_bays_after`` empty bays, and
+    ``cars_after_slot`` occupied bays. With no narrow bay drawn, at least one empty bay
+    follows the free one, so a car bounds the free bay on one side at most. The free bay is
+    thus the first empty bay at least as large as the one-manoeuvre minimum that a driver
+    searching along the row passes (the rule ``scene.slot`` follows, and with it the
+    evaluator's success and wrong slots). Parallel bays are closed by lines across the
+    parking lane that stop 0.3 m short of its edge line (:func:`_painted_parallel`)."""
+    parallel_bay_length: tuple[float, float] = (1.55, 1.8)
+    """Painted row: bay length along the kerb (line centre to line centre), in multiples
+    of the ego car's length."""
+    perpendicular_bay_width: tuple[float, float] = (1.45, 1.65)
+    """Painted row: bay width along the row (line centre to line centre), in multiples of
+    the ego car's width."""
+    parallel_narrow_bay_length: tuple[float, float] = (0.9, 1.15)
+    """Painted row: length of a narrow parallel bay (a motorcycle or no-parking bay), in
+    multiples of the ego car's length."""
+    perpendicular_narrow_bay_width: tuple[float, float] = (0.75, 1.0)
+    """Painted row: width of a narrow perpendicular bay, in multiples of the ego car's width."""
+    narrow_bays: tuple[int, int] = (0, 1)
+    """Painted row: empty narrow bays just before the free bay (inclusive range)."""
+    empty_bays_after: tuple[int, int] = (0, 2)
+    """Painted row: empty bays just after the free bay (inclusive range; at least 1 where no
+    narrow bay is drawn)."""
     near_longitudinal_offset: tuple[float, float] = (-0.5, 1.5)
     """'near' start: offset of the rear axle along the aisle from the nominal start point [m]."""
     near_lateral_offset: tuple[float, float] = (-0.3, 0.3)
@@ -204,9 +263,18 @@ class SceneConfig:
                 f"between two cars before the slot), got decoys {self.decoys} with "
                 f"cars_before_slot {self.cars_before_slot}"
             )
-        if not isinstance(self.exact_slot, (bool, np.bool_)):
-            raise ValueError(f"scene.exact_slot must be True or False, got {self.exact_slot!r}")
-        object.__setattr__(self, "exact_slot", bool(self.exact_slot))
+        for name in ("exact_slot", "painted"):
+            value = getattr(self, name)
+            if not isinstance(value, (bool, np.bool_)):
+                raise ValueError(f"scene.{name} must be True or False, got {value!r}")
+            object.__setattr__(self, name, bool(value))
+        if self.painted and self.exact_slot:
+            raise ValueError("scene.exact_slot cannot be set with scene.painted (lines bound it)")
+        if self.painted and self.decoys != (0, 0):
+            raise ValueError(
+                f"scene.decoys must be (0, 0) with scene.painted (narrow_bays are its too-small "
+                f"slots), got {self.decoys}"
+            )
         yaw = check_range("scene.near_yaw_offset_deg", self.near_yaw_offset_deg, 0.0, 45.0)
         object.__setattr__(self, "near_yaw_offset_deg", yaw)
 
@@ -251,6 +319,10 @@ def generate_scene(
     check_choice("kind", kind, KINDS)
     check_choice("start", start, START_MODES)
     config = config or SceneConfig()
+    if config.painted:
+        if kind == "parallel":
+            return _painted_parallel(rng, vehicle, config, start)
+        return _painted_perpendicular(rng, vehicle, config, start)
     if kind == "parallel":
         return _parallel(rng, vehicle, config, start)
     return _perpendicular(rng, vehicle, config, start)
@@ -514,28 +586,7 @@ def _parallel(rng, vehicle, config, start) -> Scene:
             INTENSITY["marking"],
         )
     )
-    if rng.uniform() < 0.5:
-        boxes.append(
-            Box(
-                (x_lo + x_hi) / 2 - 5.0,
-                top + WALL_THICKNESS / 2,
-                0.0,
-                x_hi - x_lo + 40.0,
-                WALL_THICKNESS,
-                rng.uniform(2.0, 3.0),
-                "wall",
-                INTENSITY["wall"],
-            )
-        )
-    else:
-        x = x_lo - 20.0
-        while x < x_hi + 10.0:
-            length, width = _draw_sizes(rng)
-            yaw = math.pi * (rng.uniform() < 0.5) + math.radians(rng.uniform(-1.5, 1.5))
-            cars.append(
-                _draw_parked_car(rng, x + length / 2, top + width / 2 + 0.05, yaw, length, width)
-            )
-            x += length + rng.uniform(0.8, 3.0)
+    _parallel_far_side(rng, top, x_lo, x_hi, cars, boxes)
     cylinders = _sidewalk(rng, config, x_lo - 20.0, x_hi + 10.0)
 
     # Nominal 'near' start: alongside the car ahead of the slot, 1 m of lateral gap,
@@ -612,7 +663,61 @@ def _perpendicular(rng, vehicle, config, start) -> Scene:
                 INTENSITY["marking"],
             )
         )
-    # The opposite row, nose or tail toward the aisle, with a wall behind it.
+    _opposite_row(rng, config, top, bay_depth, x_lo, x_hi, cars, boxes)
+    cylinders = _sidewalk(rng, config, x_lo - 20.0, x_hi + 10.0)
+
+    # Nominal 'near' start: in the aisle, heading along it, the rear axle one turning
+    # radius past the slot centre, so one reverse arc turns the car into the slot.
+    near = (slot.x + vehicle.min_turning_radius + 0.5, row_depth + 1.2 + vehicle.width / 2)
+    return _finish(
+        "perpendicular",
+        rng,
+        vehicle,
+        config,
+        start,
+        cars,
+        boxes,
+        cylinders,
+        slot,
+        goal_center,
+        row_depth,
+        aisle,
+        x_lo,
+        x_hi,
+        near,
+    )
+
+
+def _parallel_far_side(rng, top, x_lo, x_hi, cars, boxes) -> None:
+    """Across a parallel aisle (its far side at ``top``): a wall or a row of parked cars,
+    appended to ``cars`` or ``boxes``."""
+    if rng.uniform() < 0.5:
+        boxes.append(
+            Box(
+                (x_lo + x_hi) / 2 - 5.0,
+                top + WALL_THICKNESS / 2,
+                0.0,
+                x_hi - x_lo + 40.0,
+                WALL_THICKNESS,
+                rng.uniform(2.0, 3.0),
+                "wall",
+                INTENSITY["wall"],
+            )
+        )
+    else:
+        x = x_lo - 20.0
+        while x < x_hi + 10.0:
+            length, width = _draw_sizes(rng)
+            yaw = math.pi * (rng.uniform() < 0.5) + math.radians(rng.uniform(-1.5, 1.5))
+            cars.append(
+                _draw_parked_car(rng, x + length / 2, top + width / 2 + 0.05, yaw, length, width)
+            )
+            x += length + rng.uniform(0.8, 3.0)
+
+
+def _opposite_row(rng, config, top, bay_depth, x_lo, x_hi, cars, boxes) -> None:
+    """Across a perpendicular aisle (its far side at ``top``): the opposite row, nose or tail
+    toward the aisle, with a wall behind it, appended to ``cars`` and ``boxes``."""
     x = x_lo - 20.0
     while x < x_hi + 10.0:
         length, width = _draw_sizes(rng)
@@ -642,10 +747,152 @@ def _perpendicular(rng, vehicle, config, start) -> Scene:
             INTENSITY["wall"],
         )
     )
-    cylinders = _sidewalk(rng, config, x_lo - 20.0, x_hi + 10.0)
 
-    # Nominal 'near' start: in the aisle, heading along it, the rear axle one turning
-    # radius past the slot centre, so one reverse arc turns the car into the slot.
+
+def _marking(x: float, y: float, length: float, width: float) -> Box:
+    """A painted line on the ground, ``length`` along x and ``width`` along y [m]."""
+    return Box(x, y, 0.0, length, width, 0.0, "marking", INTENSITY["marking"])
+
+
+LINE_CLEARANCE = 0.15
+"""Least gap [m] a parked car of a painted row keeps from its bay's lines, where the bay is
+wide enough (else it stands in the middle)."""
+PARALLEL_LINE_GAP = 0.3
+"""Least gap [m] between the ends of a painted parallel row's lines across the lane and the
+near edge of the lane's edge line (apart, the expert tells the lines across from the line
+along the row)."""
+
+
+def _painted_bays(rng, config, unit, bay_range, narrow_range, n_before, n_after):
+    """The bays of a painted row along +x from 0: their edges (line centres) and which hold
+    a car; the index of the free bay. Draws the bay size, the narrow bays' count and sizes,
+    then the empty bays after, in that order."""
+    bay = rng.uniform(*bay_range) * unit
+    n_narrow = _integers(rng, config.narrow_bays)
+    narrow = [rng.uniform(*narrow_range) * unit for _ in range(n_narrow)]
+    n_empty = _integers(rng, config.empty_bays_after)
+    if n_narrow == 0:
+        n_empty = max(n_empty, 1)  # a car bounds the free bay on one side at most
+    sizes = [bay] * n_before + narrow + [bay] * (1 + n_empty) + [bay] * n_after
+    occupied = [True] * n_before + [False] * (n_narrow + 1 + n_empty) + [True] * n_after
+    edges = np.concatenate([[0.0], np.cumsum(sizes)])
+    return edges, occupied, n_before + n_narrow
+
+
+def _in_bay(rng, a: float, b: float, half_extent: float) -> float:
+    """Centre [m] of a car ``half_extent`` wide along the row in the bay between the line
+    centres ``a`` and ``b``: drawn so that it keeps ``LINE_CLEARANCE`` from the lines'
+    inner edges, or the bay's middle where it cannot."""
+    room = (b - a) / 2 - MARKING_WIDTH / 2 - half_extent - LINE_CLEARANCE
+    return (a + b) / 2 + rng.uniform(-1.0, 1.0) * max(room, 0.0)
+
+
+def _painted_parallel(rng, vehicle, config, start) -> Scene:
+    """A parallel row in painted bays: lines across the lane from the kerb face to
+    ``PARALLEL_LINE_GAP`` short of the lane's edge line; the free bay, between the inner
+    edges of its lines, is as deep as they are long."""
+    n_before = _integers(rng, config.cars_before_slot)
+    n_after = _integers(rng, config.cars_after_slot)
+    edges, occupied, free = _painted_bays(
+        rng,
+        config,
+        vehicle.length,
+        config.parallel_bay_length,
+        config.parallel_narrow_bay_length,
+        n_before,
+        n_after,
+    )
+    line_length = max(2.4, vehicle.width + 0.4)
+    cars = []
+    for a, b, taken in zip(edges[:-1], edges[1:], occupied, strict=True):
+        if not taken:
+            continue
+        length, width = _draw_sizes(rng)
+        kerb_gap = rng.uniform(0.15, 0.35)
+        yaw = math.radians(rng.uniform(-1.5, 1.5))
+        half = 0.5 * (length * abs(math.cos(yaw)) + width * abs(math.sin(yaw)))
+        cars.append(
+            _draw_parked_car(
+                rng, _in_bay(rng, a, b, half), kerb_gap + width / 2, yaw, length, width
+            )
+        )
+    outer = max(float(c.polygon()[:, 1].max()) for c in cars)
+    # The edge line (centred 0.1 m beyond row_depth) starts PARALLEL_LINE_GAP beyond the lines.
+    row_depth = max(outer, line_length + PARALLEL_LINE_GAP + MARKING_WIDTH / 2 - 0.1)
+    s0, s1 = edges[free] + MARKING_WIDTH / 2, edges[free + 1] - MARKING_WIDTH / 2
+    slot = Slot((s0 + s1) / 2, line_length / 2, 0.0, s1 - s0, line_length, "parallel")
+    goal_center = (slot.x, slot.y, 0.0)
+
+    x_lo = float(cars[0].polygon()[:, 0].min())
+    x_hi = float(cars[-1].polygon()[:, 0].max())
+    aisle = rng.uniform(*config.parallel_aisle_width)
+    top = row_depth + aisle
+    boxes = [_kerb(x_lo - 25.0, x_hi + 15.0)]
+    boxes.append(
+        _marking((x_lo + x_hi) / 2 - 5.0, row_depth + 0.1, x_hi - x_lo + 20.0, MARKING_WIDTH)
+    )
+    boxes += [_marking(float(e), line_length / 2, MARKING_WIDTH, line_length) for e in edges]
+    _parallel_far_side(rng, top, x_lo, x_hi, cars, boxes)
+    cylinders = _sidewalk(rng, config, x_lo - 20.0, x_hi + 10.0)
+    near = (s1 + 0.5, row_depth + 1.0 + vehicle.width / 2)
+    return _finish(
+        "parallel",
+        rng,
+        vehicle,
+        config,
+        start,
+        cars,
+        boxes,
+        cylinders,
+        slot,
+        goal_center,
+        row_depth,
+        aisle,
+        x_lo,
+        x_hi,
+        near,
+    )
+
+
+def _painted_perpendicular(rng, vehicle, config, start) -> Scene:
+    """A perpendicular row in painted bays: lines from the kerb face across the bay's depth
+    at every bay's edges; the free bay lies between the inner edges of its lines."""
+    n_before = _integers(rng, config.cars_before_slot)
+    n_after = _integers(rng, config.cars_after_slot)
+    bay_depth = rng.uniform(5.0, 5.5)
+    edges, occupied, free = _painted_bays(
+        rng,
+        config,
+        vehicle.width,
+        config.perpendicular_bay_width,
+        config.perpendicular_narrow_bay_width,
+        n_before,
+        n_after,
+    )
+    cars = []
+    for a, b, taken in zip(edges[:-1], edges[1:], occupied, strict=True):
+        if not taken:
+            continue
+        length, width = _draw_sizes(rng)
+        back_gap = rng.uniform(0.15, 0.5)
+        tilt = math.radians(rng.uniform(-2.0, 2.0))
+        yaw = (math.pi / 2 if rng.uniform() < 0.5 else -math.pi / 2) + tilt
+        half = 0.5 * (width * abs(math.cos(tilt)) + length * abs(math.sin(tilt)))
+        x = _in_bay(rng, a, b, half)
+        cars.append(_draw_parked_car(rng, x, back_gap + length / 2, yaw, length, width))
+    row_depth = max(bay_depth, max(float(c.polygon()[:, 1].max()) for c in cars))
+    s0, s1 = edges[free] + MARKING_WIDTH / 2, edges[free + 1] - MARKING_WIDTH / 2
+    slot = Slot((s0 + s1) / 2, row_depth / 2, 0.0, s1 - s0, row_depth, "perpendicular")
+    goal_center = (slot.x, slot.y, math.pi / 2)
+
+    x_lo = float(cars[0].polygon()[:, 0].min())
+    x_hi = float(cars[-1].polygon()[:, 0].max())
+    aisle = rng.uniform(*config.perpendicular_aisle_width)
+    top = row_depth + aisle
+    boxes = [_kerb(x_lo - 25.0, x_hi + 15.0)]
+    boxes += [_marking(float(e), bay_depth / 2, MARKING_WIDTH, bay_depth) for e in edges]
+    _opposite_row(rng, config, top, bay_depth, x_lo, x_hi, cars, boxes)
+    cylinders = _sidewalk(rng, config, x_lo - 20.0, x_hi + 10.0)
     near = (slot.x + vehicle.min_turning_radius + 0.5, row_depth + 1.2 + vehicle.width / 2)
     return _finish(
         "perpendicular",

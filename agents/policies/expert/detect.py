@@ -29,19 +29,35 @@ import numpy as np
 
 from agents.policies.expert.episode import Episode, Search, Setup
 from agents.policies.expert.lidar_map import RowFrame
-from agents.policies.expert.slot_estimate import SlotEstimate, estimate_slot, intruders
+from agents.policies.expert.slot_estimate import (
+    SlotEstimate,
+    estimate_slot,
+    intruders,
+    slot_bounds,
+)
 from agents.policies.expert.start_point import one_manoeuvre_minimum
 from autopark_env.geometry import wrap_angle
 from autopark_env.scene import Slot
 
-__all__ = ["detect", "implausible", "occupied", "not_parkable", "recheck", "give_up"]
+__all__ = [
+    "detect",
+    "implausible",
+    "occupied",
+    "not_parkable",
+    "recheck",
+    "measured_bounds",
+    "give_up",
+]
 
 
 def detect(ep: Episode, rects: np.ndarray, row: RowFrame) -> bool:
-    """Measure the nearest slot ahead on the map's ``rects`` (k, 5); True when it is taken
-    (then it is ``ep.estimate``)."""
-    slot = _nearest_ahead(ep, rects, row)
-    estimate = None if slot is None else _measure(ep, rects, slot)
+    """Measure the nearest slot ahead on the map's ``rects`` (k, 5), bounded by them and,
+    once the kerb line is fitted, by the painted lines across the row
+    (:func:`~.slot_estimate.slot_bounds`); True when it is taken (then it is
+    ``ep.estimate``)."""
+    bounds = rects if ep.search.row is None else slot_bounds(ep.map, rects, row)
+    slot = _nearest_ahead(ep, bounds, row)
+    estimate = None if slot is None else _measure(ep, bounds, rects, slot)
     if estimate is None:
         ep.search.candidate, ep.search.agreeing = None, 0
         return False
@@ -109,7 +125,7 @@ def recheck(ep: Episode) -> str:
     try:
         estimate = estimate_slot(
             ep.map,
-            rects,
+            measured_bounds(ep, rects),
             ep.estimate.slot,
             ep.setup.vehicle,
             rng=np.random.default_rng(ep.steps),
@@ -118,6 +134,14 @@ def recheck(ep: Episode) -> str:
     except ValueError:
         return ""
     return occupied(rects, estimate)
+
+
+def measured_bounds(ep: Episode, rects: np.ndarray) -> np.ndarray:
+    """What bounds the slot taken when it is measured again: the map's ``rects`` (k, 5) and
+    the painted lines across its row, when its row is the kerb line."""
+    if ep.estimate is None or not ep.estimate.kerb_seen:
+        return rects
+    return slot_bounds(ep.map, rects, ep.estimate.row)
 
 
 def give_up(ep: Episode, why: str) -> None:
@@ -152,12 +176,13 @@ def _nearest_ahead(ep: Episode, rects: np.ndarray, row: RowFrame) -> Slot | None
     return min(ahead, key=lambda s: row.to_row(np.array([s.x, s.y]))[0])
 
 
-def _measure(ep: Episode, rects: np.ndarray, slot: Slot) -> SlotEstimate | None:
-    """The slot's estimate, or None (noted) while it is not measurable or implausible."""
+def _measure(ep: Episode, bounds: np.ndarray, rects: np.ndarray, slot: Slot) -> SlotEstimate | None:
+    """The slot's estimate between ``bounds`` (k, 5), or None (noted) while it is not
+    measurable, implausible or holding one of the map's ``rects``."""
     try:
         estimate = estimate_slot(
             ep.map,
-            rects,
+            bounds,
             slot,
             ep.setup.vehicle,
             rng=np.random.default_rng(ep.steps),

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from agents.policies.expert.detect import give_up, not_parkable
+from agents.policies.expert.detect import give_up, measured_bounds, not_parkable
 from agents.policies.expert.episode import Episode, Setup
 from agents.policies.expert.obstacles import collides, planning_bounds, planning_obstacles
 from agents.policies.expert.paths import (
@@ -67,7 +67,7 @@ def _measure_again(ep: Episode) -> None:
     try:
         ep.estimate = estimate_slot(
             ep.map,
-            ep.map.rectangles(),
+            measured_bounds(ep, ep.map.rectangles()),
             ep.estimate.slot,
             ep.setup.vehicle,
             rng=np.random.default_rng(ep.steps),

@@ -6,6 +6,13 @@ kerb face (:func:`fit_kerb_line`) to the row's aisle edge, between the facing ed
 neighbours; perpendicular bays are as deep as their painted lines
 (:func:`bay_depth_from_markings`) when those are seen. The aisle in front of the slot is as
 wide as the nearest face across it (:func:`aisle_far_side`).
+
+Where no car bounds a slot, its painted lines do: :func:`bay_lines` finds the lines across
+the row among the map's paint returns (high intensity on the ground), and
+:func:`slot_bounds` adds them to the map's rectangles as thin rectangles that bound slots
+(for :func:`autopark_env.perception.detect_slots` and :func:`estimate_slot`), never
+obstacles to the planners. A line within ``line_clearance`` of a car of the row is left
+out: the car bounds the slot there, as it did before lines were read.
 """
 
 from __future__ import annotations
@@ -30,6 +37,8 @@ __all__ = [
     "fit_kerb_line",
     "bay_depth_from_markings",
     "line_end",
+    "bay_lines",
+    "slot_bounds",
 ]
 
 
@@ -232,6 +241,79 @@ def bay_depth_from_markings(
         if np.ptp(line[:, 0]) < 0.4 and np.ptp(line[:, 1]) > 0.8:
             ends.append(line_end(line[:, 1], w[idx]))
     return float(np.median(ends)) if ends else None
+
+
+def bay_lines(
+    points: np.ndarray,
+    counts: np.ndarray,
+    row: RowFrame,
+    v_range: tuple[float, float] = (-0.5, 8.0),
+    tolerance: float = 0.12,
+    max_width: float = 0.35,
+    min_length: float = 0.5,
+) -> np.ndarray:
+    """Painted lines running across the row: their extents ``(u0, u1, v0, v1)`` (k, 4) [m].
+
+    The paint cells (``points`` (n, 2), world frame, with their return ``counts`` (n,))
+    within ``v_range`` of the row are clustered in the plane (``tolerance`` link: the map's
+    5 cm cells of one line touch, two lines lie a bay apart); a cluster is a line across the
+    row when it is narrower than ``max_width`` along the row and at least ``min_length``
+    long across it. A line along the row (a parallel lane's edge line) is far wider along
+    the row and is left out, as is a line joined to it. Its far end is :func:`line_end`
+    of its returns across the row (the cells' centres stop half a cell short of the paint).
+    Sorted by ``u0``.
+    """
+    if len(points) < 5:
+        return np.zeros((0, 4))
+    from autopark_env.perception import euclidean_clustering
+
+    uv = row.to_row(points)
+    keep = (uv[:, 1] > v_range[0]) & (uv[:, 1] < v_range[1])
+    uv, w = uv[keep], np.asarray(counts, dtype=float)[keep]
+    if len(uv) < 5:
+        return np.zeros((0, 4))
+    result = euclidean_clustering(uv, tolerance=tolerance, min_size=5, max_size=len(uv))
+    lines = []
+    for idx in result.clusters:
+        u, v = uv[idx, 0], uv[idx, 1]
+        if np.ptp(u) < max_width and np.ptp(v) >= min_length:
+            lines.append((float(u.min()), float(u.max()), float(v.min()), line_end(v, w[idx])))
+    lines.sort()
+    return np.array(lines, dtype=float).reshape(-1, 4)
+
+
+def slot_bounds(
+    lidar_map: LidarMap, rects: np.ndarray, row: RowFrame, line_clearance: float = 0.1
+) -> np.ndarray:
+    """What bounds slots along the row: the map's rectangles ``rects`` (k, 5) and, after
+    them, one thin rectangle (along the row as wide as the paint, across it as long) per
+    painted line across the row (:func:`bay_lines`) that comes no closer than
+    ``line_clearance`` [m] along the row to a rectangle it lies beside. Shape (k + m, 5)."""
+    rects = np.asarray(rects, dtype=float).reshape(-1, 5)
+    lines = bay_lines(*lidar_map.marking_points(), row)
+    if len(lines) == 0:
+        return rects
+    if len(rects):
+        ue, ve = _uv_extents(rects, row)
+        beside = (
+            (
+                np.minimum(ve[:, None, 1], lines[None, :, 3])
+                > np.maximum(ve[:, None, 0], lines[None, :, 2])
+            )
+            & (ue[:, None, 0] - line_clearance < lines[None, :, 1])
+            & (ue[:, None, 1] + line_clearance > lines[None, :, 0])
+        )
+        lines = lines[~beside.any(axis=0)]
+    centres = row.to_world(np.column_stack([lines[:, :2].mean(1), lines[:, 2:].mean(1)]))
+    thin = np.column_stack(
+        [
+            centres,
+            np.full(len(lines), row.yaw),
+            lines[:, 1] - lines[:, 0],
+            lines[:, 3] - lines[:, 2],
+        ]
+    )
+    return np.vstack([rects, thin])
 
 
 def aisle_far_side(
