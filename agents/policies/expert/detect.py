@@ -45,7 +45,7 @@ __all__ = [
     "occupied",
     "not_parkable",
     "recheck",
-    "measured_bounds",
+    "measure_again",
     "give_up",
 ]
 
@@ -123,25 +123,56 @@ def recheck(ep: Episode) -> str:
     """
     rects = ep.map.rectangles()
     try:
-        estimate = estimate_slot(
-            ep.map,
-            measured_bounds(ep, rects),
-            ep.estimate.slot,
-            ep.setup.vehicle,
-            rng=np.random.default_rng(ep.steps),
-            aisle_reach=ep.setup.config.plan_half_length,
-        )
+        estimate = measure_again(ep, rects)
     except ValueError:
         return ""
     return occupied(rects, estimate)
 
 
-def measured_bounds(ep: Episode, rects: np.ndarray) -> np.ndarray:
-    """What bounds the slot taken when it is measured again: the map's ``rects`` (k, 5) and
-    the painted lines across its row, when its row is the kerb line."""
-    if ep.estimate is None or not ep.estimate.kerb_seen:
-        return rects
-    return slot_bounds(ep.map, rects, ep.estimate.row)
+def measure_again(ep: Episode, rects: np.ndarray) -> SlotEstimate:
+    """The slot taken (``ep.estimate``) measured on the map as it is now, between the map's
+    ``rects`` (k, 5) and, when its row is the kerb line, the painted lines across the row
+    (:func:`~.slot_estimate.slot_bounds`).
+
+    A line seen since the slot was taken (seen from afar, a line on the ground ahead falls
+    between the LiDAR's rings) may lie inside it: the slot is then the first of its parts in
+    the search direction that is at least the minimum less ``slot_tolerance`` (the longest
+    when none is), as a driver takes the first marked bay that is large enough. Raises
+    ``ValueError`` as :func:`~.slot_estimate.estimate_slot` does.
+    """
+    estimate, slot, bounds = ep.estimate, ep.estimate.slot, rects
+    if estimate.kerb_seen:
+        bounds = slot_bounds(ep.map, rects, estimate.row)
+        slot = _first_part(ep.setup, estimate, bounds[len(rects) :])
+    return estimate_slot(
+        ep.map,
+        bounds,
+        slot,
+        ep.setup.vehicle,
+        rng=np.random.default_rng(ep.steps),
+        aisle_reach=ep.setup.config.plan_half_length,
+    )
+
+
+def _first_part(setup: Setup, estimate: SlotEstimate, lines: np.ndarray) -> Slot:
+    """``estimate.slot`` cut by the thin rectangles ``lines`` (m, 5) that lie inside it:
+    its first part along the row at least the minimum less ``slot_tolerance`` long, or its
+    longest part (the slot itself when no line lies inside)."""
+    row, slot = estimate.row, estimate.slot
+    u_mid, v_mid = (float(c) for c in row.to_row(np.array([slot.x, slot.y])))
+    s0, s1 = u_mid - slot.length / 2, u_mid + slot.length / 2
+    u = row.to_row(lines[:, :2])[:, 0] if len(lines) else np.zeros(0)
+    half = lines[:, 3] / 2 if len(lines) else np.zeros(0)
+    inside = (u - half > s0 + 0.05) & (u + half < s1 - 0.05)
+    if not np.any(inside):
+        return slot
+    order = np.argsort(u[inside])
+    cuts = np.column_stack([(u - half)[inside][order], (u + half)[inside][order]])
+    parts = list(zip([s0, *cuts[:, 1]], [*cuts[:, 0], s1], strict=True))
+    least = setup.min_slot_length[slot.kind] - setup.config.slot_tolerance
+    a, b = next(((a, b) for a, b in parts if b - a >= least), max(parts, key=lambda p: p[1] - p[0]))
+    centre = row.to_world(np.array([(a + b) / 2, v_mid]))
+    return Slot(float(centre[0]), float(centre[1]), slot.yaw, float(b - a), slot.depth, slot.kind)
 
 
 def give_up(ep: Episode, why: str) -> None:

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from agents.policies.expert.detect import give_up, measured_bounds, not_parkable
+from agents.policies.expert.detect import give_up, measure_again, not_parkable
 from agents.policies.expert.episode import Episode, Setup
 from agents.policies.expert.obstacles import collides, planning_bounds, planning_obstacles
 from agents.policies.expert.paths import (
@@ -27,7 +27,7 @@ from agents.policies.expert.paths import (
     straight_line,
 )
 from agents.policies.expert.pedals import hold
-from agents.policies.expert.slot_estimate import SlotEstimate, estimate_slot
+from agents.policies.expert.slot_estimate import SlotEstimate
 from agents.policies.expert.start_point import parallel_park, perpendicular_manoeuvre
 from agents.policies.expert.track import set_path
 
@@ -65,14 +65,7 @@ def _measure_again(ep: Episode) -> None:
     if ep.estimate is None:
         return
     try:
-        ep.estimate = estimate_slot(
-            ep.map,
-            measured_bounds(ep, ep.map.rectangles()),
-            ep.estimate.slot,
-            ep.setup.vehicle,
-            rng=np.random.default_rng(ep.steps),
-            aisle_reach=ep.setup.config.plan_half_length,
-        )
+        ep.estimate = measure_again(ep, ep.map.rectangles())
     except ValueError as exc:
         ep.event(f"re-measuring the slot failed ({exc}); keeping the first estimate")
 

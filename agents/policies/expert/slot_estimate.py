@@ -256,29 +256,38 @@ def bay_lines(
 
     The paint cells (``points`` (n, 2), world frame, with their return ``counts`` (n,))
     within ``v_range`` of the row are clustered in the plane (``tolerance`` link: the map's
-    5 cm cells of one line touch, two lines lie a bay apart); a cluster is a line across the
-    row when it is narrower than ``max_width`` along the row and at least ``min_length``
-    long across it. A line along the row (a parallel lane's edge line) is far wider along
-    the row and is left out, as is a line joined to it. Its far end is :func:`line_end`
-    of its returns across the row (the cells' centres stop half a cell short of the paint).
-    Sorted by ``u0``.
+    5 cm cells of one line touch, two lines lie a bay apart). The fragments narrower than
+    ``max_width`` along the row are pieces of lines across it: the LiDAR's rings cross a
+    line 0.2-0.7 m apart and parked cars shade parts of it, so one line shows as pieces
+    until the car has driven past it. Pieces whose extents along the row overlap (within
+    ``tolerance``) are one line; a line at least ``min_length`` long across the row is
+    kept. A line along the row (a parallel lane's edge line) is far wider along the row and
+    is left out, as is a line joined to it. A line's far end is :func:`line_end` of its
+    returns across the row. Sorted by ``u0``.
     """
-    if len(points) < 5:
+    if len(points) < 3:
         return np.zeros((0, 4))
     from autopark_env.perception import euclidean_clustering
 
     uv = row.to_row(points)
     keep = (uv[:, 1] > v_range[0]) & (uv[:, 1] < v_range[1])
     uv, w = uv[keep], np.asarray(counts, dtype=float)[keep]
-    if len(uv) < 5:
+    if len(uv) < 3:
         return np.zeros((0, 4))
-    result = euclidean_clustering(uv, tolerance=tolerance, min_size=5, max_size=len(uv))
+    result = euclidean_clustering(uv, tolerance=tolerance, min_size=3, max_size=len(uv))
+    pieces = [idx for idx in result.clusters if np.ptp(uv[idx, 0]) < max_width]
+    pieces.sort(key=lambda idx: float(uv[idx, 0].min()))
+    merged: list[np.ndarray] = []
+    for idx in pieces:
+        if merged and uv[idx, 0].min() < uv[merged[-1], 0].max() + tolerance:
+            merged[-1] = np.concatenate([merged[-1], idx])
+        else:
+            merged.append(idx)
     lines = []
-    for idx in result.clusters:
+    for idx in merged:
         u, v = uv[idx, 0], uv[idx, 1]
         if np.ptp(u) < max_width and np.ptp(v) >= min_length:
             lines.append((float(u.min()), float(u.max()), float(v.min()), line_end(v, w[idx])))
-    lines.sort()
     return np.array(lines, dtype=float).reshape(-1, 4)
 
 
