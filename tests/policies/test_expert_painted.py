@@ -8,7 +8,7 @@ from agents.policies.expert import ExpertAgent
 from agents.policies.expert.detect import detect, measure_again
 from agents.policies.expert.lidar_map import LidarMap, RowFrame
 from agents.policies.expert.search import row_frame
-from agents.policies.expert.slot_estimate import bay_lines, slot_bounds
+from agents.policies.expert.slot_estimate import bay_lines, line_bounds
 from autopark_env import DEFAULT_CAR
 from autopark_env.lidar import HDL32E
 from autopark_env.scenarios import MARKING_WIDTH, SceneConfig, generate_scene
@@ -113,8 +113,6 @@ def test_a_line_beside_a_car_is_left_to_the_car():
     )
     assert lidar_map.add_scan(scan, (0.0, 8.0, 2.0, 0.0))
     rects = np.array([[0.9, 2.5, np.pi / 2, 4.5, 1.8], [5.9, 2.5, np.pi / 2, 4.5, 1.8]])
-    bounds = slot_bounds(lidar_map, rects, RowFrame(0.0, 0.0, 0.0))
-    assert len(bounds) == 3
-    assert np.array_equal(bounds[:2], rects)
-    assert bounds[2, 0] == pytest.approx(2.6, abs=0.03)
-    assert bounds[2, 3] < MARKING_WIDTH + 0.05 and bounds[2, 4] > 4.5
+    (line,) = line_bounds(lidar_map, rects, RowFrame(0.0, 0.0, 0.0))
+    assert line[0] == pytest.approx(2.6, abs=0.03)
+    assert line[3] < MARKING_WIDTH + 0.05 and line[4] > 4.5

@@ -33,7 +33,7 @@ from agents.policies.expert.slot_estimate import (
     SlotEstimate,
     estimate_slot,
     intruders,
-    slot_bounds,
+    line_bounds,
 )
 from agents.policies.expert.start_point import one_manoeuvre_minimum
 from autopark_env.geometry import wrap_angle
@@ -53,11 +53,11 @@ __all__ = [
 def detect(ep: Episode, rects: np.ndarray, row: RowFrame) -> bool:
     """Measure the nearest slot ahead on the map's ``rects`` (k, 5), bounded by them and,
     once the kerb line is fitted, by the painted lines across the row
-    (:func:`~.slot_estimate.slot_bounds`); True when it is taken (then it is
+    (:func:`~.slot_estimate.line_bounds`); True when it is taken (then it is
     ``ep.estimate``)."""
-    bounds = rects if ep.search.row is None else slot_bounds(ep.map, rects, row)
-    slot = _nearest_ahead(ep, bounds, row)
-    estimate = None if slot is None else _measure(ep, bounds, rects, slot)
+    lines = np.zeros((0, 5)) if ep.search.row is None else line_bounds(ep.map, rects, row)
+    slot = _nearest_ahead(ep, np.vstack([rects, lines]), row)
+    estimate = None if slot is None else _measure(ep, rects, lines, slot)
     if estimate is None:
         ep.search.candidate, ep.search.agreeing = None, 0
         return False
@@ -132,7 +132,7 @@ def recheck(ep: Episode) -> str:
 def measure_again(ep: Episode, rects: np.ndarray) -> SlotEstimate:
     """The slot taken (``ep.estimate``) measured on the map as it is now, between the map's
     ``rects`` (k, 5) and, when its row is the kerb line, the painted lines across the row
-    (:func:`~.slot_estimate.slot_bounds`).
+    (:func:`~.slot_estimate.line_bounds`).
 
     A line seen since the slot was taken (seen from afar, a line on the ground ahead falls
     between the LiDAR's rings) may lie inside it: the slot is then the first of its parts in
@@ -140,17 +140,18 @@ def measure_again(ep: Episode, rects: np.ndarray) -> SlotEstimate:
     when none is), as a driver takes the first marked bay that is large enough. Raises
     ``ValueError`` as :func:`~.slot_estimate.estimate_slot` does.
     """
-    estimate, slot, bounds = ep.estimate, ep.estimate.slot, rects
+    estimate, slot, lines = ep.estimate, ep.estimate.slot, None
     if estimate.kerb_seen:
-        bounds = slot_bounds(ep.map, rects, estimate.row)
-        slot = _first_part(ep.setup, estimate, bounds[len(rects) :])
+        lines = line_bounds(ep.map, rects, estimate.row)
+        slot = _first_part(ep.setup, estimate, lines)
     return estimate_slot(
         ep.map,
-        bounds,
+        rects,
         slot,
         ep.setup.vehicle,
         rng=np.random.default_rng(ep.steps),
         aisle_reach=ep.setup.config.plan_half_length,
+        lines=lines,
     )
 
 
@@ -207,17 +208,19 @@ def _nearest_ahead(ep: Episode, rects: np.ndarray, row: RowFrame) -> Slot | None
     return min(ahead, key=lambda s: row.to_row(np.array([s.x, s.y]))[0])
 
 
-def _measure(ep: Episode, bounds: np.ndarray, rects: np.ndarray, slot: Slot) -> SlotEstimate | None:
-    """The slot's estimate between ``bounds`` (k, 5), or None (noted) while it is not
-    measurable, implausible or holding one of the map's ``rects``."""
+def _measure(ep: Episode, rects: np.ndarray, lines: np.ndarray, slot: Slot) -> SlotEstimate | None:
+    """The slot's estimate between the map's ``rects`` (k, 5) and the painted ``lines``
+    (m, 5), or None (noted) while it is not measurable, implausible or holding one of
+    ``rects``."""
     try:
         estimate = estimate_slot(
             ep.map,
-            bounds,
+            rects,
             slot,
             ep.setup.vehicle,
             rng=np.random.default_rng(ep.steps),
             aisle_reach=ep.setup.config.plan_half_length,
+            lines=lines,
         )
     except ValueError as exc:
         ep.note_once(f"slot not measurable yet ({exc}); still looking")

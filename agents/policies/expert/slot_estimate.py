@@ -9,9 +9,9 @@ wide as the nearest face across it (:func:`aisle_far_side`).
 
 Where no car bounds a slot, its painted lines do: :func:`bay_lines` finds the lines across
 the row among the map's paint returns (high intensity on the ground), and
-:func:`slot_bounds` adds them to the map's rectangles as thin rectangles that bound slots
-(for :func:`autopark_env.perception.detect_slots` and :func:`estimate_slot`), never
-obstacles to the planners. A line within ``line_clearance`` of a car of the row is left
+:func:`line_bounds` makes them thin rectangles that bound slots (beside the map's rectangles
+for :func:`autopark_env.perception.detect_slots`, as the ``lines`` of :func:`estimate_slot`),
+never obstacles to the planners. A line within ``line_clearance`` of a car of the row is left
 out: the car bounds the slot there, as it did before lines were read.
 """
 
@@ -38,7 +38,7 @@ __all__ = [
     "bay_depth_from_markings",
     "line_end",
     "bay_lines",
-    "slot_bounds",
+    "line_bounds",
 ]
 
 
@@ -291,17 +291,18 @@ def bay_lines(
     return np.array(lines, dtype=float).reshape(-1, 4)
 
 
-def slot_bounds(
+def line_bounds(
     lidar_map: LidarMap, rects: np.ndarray, row: RowFrame, line_clearance: float = 0.1
 ) -> np.ndarray:
-    """What bounds slots along the row: the map's rectangles ``rects`` (k, 5) and, after
-    them, one thin rectangle (along the row as wide as the paint, across it as long) per
-    painted line across the row (:func:`bay_lines`) that comes no closer than
-    ``line_clearance`` [m] along the row to a rectangle it lies beside. Shape (k + m, 5)."""
+    """The painted lines across the row that bound slots where no car does: one thin
+    rectangle ``(cx, cy, yaw, length, width)`` (m, 5) [m, rad], world frame (along the row
+    as wide as the paint, across it as long), per line of :func:`bay_lines` that comes no
+    closer than ``line_clearance`` [m] along the row to one of the map's rectangles
+    ``rects`` (k, 5) it lies beside."""
     rects = np.asarray(rects, dtype=float).reshape(-1, 5)
     lines = bay_lines(*lidar_map.marking_points(), row)
     if len(lines) == 0:
-        return rects
+        return np.zeros((0, 5))
     if len(rects):
         ue, ve = _uv_extents(rects, row)
         beside = (
@@ -322,7 +323,7 @@ def slot_bounds(
             lines[:, 3] - lines[:, 2],
         ]
     )
-    return np.vstack([rects, thin])
+    return thin
 
 
 def aisle_far_side(
@@ -374,6 +375,7 @@ def estimate_slot(
     min_parallel_depth: float | None = None,
     rng: np.random.Generator | None = None,
     aisle_reach: float = 12.0,
+    lines: np.ndarray | None = None,
 ) -> SlotEstimate:
     """Measure ``detected`` (a ``detect_slots`` slot) in the row frame; see :class:`SlotEstimate`.
 
@@ -393,6 +395,9 @@ def estimate_slot(
         For the kerb line's RANSAC (:func:`fit_kerb_line`).
     aisle_reach : float
         How far along the row either side of the slot the aisle's far side is looked for [m].
+    lines : array, shape (m, 5), or None
+        Painted lines across the row (:func:`line_bounds`): they bound the slot like the
+        rectangles do, and take no part in its depth or the aisle's width.
 
     Raises
     ------
@@ -400,10 +405,12 @@ def estimate_slot(
         When the slot's two neighbours are not both among the rectangles.
     """
     rects = np.asarray(rectangles, dtype=float).reshape(-1, 5)
+    thin = np.zeros((0, 5)) if lines is None else np.asarray(lines, dtype=float).reshape(-1, 5)
+    bounds = np.vstack([rects, thin])
     row, kerb_seen = _row_frame(lidar_map, detected, rng)
     u_slot = float(row.to_row(np.array([detected.x, detected.y]))[0])
-    ue, ve = _uv_extents(rects, row)
-    in_row, b, a = _neighbours(rects, ue, ve, u_slot, detected)
+    ue, ve = _uv_extents(bounds, row)
+    in_row, b, a = _neighbours(bounds, ue, ve, u_slot, detected)
     s0, s1 = float(ue[b, 1]), float(ue[a, 0])
     bay = None
     if detected.kind == "parallel":
@@ -412,7 +419,8 @@ def estimate_slot(
         depth = max(depth, floor)
         yaw = row.yaw
     else:
-        depth, bay = _bay_depth(lidar_map, row, ue, ve, in_row, u_slot, b, a)
+        n = len(rects)
+        depth, bay = _bay_depth(lidar_map, row, ue[:n], ve[:n], in_row[:n], u_slot, ve[[b, a]])
         yaw = row.yaw + math.pi / 2
     centre = row.to_world(np.array([(s0 + s1) / 2, depth / 2]))
     goal = pose_from_body_center((float(centre[0]), float(centre[1]), yaw), vehicle)
@@ -424,8 +432,8 @@ def estimate_slot(
         row=row,
         kerb_seen=kerb_seen,
         bay_depth=bay,
-        before=rects[b].copy(),
-        after=rects[a].copy(),
+        before=bounds[b].copy(),
+        after=bounds[a].copy(),
         aisle_width=None if far is None else far - depth,
     )
 
@@ -478,14 +486,15 @@ def _bay_depth(
     ve: np.ndarray,
     in_row: np.ndarray,
     u_slot: float,
-    b: int,
-    a: int,
+    neighbours_v: np.ndarray,
 ) -> tuple[float, float | None]:
     """Perpendicular bays: their depth [m] (the row's cars within 20 m, parts of cars that
-    reach the row's front, the painted bay lines) and the depth from the bay lines alone."""
+    reach the row's front, the painted bay lines) and the depth from the bay lines alone.
+    ``ue``, ``ve``, ``in_row``: the map's rectangles'; ``neighbours_v`` (2, 2): the extents
+    across the row of the slot's two neighbours, when no car of the row is near."""
     centre_u = ue.mean(axis=1)
     near_row = in_row & (np.abs(centre_u - u_slot) < 20.0)
-    depth = float(ve[near_row, 1].max()) if np.any(near_row) else float(max(ve[b, 1], ve[a, 1]))
+    depth = float(ve[near_row, 1].max()) if np.any(near_row) else float(neighbours_v[:, 1].max())
     # Parts of cars (seen from afar or cut by the view) reach the row's front too.
     part = (
         (np.abs(centre_u - u_slot) < 20.0)
