@@ -61,11 +61,12 @@ def test_the_expert_takes_the_marked_bay_and_passes_the_narrow_one(kind, seed):
     # Driven on to beyond the start point (past the slot by more than a turning radius).
     ep = _drive_along(scene, stop=scene.slot.x + 6.0)
     assert len(ep.taken) == 1 and ep.estimate.slot.kind == kind
-    # Taken while its far line was still ahead (seen from afar, a line falls between the
-    # rings), the slot may reach across it; measured again on the map (as at the start
-    # point) it is the free bay, never the narrow one.
+    # Taken once the sensor has passed its far end (a line seen from afar falls between the
+    # rings): the free bay, never the narrow one; measured again on the map (as at the start
+    # point) it is the same.
     least = minimum_slot_length(kind, DEFAULT_CAR)
     assert ep.estimate.slot.length > least
+    assert ep.estimate.slot.x == pytest.approx(scene.slot.x, abs=0.08)
     estimate = measure_again(ep, ep.map.rectangles())
     assert estimate.slot.x == pytest.approx(scene.slot.x, abs=0.08)
     assert estimate.slot.length == pytest.approx(scene.slot.length, abs=0.1)
@@ -116,3 +117,15 @@ def test_a_line_beside_a_car_is_left_to_the_car():
     (line,) = line_bounds(lidar_map, rects, RowFrame(0.0, 0.0, 0.0))
     assert line[0] == pytest.approx(2.6, abs=0.03)
     assert line[3] < MARKING_WIDTH + 0.05 and line[4] > 4.5
+
+
+def test_a_slot_a_line_bounds_waits_until_the_sensor_has_passed_it():
+    scene = generate_scene(
+        "perpendicular", np.random.default_rng(4), DEFAULT_CAR, PAINTED, "search"
+    )
+    ep = _drive_along(scene)
+    assert len(ep.taken) == 1
+    slot = ep.estimate.slot
+    sensor_x = ep.pose[0] + ep.setup.lidar.mount_x
+    assert sensor_x >= slot.x + slot.length / 2
+    assert any("far end not passed" in text for _, text in ep.events)

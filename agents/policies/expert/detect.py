@@ -8,7 +8,10 @@ perpendicular from the parked cars' posture. The nearest slot ahead of the car (
 measurements in a row put its goal within ``confirm_distance`` and 2 deg of each other, with
 a kerb line, a length of at least the minimum and the depth of a car: a slot first seen from
 afar, through a few returns, is not acted upon before the car has come close enough to see
-it well.
+it well. A slot that a painted line bounds, or one long enough to span more than one marked bay, is
+not taken before the sensor has passed its far end (:func:`unseen_lines`): seen from afar, a
+line on the ground falls between the LiDAR's rings, and behind a parked car it lies in the
+car's shadow, so a line inside the slot may not show until the sensor is beside it.
 
 While the car drives to the start point the slot taken is looked at again (:func:`recheck`),
 and measured again when the car stands there (:func:`not_parkable`); one that turns out to
@@ -46,6 +49,7 @@ __all__ = [
     "not_parkable",
     "recheck",
     "measure_again",
+    "unseen_lines",
     "give_up",
 ]
 
@@ -100,6 +104,37 @@ def occupied(rects: np.ndarray, estimate: SlotEstimate) -> str:
         return ""
     r = rects[inside[0]]
     return f"holding an obstacle ({r[3]:.2f} x {r[4]:.2f} m at {r[0]:.2f}, {r[1]:.2f})"
+
+
+LONG_SLOT = 1.6
+"""A slot longer than this many times the minimum of its kind (eq 3, eq 6) may span more
+than one marked bay (:func:`unseen_lines`): a narrow bay and the free one of the painted
+family make at least 1.74 times it. The other families' free slots are at most 1.47 times it
+(bays of 1.8 car widths)."""
+
+
+def unseen_lines(ep: Episode, estimate: SlotEstimate, lines: np.ndarray) -> str:
+    """Why a slot may still hold a painted line not seen yet ('' when it may not): one of
+    the painted ``lines`` (m, 5) bounds it, or it is longer than ``LONG_SLOT`` times the
+    minimum, and the sensor has not passed its far end along the row."""
+    slot = estimate.slot
+    bounded = any(
+        np.array_equal(line, side) for line in lines for side in (estimate.before, estimate.after)
+    )
+    if not bounded and slot.length <= LONG_SLOT * ep.setup.min_slot_length[slot.kind]:
+        return ""
+    lc, (x, y, yaw) = ep.setup.lidar, ep.pose
+    sensor = np.array(
+        [
+            x + math.cos(yaw) * lc.mount_x - math.sin(yaw) * lc.mount_y,
+            y + math.sin(yaw) * lc.mount_x + math.cos(yaw) * lc.mount_y,
+        ]
+    )
+    far_end = float(estimate.row.to_row(np.array([slot.x, slot.y]))[0]) + slot.length / 2
+    if float(estimate.row.to_row(sensor)[0]) >= far_end:
+        return ""
+    why = "bounded by a painted line" if bounded else f"{slot.length:.2f} m long"
+    return f"{why}, its far end not passed yet"
 
 
 def not_parkable(setup: Setup, estimate: SlotEstimate, rects: np.ndarray) -> str:
@@ -225,7 +260,11 @@ def _measure(ep: Episode, rects: np.ndarray, lines: np.ndarray, slot: Slot) -> S
     except ValueError as exc:
         ep.note_once(f"slot not measurable yet ({exc}); still looking")
         return None
-    problem = implausible(ep.setup, estimate) or occupied(rects, estimate)
+    problem = (
+        implausible(ep.setup, estimate)
+        or occupied(rects, estimate)
+        or unseen_lines(ep, estimate, lines)
+    )
     if problem:
         # Seen from afar a row shows only its cars' ends: keep driving and looking.
         ep.note_once(f"slot {problem}; still looking")
