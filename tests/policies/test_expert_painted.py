@@ -129,3 +129,6 @@ def test_a_slot_a_line_bounds_waits_until_the_sensor_has_passed_it():
     sensor_x = ep.pose[0] + ep.setup.lidar.mount_x
     assert sensor_x >= slot.x + slot.length / 2
     assert any("far end not passed" in text for _, text in ep.events)
+    # The row goes on as far as its lines: the search does not end at its last car seen.
+    far_end = ep.search.row.to_row(np.array([slot.x + slot.length / 2, slot.y]))[0]
+    assert ep.search.row_end > far_end

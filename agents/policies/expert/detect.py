@@ -60,6 +60,7 @@ def detect(ep: Episode, rects: np.ndarray, row: RowFrame) -> bool:
     (:func:`~.slot_estimate.line_bounds`); True when it is taken (then it is
     ``ep.estimate``)."""
     lines = np.zeros((0, 5)) if ep.search.row is None else line_bounds(ep.map, rects, row)
+    _extend_row(ep.search, lines, row)
     slot = _nearest_ahead(ep, np.vstack([rects, lines]), row)
     estimate = None if slot is None else _measure(ep, rects, lines, slot)
     if estimate is None:
@@ -222,6 +223,14 @@ def give_up(ep: Episode, why: str) -> None:
     ep.parking_started_time_s = None
     ep.planned_path = None
     ep.phase = "search"
+
+
+def _extend_row(search: Search, lines: np.ndarray, row: RowFrame) -> None:
+    """The row goes on as far as its painted lines (empty marked bays past its last car):
+    extend the row's seen end to the farthest of ``lines`` (m, 5)."""
+    if len(lines):
+        end = float(row.to_row(lines[:, :2])[:, 0].max())
+        search.row_end = end if search.row_end is None else max(search.row_end, end)
 
 
 def _nearest_ahead(ep: Episode, rects: np.ndarray, row: RowFrame) -> Slot | None:
