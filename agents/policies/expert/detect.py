@@ -8,10 +8,11 @@ perpendicular from the parked cars' posture. The nearest slot ahead of the car (
 measurements in a row put its goal within ``confirm_distance`` and 2 deg of each other, with
 a kerb line, a length of at least the minimum and the depth of a car: a slot first seen from
 afar, through a few returns, is not acted upon before the car has come close enough to see
-it well. A slot that a painted line bounds, or one long enough to span more than one marked bay, is
-not taken before the sensor has passed its far end (:func:`unseen_lines`): seen from afar, a
-line on the ground falls between the LiDAR's rings, and behind a parked car it lies in the
-car's shadow, so a line inside the slot may not show until the sensor is beside it.
+it well. A slot that a painted line bounds, or one long enough to span more than one marked
+bay, is not taken before the sensor has passed its far end (:func:`unseen_lines`): seen from
+afar, a line on the ground falls between the LiDAR's rings, and behind a parked car it lies
+in the car's shadow, so a line inside the slot may not show until the sensor is beside it.
+The row goes on as far as its painted lines (:func:`_extend_row`).
 
 While the car drives to the start point the slot taken is looked at again (:func:`recheck`),
 and measured again when the car stands there (:func:`not_parkable`); one that turns out to
