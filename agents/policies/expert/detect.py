@@ -8,7 +8,11 @@ perpendicular from the parked cars' posture. The nearest slot ahead of the car (
 measurements in a row put its goal within ``confirm_distance`` and 2 deg of each other, with
 a kerb line, a length of at least the minimum and the depth of a car: a slot first seen from
 afar, through a few returns, is not acted upon before the car has come close enough to see
-it well.
+it well. A slot that a painted line bounds, or one long enough to span more than one marked
+bay, is not taken before the sensor has passed its far end (:func:`unseen_lines`): seen from
+afar, a line on the ground falls between the LiDAR's rings, and behind a parked car it lies
+in the car's shadow, so a line inside the slot may not show until the sensor is beside it.
+The row goes on as far as its painted lines (:func:`_extend_row`).
 
 While the car drives to the start point the slot taken is looked at again (:func:`recheck`),
 and measured again when the car stands there (:func:`not_parkable`); one that turns out to
@@ -29,19 +33,37 @@ import numpy as np
 
 from agents.policies.expert.episode import Episode, Search, Setup
 from agents.policies.expert.lidar_map import RowFrame
-from agents.policies.expert.slot_estimate import SlotEstimate, estimate_slot, intruders
+from agents.policies.expert.slot_estimate import (
+    SlotEstimate,
+    estimate_slot,
+    intruders,
+    line_bounds,
+)
 from agents.policies.expert.start_point import one_manoeuvre_minimum
 from autopark_env.geometry import wrap_angle
 from autopark_env.scene import Slot
 
-__all__ = ["detect", "implausible", "occupied", "not_parkable", "recheck", "give_up"]
+__all__ = [
+    "detect",
+    "implausible",
+    "occupied",
+    "not_parkable",
+    "recheck",
+    "measure_again",
+    "unseen_lines",
+    "give_up",
+]
 
 
 def detect(ep: Episode, rects: np.ndarray, row: RowFrame) -> bool:
-    """Measure the nearest slot ahead on the map's ``rects`` (k, 5); True when it is taken
-    (then it is ``ep.estimate``)."""
-    slot = _nearest_ahead(ep, rects, row)
-    estimate = None if slot is None else _measure(ep, rects, slot)
+    """Measure the nearest slot ahead on the map's ``rects`` (k, 5), bounded by them and,
+    once the kerb line is fitted, by the painted lines across the row
+    (:func:`~.slot_estimate.line_bounds`); True when it is taken (then it is
+    ``ep.estimate``)."""
+    lines = np.zeros((0, 5)) if ep.search.row is None else line_bounds(ep.map, rects, row)
+    _extend_row(ep.search, lines, row)
+    slot = _nearest_ahead(ep, np.vstack([rects, lines]), row)
+    estimate = None if slot is None else _measure(ep, rects, lines, slot)
     if estimate is None:
         ep.search.candidate, ep.search.agreeing = None, 0
         return False
@@ -86,6 +108,37 @@ def occupied(rects: np.ndarray, estimate: SlotEstimate) -> str:
     return f"holding an obstacle ({r[3]:.2f} x {r[4]:.2f} m at {r[0]:.2f}, {r[1]:.2f})"
 
 
+LONG_SLOT = 1.6
+"""A slot longer than this many times the minimum of its kind (eq 3, eq 6) may span more
+than one marked bay (:func:`unseen_lines`): a narrow bay and the free one of the painted
+family make at least 1.74 times it. The other families' free slots are at most 1.47 times it
+(bays of 1.8 car widths)."""
+
+
+def unseen_lines(ep: Episode, estimate: SlotEstimate, lines: np.ndarray) -> str:
+    """Why a slot may still hold a painted line not seen yet ('' when it may not): one of
+    the painted ``lines`` (m, 5) bounds it, or it is longer than ``LONG_SLOT`` times the
+    minimum, and the sensor has not passed its far end along the row."""
+    slot = estimate.slot
+    bounded = any(
+        np.array_equal(line, side) for line in lines for side in (estimate.before, estimate.after)
+    )
+    if not bounded and slot.length <= LONG_SLOT * ep.setup.min_slot_length[slot.kind]:
+        return ""
+    lc, (x, y, yaw) = ep.setup.lidar, ep.pose
+    sensor = np.array(
+        [
+            x + math.cos(yaw) * lc.mount_x - math.sin(yaw) * lc.mount_y,
+            y + math.sin(yaw) * lc.mount_x + math.cos(yaw) * lc.mount_y,
+        ]
+    )
+    far_end = float(estimate.row.to_row(np.array([slot.x, slot.y]))[0]) + slot.length / 2
+    if float(estimate.row.to_row(sensor)[0]) >= far_end:
+        return ""
+    why = "bounded by a painted line" if bounded else f"{slot.length:.2f} m long"
+    return f"{why}, its far end not passed yet"
+
+
 def not_parkable(setup: Setup, estimate: SlotEstimate, rects: np.ndarray) -> str:
     """Why a slot taken, measured again as ``estimate``, is no slot after all ('' when it
     still is one): shorter than the minimum less ``slot_tolerance``, or holding one of
@@ -107,17 +160,57 @@ def recheck(ep: Episode) -> str:
     """
     rects = ep.map.rectangles()
     try:
-        estimate = estimate_slot(
-            ep.map,
-            rects,
-            ep.estimate.slot,
-            ep.setup.vehicle,
-            rng=np.random.default_rng(ep.steps),
-            aisle_reach=ep.setup.config.plan_half_length,
-        )
+        estimate = measure_again(ep, rects)
     except ValueError:
         return ""
     return occupied(rects, estimate)
+
+
+def measure_again(ep: Episode, rects: np.ndarray) -> SlotEstimate:
+    """The slot taken (``ep.estimate``) measured on the map as it is now, between the map's
+    ``rects`` (k, 5) and, when its row is the kerb line, the painted lines across the row
+    (:func:`~.slot_estimate.line_bounds`).
+
+    A line seen since the slot was taken (seen from afar, a line on the ground ahead falls
+    between the LiDAR's rings) may lie inside it: the slot is then the first of its parts in
+    the search direction that is at least the minimum less ``slot_tolerance`` (the longest
+    when none is), as a driver takes the first marked bay that is large enough. Raises
+    ``ValueError`` as :func:`~.slot_estimate.estimate_slot` does.
+    """
+    estimate, slot, lines = ep.estimate, ep.estimate.slot, None
+    if estimate.kerb_seen:
+        lines = line_bounds(ep.map, rects, estimate.row)
+        slot = _first_part(ep.setup, estimate, lines)
+    return estimate_slot(
+        ep.map,
+        rects,
+        slot,
+        ep.setup.vehicle,
+        rng=np.random.default_rng(ep.steps),
+        aisle_reach=ep.setup.config.plan_half_length,
+        lines=lines,
+    )
+
+
+def _first_part(setup: Setup, estimate: SlotEstimate, lines: np.ndarray) -> Slot:
+    """``estimate.slot`` cut by the thin rectangles ``lines`` (m, 5) that lie inside it:
+    its first part along the row at least the minimum less ``slot_tolerance`` long, or its
+    longest part (the slot itself when no line lies inside)."""
+    row, slot = estimate.row, estimate.slot
+    u_mid, v_mid = (float(c) for c in row.to_row(np.array([slot.x, slot.y])))
+    s0, s1 = u_mid - slot.length / 2, u_mid + slot.length / 2
+    u = row.to_row(lines[:, :2])[:, 0] if len(lines) else np.zeros(0)
+    half = lines[:, 3] / 2 if len(lines) else np.zeros(0)
+    inside = (u - half > s0 + 0.05) & (u + half < s1 - 0.05)
+    if not np.any(inside):
+        return slot
+    order = np.argsort(u[inside])
+    cuts = np.column_stack([(u - half)[inside][order], (u + half)[inside][order]])
+    parts = list(zip([s0, *cuts[:, 1]], [*cuts[:, 0], s1], strict=True))
+    least = setup.min_slot_length[slot.kind] - setup.config.slot_tolerance
+    a, b = next(((a, b) for a, b in parts if b - a >= least), max(parts, key=lambda p: p[1] - p[0]))
+    centre = row.to_world(np.array([(a + b) / 2, v_mid]))
+    return Slot(float(centre[0]), float(centre[1]), slot.yaw, float(b - a), slot.depth, slot.kind)
 
 
 def give_up(ep: Episode, why: str) -> None:
@@ -131,6 +224,14 @@ def give_up(ep: Episode, why: str) -> None:
     ep.parking_started_time_s = None
     ep.planned_path = None
     ep.phase = "search"
+
+
+def _extend_row(search: Search, lines: np.ndarray, row: RowFrame) -> None:
+    """The row goes on as far as its painted lines (empty marked bays past its last car):
+    extend the row's seen end to the farthest of ``lines`` (m, 5)."""
+    if len(lines):
+        end = float(row.to_row(lines[:, :2])[:, 0].max())
+        search.row_end = end if search.row_end is None else max(search.row_end, end)
 
 
 def _nearest_ahead(ep: Episode, rects: np.ndarray, row: RowFrame) -> Slot | None:
@@ -152,8 +253,10 @@ def _nearest_ahead(ep: Episode, rects: np.ndarray, row: RowFrame) -> Slot | None
     return min(ahead, key=lambda s: row.to_row(np.array([s.x, s.y]))[0])
 
 
-def _measure(ep: Episode, rects: np.ndarray, slot: Slot) -> SlotEstimate | None:
-    """The slot's estimate, or None (noted) while it is not measurable or implausible."""
+def _measure(ep: Episode, rects: np.ndarray, lines: np.ndarray, slot: Slot) -> SlotEstimate | None:
+    """The slot's estimate between the map's ``rects`` (k, 5) and the painted ``lines``
+    (m, 5), or None (noted) while it is not measurable, implausible or holding one of
+    ``rects``."""
     try:
         estimate = estimate_slot(
             ep.map,
@@ -162,11 +265,16 @@ def _measure(ep: Episode, rects: np.ndarray, slot: Slot) -> SlotEstimate | None:
             ep.setup.vehicle,
             rng=np.random.default_rng(ep.steps),
             aisle_reach=ep.setup.config.plan_half_length,
+            lines=lines,
         )
     except ValueError as exc:
         ep.note_once(f"slot not measurable yet ({exc}); still looking")
         return None
-    problem = implausible(ep.setup, estimate) or occupied(rects, estimate)
+    problem = (
+        implausible(ep.setup, estimate)
+        or occupied(rects, estimate)
+        or unseen_lines(ep, estimate, lines)
+    )
     if problem:
         # Seen from afar a row shows only its cars' ends: keep driving and looking.
         ep.note_once(f"slot {problem}; still looking")

@@ -6,6 +6,13 @@ kerb face (:func:`fit_kerb_line`) to the row's aisle edge, between the facing ed
 neighbours; perpendicular bays are as deep as their painted lines
 (:func:`bay_depth_from_markings`) when those are seen. The aisle in front of the slot is as
 wide as the nearest face across it (:func:`aisle_far_side`).
+
+Where no car bounds a slot, its painted lines do: :func:`bay_lines` finds the lines across
+the row among the map's paint returns (high intensity on the ground), and
+:func:`line_bounds` makes them thin rectangles that bound slots (beside the map's rectangles
+for :func:`autopark_env.perception.detect_slots`, as the ``lines`` of :func:`estimate_slot`),
+never obstacles to the planners. A line within ``line_clearance`` of a car of the row is left
+out: the car bounds the slot there, as it did before lines were read.
 """
 
 from __future__ import annotations
@@ -30,6 +37,8 @@ __all__ = [
     "fit_kerb_line",
     "bay_depth_from_markings",
     "line_end",
+    "bay_lines",
+    "line_bounds",
 ]
 
 
@@ -234,6 +243,89 @@ def bay_depth_from_markings(
     return float(np.median(ends)) if ends else None
 
 
+def bay_lines(
+    points: np.ndarray,
+    counts: np.ndarray,
+    row: RowFrame,
+    v_range: tuple[float, float] = (-0.5, 8.0),
+    tolerance: float = 0.12,
+    max_width: float = 0.35,
+    min_length: float = 0.5,
+) -> np.ndarray:
+    """Painted lines running across the row: their extents ``(u0, u1, v0, v1)`` (k, 4) [m].
+
+    The paint cells (``points`` (n, 2), world frame, with their return ``counts`` (n,))
+    within ``v_range`` of the row are clustered in the plane (``tolerance`` link: the map's
+    5 cm cells of one line touch, two lines lie a bay apart). The fragments narrower than
+    ``max_width`` along the row are pieces of lines across it: the LiDAR's rings cross a
+    line 0.2-0.7 m apart and parked cars shade parts of it, so one line shows as pieces
+    until the car has driven past it. Pieces whose extents along the row overlap (within
+    ``tolerance``) are one line; a line at least ``min_length`` long across the row is
+    kept. A line along the row (a parallel lane's edge line) is far wider along the row and
+    is left out, as is a line joined to it. A line's far end is :func:`line_end` of its
+    returns across the row. Sorted by ``u0``.
+    """
+    if len(points) < 3:
+        return np.zeros((0, 4))
+    from autopark_env.perception import euclidean_clustering
+
+    uv = row.to_row(points)
+    keep = (uv[:, 1] > v_range[0]) & (uv[:, 1] < v_range[1])
+    uv, w = uv[keep], np.asarray(counts, dtype=float)[keep]
+    if len(uv) < 3:
+        return np.zeros((0, 4))
+    result = euclidean_clustering(uv, tolerance=tolerance, min_size=3, max_size=len(uv))
+    pieces = [idx for idx in result.clusters if np.ptp(uv[idx, 0]) < max_width]
+    pieces.sort(key=lambda idx: float(uv[idx, 0].min()))
+    merged: list[np.ndarray] = []
+    for idx in pieces:
+        if merged and uv[idx, 0].min() < uv[merged[-1], 0].max() + tolerance:
+            merged[-1] = np.concatenate([merged[-1], idx])
+        else:
+            merged.append(idx)
+    lines = []
+    for idx in merged:
+        u, v = uv[idx, 0], uv[idx, 1]
+        if np.ptp(u) < max_width and np.ptp(v) >= min_length:
+            lines.append((float(u.min()), float(u.max()), float(v.min()), line_end(v, w[idx])))
+    return np.array(lines, dtype=float).reshape(-1, 4)
+
+
+def line_bounds(
+    lidar_map: LidarMap, rects: np.ndarray, row: RowFrame, line_clearance: float = 0.1
+) -> np.ndarray:
+    """The painted lines across the row that bound slots where no car does: one thin
+    rectangle ``(cx, cy, yaw, length, width)`` (m, 5) [m, rad], world frame (along the row
+    as wide as the paint, across it as long), per line of :func:`bay_lines` that comes no
+    closer than ``line_clearance`` [m] along the row to one of the map's rectangles
+    ``rects`` (k, 5) it lies beside."""
+    rects = np.asarray(rects, dtype=float).reshape(-1, 5)
+    lines = bay_lines(*lidar_map.marking_points(), row)
+    if len(lines) == 0:
+        return np.zeros((0, 5))
+    if len(rects):
+        ue, ve = _uv_extents(rects, row)
+        beside = (
+            (
+                np.minimum(ve[:, None, 1], lines[None, :, 3])
+                > np.maximum(ve[:, None, 0], lines[None, :, 2])
+            )
+            & (ue[:, None, 0] - line_clearance < lines[None, :, 1])
+            & (ue[:, None, 1] + line_clearance > lines[None, :, 0])
+        )
+        lines = lines[~beside.any(axis=0)]
+    centres = row.to_world(np.column_stack([lines[:, :2].mean(1), lines[:, 2:].mean(1)]))
+    thin = np.column_stack(
+        [
+            centres,
+            np.full(len(lines), row.yaw),
+            lines[:, 1] - lines[:, 0],
+            lines[:, 3] - lines[:, 2],
+        ]
+    )
+    return thin
+
+
 def aisle_far_side(
     rects: np.ndarray, row: RowFrame, u0: float, top: float, reach: float
 ) -> float | None:
@@ -283,6 +375,7 @@ def estimate_slot(
     min_parallel_depth: float | None = None,
     rng: np.random.Generator | None = None,
     aisle_reach: float = 12.0,
+    lines: np.ndarray | None = None,
 ) -> SlotEstimate:
     """Measure ``detected`` (a ``detect_slots`` slot) in the row frame; see :class:`SlotEstimate`.
 
@@ -302,6 +395,9 @@ def estimate_slot(
         For the kerb line's RANSAC (:func:`fit_kerb_line`).
     aisle_reach : float
         How far along the row either side of the slot the aisle's far side is looked for [m].
+    lines : array, shape (m, 5), or None
+        Painted lines across the row (:func:`line_bounds`): they bound the slot like the
+        rectangles do, and take no part in its depth or the aisle's width.
 
     Raises
     ------
@@ -309,10 +405,12 @@ def estimate_slot(
         When the slot's two neighbours are not both among the rectangles.
     """
     rects = np.asarray(rectangles, dtype=float).reshape(-1, 5)
+    thin = np.zeros((0, 5)) if lines is None else np.asarray(lines, dtype=float).reshape(-1, 5)
+    bounds = np.vstack([rects, thin])
     row, kerb_seen = _row_frame(lidar_map, detected, rng)
     u_slot = float(row.to_row(np.array([detected.x, detected.y]))[0])
-    ue, ve = _uv_extents(rects, row)
-    in_row, b, a = _neighbours(rects, ue, ve, u_slot, detected)
+    ue, ve = _uv_extents(bounds, row)
+    in_row, b, a = _neighbours(bounds, ue, ve, u_slot, detected)
     s0, s1 = float(ue[b, 1]), float(ue[a, 0])
     bay = None
     if detected.kind == "parallel":
@@ -321,7 +419,8 @@ def estimate_slot(
         depth = max(depth, floor)
         yaw = row.yaw
     else:
-        depth, bay = _bay_depth(lidar_map, row, ue, ve, in_row, u_slot, b, a)
+        n = len(rects)
+        depth, bay = _bay_depth(lidar_map, row, ue[:n], ve[:n], in_row[:n], u_slot, ve[[b, a]])
         yaw = row.yaw + math.pi / 2
     centre = row.to_world(np.array([(s0 + s1) / 2, depth / 2]))
     goal = pose_from_body_center((float(centre[0]), float(centre[1]), yaw), vehicle)
@@ -333,8 +432,8 @@ def estimate_slot(
         row=row,
         kerb_seen=kerb_seen,
         bay_depth=bay,
-        before=rects[b].copy(),
-        after=rects[a].copy(),
+        before=bounds[b].copy(),
+        after=bounds[a].copy(),
         aisle_width=None if far is None else far - depth,
     )
 
@@ -387,14 +486,15 @@ def _bay_depth(
     ve: np.ndarray,
     in_row: np.ndarray,
     u_slot: float,
-    b: int,
-    a: int,
+    neighbours_v: np.ndarray,
 ) -> tuple[float, float | None]:
     """Perpendicular bays: their depth [m] (the row's cars within 20 m, parts of cars that
-    reach the row's front, the painted bay lines) and the depth from the bay lines alone."""
+    reach the row's front, the painted bay lines) and the depth from the bay lines alone.
+    ``ue``, ``ve``, ``in_row``: the map's rectangles'; ``neighbours_v`` (2, 2): the extents
+    across the row of the slot's two neighbours, when no car of the row is near."""
     centre_u = ue.mean(axis=1)
     near_row = in_row & (np.abs(centre_u - u_slot) < 20.0)
-    depth = float(ve[near_row, 1].max()) if np.any(near_row) else float(max(ve[b, 1], ve[a, 1]))
+    depth = float(ve[near_row, 1].max()) if np.any(near_row) else float(neighbours_v[:, 1].max())
     # Parts of cars (seen from afar or cut by the view) reach the row's front too.
     part = (
         (np.abs(centre_u - u_slot) < 20.0)
