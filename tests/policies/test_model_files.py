@@ -296,3 +296,32 @@ def test_train_init_from_refuses_a_planted_sb3_zip_up_front(tmp_path):
         TrainConfig(algo="sac-her", init_from=str(planted))
     assert TrainConfig(algo="sac-her", init_from=str(planted), trust_model=True).trust_model
     assert not marker.exists()  # the format check reads JSON only, trusted or not
+
+
+MODELS_DIR = os.path.join(os.path.dirname(__file__), "..", "..", "models")
+SHIPPED_MODELS = sorted(name for name in os.listdir(MODELS_DIR) if name.endswith(".zip"))
+
+
+@pytest.mark.parametrize("name", SHIPPED_MODELS)
+def test_every_shipped_model_loads_and_drives_its_kind(name):
+    # The file name says the kind and the algorithm (models/README.md); the model must load
+    # with the project's loader and act within the env's action space on that kind's env.
+    kind, algo = name[: -len(".zip")].split("_", 1)
+    assert kind in ("parallel", "perpendicular"), name
+    path = os.path.join(MODELS_DIR, name)
+    env = gym.make(
+        f"autopark/{kind.capitalize()}Parking-v0",
+        config={**CONFIG, "action_mode": "acceleration"},
+    )
+    agent = make_agent(
+        algo.split("-demo")[0],
+        action_space=env.action_space,
+        observation_space=env.observation_space,
+        model=path,
+    )
+    obs, _ = env.reset(seed=1_000_000)
+    for _ in range(3):
+        action, _ = agent.predict(obs, deterministic=True)
+        assert env.action_space.contains(np.asarray(action, dtype=np.float32))
+        obs, *_ = env.step(action)
+    env.close()
