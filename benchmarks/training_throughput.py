@@ -136,7 +136,9 @@ def main() -> None:
     for name, algo, params, threads in settings():
         rows.append((name, algo, train_speed(algo, params, args.steps, args.seed, threads)))
         print(f"measured: {name}", flush=True)
+    # The anchor of an off-policy setting is SB3's SAC, of a PPO setting SB3's PPO.
     anchors = {algo: figures for name, algo, figures in rows if name.startswith("SB3 defaults")}
+    anchors["tqc-her"] = anchors["sac-her"]
     print(f"{'setting':34s} {'env steps/s':>12s} {'grad steps/s':>13s} {'x SB3 default':>14s}")
     for name, algo, figures in rows:
         ratio = figures["env_steps_per_s"] / anchors[algo]["env_steps_per_s"]
