@@ -181,15 +181,7 @@ def measure_again(ep: Episode, rects: np.ndarray) -> SlotEstimate:
     if estimate.kerb_seen:
         lines = line_bounds(ep.map, rects, estimate.row)
         slot = _first_part(ep.setup, estimate, lines)
-    return estimate_slot(
-        ep.map,
-        rects,
-        slot,
-        ep.setup.vehicle,
-        rng=np.random.default_rng(ep.steps),
-        aisle_reach=ep.setup.config.plan_half_length,
-        lines=lines,
-    )
+    return _estimate(ep, rects, slot, lines)
 
 
 def _first_part(setup: Setup, estimate: SlotEstimate, lines: np.ndarray) -> Slot:
@@ -258,15 +250,7 @@ def _measure(ep: Episode, rects: np.ndarray, lines: np.ndarray, slot: Slot) -> S
     (m, 5), or None (noted) while it is not measurable, implausible or holding one of
     ``rects``."""
     try:
-        estimate = estimate_slot(
-            ep.map,
-            rects,
-            slot,
-            ep.setup.vehicle,
-            rng=np.random.default_rng(ep.steps),
-            aisle_reach=ep.setup.config.plan_half_length,
-            lines=lines,
-        )
+        estimate = _estimate(ep, rects, slot, lines)
     except ValueError as exc:
         ep.note_once(f"slot not measurable yet ({exc}); still looking")
         return None
@@ -297,3 +281,16 @@ def _agrees(search: Search, estimate: SlotEstimate, setup: Setup) -> bool:
         search.agreeing = 1
     search.candidate = estimate
     return search.agreeing >= cfg.confirmations
+
+
+def _estimate(ep: Episode, rects: np.ndarray, slot, lines):
+    """:func:`estimate_slot` of ``slot`` on the episode's map, seeded by its step count."""
+    return estimate_slot(
+        ep.map,
+        rects,
+        slot,
+        ep.setup.vehicle,
+        rng=np.random.default_rng(ep.steps),
+        aisle_reach=ep.setup.config.plan_half_length,
+        lines=lines,
+    )
