@@ -3,8 +3,8 @@
 :func:`train_rl` builds the model of the algorithm from its hyperparameters
 (:mod:`agents.learning.hyperparams`), optionally starts its policy from a BC clone
 (:func:`init_policy_from`), and trains it on vectorised training envs with the callbacks:
-a progress bar, time-based checkpoints, a periodic deterministic evaluation on held-out
-seeds (``eval_curve.csv``, ``best_model.zip``) and a wall-clock limit. Training episodes go
+a progress bar, time-based checkpoints, a periodic deterministic evaluation on the
+run's validation seeds (``eval_curve.csv``, ``best_model.zip``) and a wall-clock limit. Training episodes go
 to SB3 ``Monitor`` files; :func:`plot_training_curve` draws them with the evaluation curve.
 """
 
@@ -376,7 +376,7 @@ def plot_training_curve(run_dir: str | os.PathLike, out_png: str | os.PathLike) 
         if rows:
             success_lines.append(
                 Line(
-                    "held-out evaluation",
+                    "periodic evaluation",
                     [float(r["timesteps"]) for r in rows],
                     [float(r["success_rate"]) for r in rows],
                     "o-",
