@@ -29,6 +29,7 @@ __all__ = [
     "KINDS",
     "START_MODES",
     "PERCEPTIONS",
+    "GOAL_SOURCES",
     "ACTION_MODES",
     "EXPOSE_SCAN",
     "VEHICLE_PRESETS",
@@ -39,6 +40,8 @@ KINDS = ("parallel", "perpendicular", "random", "tpcap")
 case of ``case_file``)."""
 START_MODES = ("search", "near")
 PERCEPTIONS = ("ground_truth", "lidar")
+GOAL_SOURCES = ("scene", "perception")
+"""Where the observation's ``desired_goal`` comes from (``EnvConfig.goal_source``)."""
 ACTION_MODES = ("acceleration", "pedals")
 EXPOSE_SCAN = ("none", "info", "observation")
 VEHICLE_PRESETS = {"default": DEFAULT_CAR, "tpcap": TPCAP_CAR}
@@ -88,6 +91,18 @@ class EnvConfig:
     perception: str = "ground_truth"
     """'ground_truth': obstacle rectangles from the true scene (plus ``rectangle_noise_m``);
     'lidar': rectangles from the simulated HDL-32E and the perception pipeline."""
+    goal_source: str | None = None
+    """Where the observation's goal (``desired_goal``, the ego-frame goal entries, the
+    reward) comes from. 'scene': the true goal of the scene's slot, known from the reset on
+    (privileged with ``perception='lidar'``: the agent is told where the slot is before its
+    LiDAR has seen it). 'perception': the goal of the slot the LiDAR pipeline detects
+    (``info['detected_slot']``), placed by the scene's own rule
+    (:func:`~autopark_env.scenarios.slot_goal_pose`), refreshed with every scan that
+    detects one, a placeholder before the first (:mod:`autopark_env.reward`); needs
+    ``perception='lidar'`` (ground truth detects no slot). None (default): 'perception'
+    with ``perception='lidar'``, else 'scene' (:attr:`resolved_goal_source`). Kept as given,
+    so that ``with_(perception=...)`` moves the default along. ``info['is_success']`` and
+    the evaluation score against the true slot either way."""
     action_mode: str = "acceleration"
     """'acceleration' (Box(-1, 1, (2,))) or 'pedals' (accelerator, brake, gear, steering)."""
     vehicle: VehicleParams = DEFAULT_CAR
@@ -158,6 +173,15 @@ class EnvConfig:
         check_choice("config.kind", self.kind, KINDS)
         check_choice("config.start", self.start, START_MODES)
         check_choice("config.perception", self.perception, PERCEPTIONS)
+        if self.goal_source is not None:
+            check_choice("config.goal_source", self.goal_source, GOAL_SOURCES)
+            if self.goal_source == "perception" and self.perception != "lidar":
+                raise ValueError(
+                    "config.goal_source='perception' needs perception='lidar': the goal is "
+                    "made from the slot the LiDAR pipeline detects, and ground-truth "
+                    f"perception detects none; got perception={self.perception!r} (use "
+                    "goal_source='scene', or None for the default)"
+                )
         check_choice("config.action_mode", self.action_mode, ACTION_MODES)
         check_choice("config.expose_scan", self.expose_scan, EXPOSE_SCAN)
         if not isinstance(self.vehicle, VehicleParams):
@@ -268,6 +292,14 @@ class EnvConfig:
     def uses_lidar(self) -> bool:
         """Whether the env builds the LiDAR (for perception or to expose scans)."""
         return self.perception == "lidar" or self.expose_scan != "none"
+
+    @property
+    def resolved_goal_source(self) -> str:
+        """``goal_source``, its default resolved: 'perception' with LiDAR perception, else
+        'scene'."""
+        if self.goal_source is not None:
+            return self.goal_source
+        return "perception" if self.perception == "lidar" else "scene"
 
     @property
     def success_heading_rad(self) -> float:

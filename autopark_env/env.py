@@ -21,8 +21,8 @@ from autopark_env.observation import ObservationLayout
 from autopark_env.reward import RewardSpec, reward_batch, reward_one, slot_in_goal_frame
 from autopark_env.scenarios import KINDS as SCENE_KINDS
 from autopark_env.scenarios import START_MODES as SCENE_STARTS
-from autopark_env.scenarios import check_vehicle_fits, generate_scene
-from autopark_env.scene import Scene
+from autopark_env.scenarios import check_vehicle_fits, generate_scene, slot_goal_pose
+from autopark_env.scene import Scene, Slot
 
 __all__ = ["ParkingEnv", "MAX_START_DRAWS"]
 
@@ -118,7 +118,8 @@ class ParkingEnv(gym.Env):
     |-----------------|------------------|--------------------------------------------------|----------|
     | observation     | (12 [+6] + 7 K,) | ego: x/s, y/s, cos, sin yaw (observed), speed / max_speed, steer / max_steer, gear, acceleration / max_deceleration, goal in the ego frame (dx/s, dy/s, cos, sin); [latest sensor pose: x/s, y/s, z/s, cos, sin, valid]; K nearest obstacle rectangles in the ego frame (dx/s, dy/s, cos, sin dyaw, length/s, width/s, valid), zero-padded | lengths +-B, unit vectors +-1, speed +-V, acceleration +-A, steer and gear +-10 |
     | achieved_goal   | (4,)             | observed rear-axle pose [x/s, y/s, cos yaw, sin yaw], world frame | +-B |
-    | desired_goal    | (4,)             | goal rear-axle pose, same encoding               | +-B      |
+    | desired_goal    | (4,)             | goal rear-axle pose, same encoding (``goal_source``: the scene's or the perceived goal; before the first detection the placeholder [x/s, y/s, 0, 0] of the observed pose) | +-B |
+    | goal_detected   | (1,)             | only with ``goal_source="perception"``: 1.0 once a slot has been detected, else 0.0 (HER does not relabel it) | [0, 1] |
     | lidar           | (max_points, 5)  | only with ``expose_scan="observation"``: latest scan, sensor frame [x, y, z, intensity] [m] and each return's height class (``autopark_env.perception.classes``: ground, marking, kerb, obstacle, above; >= 1), zero rows = no return | +-inf |
 
     The bounds follow the config, so every observation lies in ``observation_space``:
@@ -127,6 +128,18 @@ class ParkingEnv(gym.Env):
     / max_speed); A = max(10, the largest acceleration the action mode's powertrain reaches
     (:func:`autopark_env.dynamics.max_abs_acceleration`) / max_deceleration). With the
     default car and s = 10 they are 1e3, 10 and 10.
+
+    The goal (``goal_source``). ``"scene"`` (the default with ground-truth perception): the
+    true goal, the body centred in the scene's slot, from the reset on; with LiDAR
+    perception it is privileged, the agent is told where the slot is before the LiDAR has
+    seen it. ``"perception"`` (the default with ``perception="lidar"``, refused without
+    it): the goal of the slot the pipeline detects in the latest scan
+    (``info["detected_slot"]``), placed in it by the scene's own rule
+    (:func:`~autopark_env.scenarios.slot_goal_pose`; a perpendicular slot's goal faces
+    out of it, to the left of the row direction, as the scene's does), refreshed with each
+    scan that detects a slot and held through those that detect none. Before the first
+    detection ``desired_goal`` is a placeholder no pose produces (heading components 0)
+    and the ego-frame goal entries are zeros; ``goal_detected`` says which.
 
     With ``perception="ground_truth"`` the rectangles are the true obstacles (cars, kerb,
     walls, trunks and poles as squares; a TPCAP polygon as its minimum-area bounding
@@ -152,7 +165,13 @@ class ParkingEnv(gym.Env):
     flags (crash, speed) come from the stored ``info``. At the episode's own goal the bonus
     is ``is_success`` judged on the observed pose (the achieved goal): without localisation
     noise the two agree, with it the reward follows what the agent observes while
-    ``is_success``, the termination and the evaluation use the true pose.
+    ``is_success``, the termination and the evaluation use the true pose. Likewise with
+    ``goal_source="perception"``: the reward and HER work on the perceived goal (its
+    footprint test on the detected slot, ``info["slot_in_goal_frame"]``), ``is_success``
+    on the true goal and slot. A placeholder goal (no slot detected yet) earns the constant
+    ``RewardSpec.placeholder_reward`` (-2.28 with the defaults; minus the collision
+    penalty on a crash) and never the bonus: the first detected goal pays more, so staying
+    blind does not pay (:mod:`autopark_env.reward`).
 
     ## Starting State
 
@@ -199,6 +218,7 @@ class ParkingEnv(gym.Env):
     | case_file | None | path of a TPCAP case CSV: required by kind 'tpcap' (a ``case_file`` alone means that kind), refused by the others; a missing or malformed file raises ``ValueError`` |
     | start | 'near' | 'near' or 'search' (not read by kind 'tpcap') |
     | perception | 'ground_truth' | 'ground_truth' or 'lidar' |
+    | goal_source | None | 'scene' (the true goal; privileged with LiDAR) or 'perception' (the goal of the detected slot; needs 'lidar'); None: 'perception' with 'lidar', else 'scene' |
     | action_mode | 'acceleration' | 'acceleration' or 'pedals' |
     | vehicle | DEFAULT_CAR | dict of VehicleParams fields, or 'default' / 'tpcap' |
     | scene | SceneConfig() | dict of SceneConfig fields |
@@ -226,12 +246,16 @@ class ParkingEnv(gym.Env):
     at the goal), ``goal`` (rear-axle pose), ``position_error_m``,
     ``heading_error_deg``, ``speed``, ``kind``, ``rear_axle_pose`` (true), ``time`` [s],
     ``detected_slot`` (``Slot.as_dict()`` or None; None unless ``perception="lidar"``),
+    ``perceived_goal`` (the rear-axle goal of the latest detected slot, held between
+    detections, or None; None unless ``perception="lidar"``; the observation's goal with
+    ``goal_source="perception"``), ``slot_in_goal_frame`` (the reward's slot, above),
     and with ``expose_scan="info"``: ``lidar_points`` (n, 5) ``[x, y, z, intensity, class]``
     and ``lidar_pose`` (x, y, z, yaw).
 
     ## Version History
 
-    - v0: initial version.
+    - v0: initial version; ``goal_source`` added (with LiDAR perception the observation's
+      goal now defaults to the perceived one; ``goal_source="scene"`` gives the old one).
 
     ## Example
 
@@ -299,6 +323,9 @@ class ParkingEnv(gym.Env):
         self._noise_m = cfg.localization_noise_m
         self._noise_rad = math.radians(cfg.localization_noise_deg)
         self._scan_period = 1.0 / cfg.lidar_rate_hz
+        self._goal_source = cfg.resolved_goal_source
+        self._perceived_goal = None
+        self._perceived_slot_in_goal = None
         # Set by reset().
         self.scene: Scene | None = None
         self.vehicle: EgoVehicle | None = None
@@ -350,6 +377,9 @@ class ParkingEnv(gym.Env):
             if self.case is not None
             else slot_in_goal_frame((slot.x, slot.y, slot.yaw), *self._slot_frame[4:], self._goal)
         )
+        # goal_source='perception': the goal of the latest detected slot (None until one is).
+        self._perceived_goal = None
+        self._perceived_slot_in_goal = None
         self._set_rectangles(scene.obstacle_rectangles())
         self.time = 0.0
         self._collision = False
@@ -657,6 +687,8 @@ class ParkingEnv(gym.Env):
             classes = result.classes
             self._set_rectangles(result.rectangles)
             self._detected_slot = None if result.slot is None else result.slot.as_dict()
+            if result.slot is not None:
+                self._perceive_goal(result.slot)
         else:
             classes = classify_points(
                 points,
@@ -674,6 +706,26 @@ class ParkingEnv(gym.Env):
         self._next_scan += period
         if self._next_scan <= self.time + 1e-9:
             self._next_scan = self.time + period
+
+    def _perceive_goal(self, slot: Slot) -> None:
+        """The goal and the reward's slot from a detected slot, by the scene's rule.
+
+        Held until a later scan detects a slot again (a scan that detects none keeps it).
+        """
+        tol = self.config.slot_tolerance_m
+        goal = slot_goal_pose(slot, self.config.vehicle)
+        self._perceived_goal = goal
+        self._perceived_slot_in_goal = slot_in_goal_frame(
+            (slot.x, slot.y, slot.yaw), slot.length / 2.0 + tol, slot.depth / 2.0 + tol, goal
+        )
+
+    @property
+    def observed_goal(self) -> tuple[float, float, float] | None:
+        """The goal the observation and the reward use: the scene's, or with
+        ``goal_source="perception"`` the perceived one (None before the first detection)."""
+        if self._goal_source == "perception":
+            return self._perceived_goal
+        return self._goal
 
     def _observation(self) -> dict[str, np.ndarray]:
         rects, rc, rs = self._rects, self._rect_cos, self._rect_sin
@@ -693,7 +745,7 @@ class ParkingEnv(gym.Env):
             v.steering.angle,
             v.gear,
             v.powertrain.acceleration,
-            self._goal,
+            self.observed_goal,
             rects,
             rc,
             rs,
@@ -736,11 +788,16 @@ class ParkingEnv(gym.Env):
             "position_error_m": pos_err,
             "heading_error_deg": math.degrees(head_err),
             "speed": v.speed,
-            "slot_in_goal_frame": self._slot_in_goal,
+            "slot_in_goal_frame": (
+                self._perceived_slot_in_goal
+                if self._goal_source == "perception"
+                else self._slot_in_goal
+            ),
             "kind": self.scene.kind,
             "rear_axle_pose": (x, y, yaw),
             "time": self.time,
             "detected_slot": None if self._detected_slot is None else dict(self._detected_slot),
+            "perceived_goal": self._perceived_goal,
         }
         if cfg.expose_scan == "info":
             info["lidar_points"] = self._unshared_points()

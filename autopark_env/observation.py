@@ -40,7 +40,16 @@ rectangles in the world through the observed pose: the world as the car believes
 With no localisation noise, decode returns the built values exactly (up to float32).
 
 ``achieved_goal`` and ``desired_goal``: the observed and the goal rear-axle pose as
-``[x / s, y / s, cos yaw, sin yaw]`` in the world frame. ``lidar`` (only with
+``[x / s, y / s, cos yaw, sin yaw]`` in the world frame. The goal is the scene's or the
+perceived one (``config.goal_source``); with no goal yet (``goal_source='perception'``
+before the first detection) ``desired_goal`` is the placeholder ``[x / s, y / s, 0, 0]`` of
+the observed pose and the ego-frame goal entries 8-11 are zeros, so that they agree with
+the placeholder as :func:`agents.policies.features.with_goal` computes them from it
+(:mod:`autopark_env.reward` says why and how it is rewarded). ``goal_detected`` (only with
+``goal_source='perception'``), shape (1,): 1.0 once a slot has been detected, else 0.0;
+HER relabels ``desired_goal`` but not this key, so a policy trained with relabelling
+should read "no goal yet" from ``desired_goal`` itself (its heading components are zero).
+``lidar`` (only with
 ``expose_scan='observation'``): the latest scan, shape (max_points, 5), raw
 ``[x, y, z, intensity]`` in the sensor frame and each return's height class
 (:mod:`autopark_env.perception.classes`, >= 1), padded with zero rows.
@@ -100,7 +109,9 @@ class DecodedObservation:
     acceleration : float
         Longitudinal acceleration [m/s^2].
     goal : array, shape (3,)
-        Goal rear-axle pose (x, y, yaw) [m, m, rad] (from ``desired_goal``).
+        Goal rear-axle pose (x, y, yaw) [m, m, rad] (from ``desired_goal``; the
+        placeholder of a goal not yet perceived decodes to the observed position with yaw
+        0, :func:`autopark_env.reward.is_placeholder_goal` tells it).
     rectangles : array, shape (k, 5)
         Valid obstacle rectangles ``[cx, cy, yaw, length, width]`` [m, m, rad, m, m].
     lidar_points : array, shape (n, 5)
@@ -180,6 +191,8 @@ class ObservationLayout:
                 f"max_points must be > 0 with expose_scan='observation', got {max_points}"
             )
         self.max_points = int(max_points) if self.has_scan else 0
+        self.has_goal_flag = config.resolved_goal_source == "perception"
+        """Whether the observation has the ``goal_detected`` key."""
         self.scan_offset = EGO_SIZE
         self.rect_offset = EGO_SIZE + (SCAN_SIZE if self.has_scan else 0)
         self.size = self.rect_offset + RECT_SIZE * self.n_rectangles
@@ -231,15 +244,17 @@ class ObservationLayout:
             entries["lidar"] = spaces.Box(
                 -np.inf, np.inf, (self.max_points, SCAN_COLUMNS), dtype=np.float32
             )
+        if self.has_goal_flag:
+            entries["goal_detected"] = spaces.Box(0.0, 1.0, (1,), dtype=np.float32)
         return spaces.Dict(entries)
 
-    def goal_vector(self, pose) -> np.ndarray:
-        """``[x / s, y / s, cos yaw, sin yaw]``, shape (4,) float32, of a rear-axle pose."""
+    def goal_vector(self, pose, placeholder: bool = False) -> np.ndarray:
+        """``[x / s, y / s, cos yaw, sin yaw]``, shape (4,) float32, of a rear-axle pose;
+        with ``placeholder``, ``[x / s, y / s, 0, 0]`` (the goal not yet perceived)."""
         x, y, yaw = pose
         s, lim = self.scale, self.length_limit
-        return np.array(
-            [_clip(x / s, lim), _clip(y / s, lim), math.cos(yaw), math.sin(yaw)], dtype=np.float32
-        )
+        c, sn = (0.0, 0.0) if placeholder else (math.cos(yaw), math.sin(yaw))
+        return np.array([_clip(x / s, lim), _clip(y / s, lim), c, sn], dtype=np.float32)
 
     # Build ----------------------------------------------------------------------------
     def build(
@@ -264,8 +279,9 @@ class ObservationLayout:
         observed_pose, true_pose : (x, y, yaw) [m, m, rad]
             Rear-axle pose as localised (noisy) and as it is.
         speed, steer, gear, acceleration : float [m/s, rad, -, m/s^2]
-        goal : (x, y, yaw)
-            Goal rear-axle pose [m, m, rad].
+        goal : (x, y, yaw) or None
+            Goal rear-axle pose [m, m, rad]; None: no goal yet, the placeholder (the
+            module's doc). ``goal_detected`` (with the key) is 1.0 when it is not None.
         rectangles : array, shape (M, 5)
             Obstacle rectangles ``[cx, cy, yaw, length, width]`` in the world frame.
         rect_cos, rect_sin : array, shape (M,), optional
@@ -278,9 +294,18 @@ class ObservationLayout:
         s, lim = self.scale, self.length_limit
         ox, oy, oyaw = observed_pose
         oc, os_ = math.cos(oyaw), math.sin(oyaw)
-        gx, gy, gyaw = goal
-        gdx, gdy = gx - ox, gy - oy
-        dgyaw = gyaw - oyaw
+        if goal is None:
+            goal_ego = [0.0, 0.0, 0.0, 0.0]
+        else:
+            gx, gy, gyaw = goal
+            gdx, gdy = gx - ox, gy - oy
+            dgyaw = gyaw - oyaw
+            goal_ego = [
+                _clip((oc * gdx + os_ * gdy) / s, lim),
+                _clip((oc * gdy - os_ * gdx) / s, lim),
+                math.cos(dgyaw),
+                math.sin(dgyaw),
+            ]
         ego = [
             _clip(ox / s, lim),
             _clip(oy / s, lim),
@@ -290,10 +315,7 @@ class ObservationLayout:
             steer / self._steer_scale,
             float(gear),
             acceleration / self._accel_scale,
-            _clip((oc * gdx + os_ * gdy) / s, lim),
-            _clip((oc * gdy - os_ * gdx) / s, lim),
-            math.cos(dgyaw),
-            math.sin(dgyaw),
+            *goal_ego,
         ]
         out = np.zeros(self.size, dtype=np.float32)
         out[:EGO_SIZE] = ego
@@ -331,7 +353,11 @@ class ObservationLayout:
         obs = {
             "observation": out,
             "achieved_goal": self.goal_vector(observed_pose),
-            "desired_goal": self.goal_vector(goal),
+            "desired_goal": (
+                self.goal_vector(observed_pose, placeholder=True)
+                if goal is None
+                else self.goal_vector(goal)
+            ),
         }
         if self.has_scan:
             lidar = np.zeros((self.max_points, SCAN_COLUMNS), dtype=np.float32)
@@ -339,6 +365,8 @@ class ObservationLayout:
                 n = min(len(points), self.max_points)
                 lidar[:n] = points[:n]
             obs["lidar"] = lidar
+        if self.has_goal_flag:
+            obs["goal_detected"] = np.array([0.0 if goal is None else 1.0], dtype=np.float32)
         return obs
 
     # Decode ---------------------------------------------------------------------------

@@ -12,9 +12,11 @@ stored ``info`` (where ``is_success`` was judged against the original goal):
 
 * **success** holds when the achieved pose lies within ``position_m`` and ``heading_rad``
   of the desired pose, the car's footprint lies inside the slot *placed at the desired
-  goal* (the slot rectangle expressed in the goal's frame, constant over an episode and
-  stored in ``info["slot_in_goal_frame"]``; None where there is no slot, as in a TPCAP
-  case), the car stands (``|info["speed"]| <= speed_mps``), and it has not crashed. At the
+  goal* (the slot rectangle expressed in the goal's frame, stored in
+  ``info["slot_in_goal_frame"]``: the true slot in the true goal's frame, constant over an
+  episode, or with ``goal_source="perception"`` the detected slot in the perceived goal's
+  frame, refreshed with the goal; None where there is no slot, as in a TPCAP case or before
+  the first detection), the car stands (``|info["speed"]| <= speed_mps``), and it has not crashed. At the
   episode's own goal this is the env's ``is_success`` judged on the observed pose (the one
   the goal vector encodes; without localisation noise, the true one);
 * **crash** (``info["collision"]`` or ``info["out_of_bounds"]``) and **standing** do not
@@ -22,6 +24,28 @@ stored ``info`` (where ``is_success`` was judged against the original goal):
 
 A relabelled goal the car did reach earns the bonus; an original success relabelled with
 a goal the car missed does not. Missing ``info`` keys read as no crash and not standing.
+
+**The placeholder goal.** With ``goal_source="perception"`` the goal comes from the slot
+the LiDAR detects, and before the first detection there is none. The desired goal is then
+the placeholder ``[x / s, y / s, 0, 0]`` (the car's own observed position, heading
+components zero; :meth:`autopark_env.observation.ObservationLayout.build`): no pose
+produces it, since a real goal has ``cos^2 + sin^2 = 1``, and it puts zeros in the
+ego-frame goal entries. A desired goal with ``cos^2 + sin^2 < 0.5``
+(:func:`is_placeholder_goal`) earns the constant :attr:`RewardSpec.placeholder_reward`,
+``-(2 (w0 + w1 + w2 + w3)) ** p`` (-2.28 with the defaults), minus the collision penalty on
+a crash, and never the bonus. Why that constant:
+
+* it is a function of the desired goal vector alone, so it is HER-correct: a transition
+  taken blind and relabelled with a goal the car later achieved (always a real pose) gets
+  the normal reward of that goal;
+* it does not reward staying blind: it is the distance term of a goal 2 away in every
+  component, 20 m along and 20 m across (s = 10 m) and facing the other way (2 is the
+  largest difference of a cos or a sin), so every goal within 20 m of the car along each
+  axis earns at least as much, whatever its heading. A detected slot lies within the
+  perception's region of interest (16 m ahead, 10 m to the right of the sensor), so the
+  step on which the goal appears pays more than the blind step before it (measured in
+  ``docs/experiments.md``, 2026-12-17);
+* a crash still costs the collision penalty on top, blind or not.
 
 The goal-space tests use only ``+ - * /`` and ``sqrt`` (correctly rounded in Python and in
 numpy alike), in the same order in :func:`reward_one` and :func:`reward_batch`, so one
@@ -36,7 +60,18 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["RewardSpec", "slot_in_goal_frame", "reward_one", "reward_batch"]
+__all__ = [
+    "RewardSpec",
+    "slot_in_goal_frame",
+    "is_placeholder_goal",
+    "reward_one",
+    "reward_batch",
+    "PLACEHOLDER_NORM2",
+]
+
+PLACEHOLDER_NORM2 = 0.5
+"""A desired goal whose heading components have ``cos^2 + sin^2`` below this is the
+placeholder (0 exactly; a real goal's is 1 within float32 rounding)."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +98,21 @@ class RewardSpec:
     """The footprint ahead of the rear axle [m] (length less rear overhang)."""
     half_width: float
     """Half the car's width [m]."""
+
+    @property
+    def placeholder_reward(self) -> float:
+        """The reward of a step whose desired goal is the placeholder (no crash):
+        ``-(2 (w0 + w1 + w2 + w3)) ** p``, the distance term of a goal 2 away in every
+        component (the module's doc says why)."""
+        return -float(np.power(np.array([2.0 * sum(self.weights)]), self.p)[0])
+
+
+def is_placeholder_goal(desired) -> bool | np.ndarray:
+    """Whether a desired goal (4,) or goals (B, 4) are the placeholder of a goal not yet
+    perceived (heading components ``cos^2 + sin^2 <`` :data:`PLACEHOLDER_NORM2`)."""
+    d = np.asarray(desired, dtype=np.float64)
+    placeholder = d[..., 2] * d[..., 2] + d[..., 3] * d[..., 3] < PLACEHOLDER_NORM2
+    return bool(placeholder) if placeholder.ndim == 0 else placeholder
 
 
 def slot_in_goal_frame(slot_pose, half_length: float, half_depth: float, goal) -> tuple:
@@ -98,11 +148,13 @@ def reward_one(spec: RewardSpec, achieved, desired, info: dict[str, Any]) -> flo
     :func:`reward_batch`'s)."""
     a0, a1, a2, a3 = achieved
     d0, d1, d2, d3 = desired
+    crash = bool(info.get("collision", False) or info.get("out_of_bounds", False))
+    if d2 * d2 + d3 * d3 < PLACEHOLDER_NORM2:
+        return spec.placeholder_reward - (spec.collision_penalty if crash else 0.0)
     w0, w1, w2, w3 = spec.weights
     dist = abs(a0 - d0) * w0 + abs(a1 - d1) * w1 + abs(a2 - d2) * w2 + abs(a3 - d3) * w3
     # The batch's numpy power for p != 0.5: math.pow may round differently.
     reward = -math.sqrt(dist) if spec.p == 0.5 else -float(np.power(np.array([dist]), spec.p)[0])
-    crash = bool(info.get("collision", False) or info.get("out_of_bounds", False))
     if crash:
         return reward - spec.collision_penalty
     if abs(float(info.get("speed", math.inf))) > spec.speed_mps:
@@ -149,8 +201,11 @@ def reward_batch(spec: RewardSpec, achieved: np.ndarray, desired: np.ndarray, in
         if slot is not None:
             has_slot[i] = True
             slots[i] = slot
+    nd2 = d[:, 2] * d[:, 2] + d[:, 3] * d[:, 3]
+    placeholder = nd2 < PLACEHOLDER_NORM2
     na = np.sqrt(a[:, 2] * a[:, 2] + a[:, 3] * a[:, 3])
-    nd = np.sqrt(d[:, 2] * d[:, 2] + d[:, 3] * d[:, 3])
+    # A placeholder's heading is (0, 0): divide by 1 instead (its success is masked below).
+    nd = np.sqrt(np.where(placeholder, 1.0, nd2))
     ca, sa, cd, sd = a[:, 2] / na, a[:, 3] / na, d[:, 2] / nd, d[:, 3] / nd
     ex, ey = (a[:, 0] - d[:, 0]) * spec.scale, (a[:, 1] - d[:, 1]) * spec.scale
     u = cd * ex + sd * ey
@@ -169,5 +224,6 @@ def reward_batch(spec: RewardSpec, achieved: np.ndarray, desired: np.ndarray, in
         qx = u + cr * px - sr * py - su
         qy = v + sr * px + cr * py - sv
         inside &= (np.abs(sc * qx + ss * qy) <= hl) & (np.abs(sc * qy - ss * qx) <= hd)
-    success &= inside | ~has_slot
+    success &= (inside | ~has_slot) & ~placeholder
+    reward = np.where(placeholder, spec.placeholder_reward, reward)
     return reward - spec.collision_penalty * crash + spec.success_reward * success

@@ -38,6 +38,7 @@ __all__ = [
     "FAMILIES",
     "generate_scene",
     "check_vehicle_fits",
+    "slot_goal_pose",
     "KINDS",
     "START_MODES",
 ]
@@ -490,6 +491,29 @@ def check_vehicle_fits(vehicle: VehicleParams, config: SceneConfig, kinds=KINDS)
             )
 
 
+def slot_goal_pose(slot: Slot, vehicle: VehicleParams) -> tuple[float, float, float]:
+    """The goal of a slot: the rear-axle pose ``(x, y, yaw)`` [m, m, rad] of ``vehicle``
+    with its body centred in the slot.
+
+    Parallel: heading along the slot's axis ``slot.yaw`` (the row direction, the way the
+    aisle is driven). Perpendicular: reversed in, the nose out of the slot toward the
+    aisle, heading ``slot.yaw + pi / 2``: of the axis's two directions, the one to the left
+    of the row direction, which has the row on its right (the scenes' convention and the
+    perception's, :func:`autopark_env.perception.slots.detect_slots`). The one rule for the
+    scene's true goal and the env's perceived goal (``goal_source="perception"``).
+    """
+    if slot.kind == "parallel":
+        yaw = slot.yaw
+    elif slot.kind == "perpendicular":
+        yaw = slot.yaw + math.pi / 2
+    else:
+        raise ValueError(
+            f"slot.kind must be 'parallel' or 'perpendicular' for a goal in the slot, got "
+            f"{slot.kind!r}"
+        )
+    return tuple(float(v) for v in pose_from_body_center((slot.x, slot.y, yaw), vehicle))
+
+
 def _finish(
     kind,
     rng,
@@ -500,14 +524,13 @@ def _finish(
     boxes,
     cylinders,
     slot,
-    goal_center,
     row_depth,
     aisle_width,
     x_lo,
     x_hi,
     near_nominal,
 ):
-    goal = tuple(float(v) for v in pose_from_body_center(goal_center, vehicle))
+    goal = slot_goal_pose(slot, vehicle)
     if start == "near":
         dx = rng.uniform(*config.near_longitudinal_offset)
         dy = rng.uniform(*config.near_lateral_offset)
@@ -566,7 +589,6 @@ def _parallel(rng, vehicle, config, start) -> Scene:
         float(before.polygon()[:, 1].max()), float(after.polygon()[:, 1].max()), vehicle.width + 0.3
     )
     slot = Slot((s0 + s1) / 2, slot_depth / 2, 0.0, s1 - s0, slot_depth, "parallel")
-    goal_center = (slot.x, slot.y, 0.0)
 
     x_lo = float(cars[0].polygon()[:, 0].min())
     x_hi = float(cars[-1].polygon()[:, 0].max())
@@ -602,7 +624,6 @@ def _parallel(rng, vehicle, config, start) -> Scene:
         boxes,
         cylinders,
         slot,
-        goal_center,
         row_depth,
         aisle,
         x_lo,
@@ -636,8 +657,6 @@ def _perpendicular(rng, vehicle, config, start) -> Scene:
     row_depth = max(bay_depth, max(float(c.polygon()[:, 1].max()) for c in cars))
     slot_depth = row_depth
     slot = Slot((s0 + s1) / 2, slot_depth / 2, 0.0, s1 - s0, slot_depth, "perpendicular")
-    # Reversed in: the nose points out of the slot, toward the aisle.
-    goal_center = (slot.x, slot.y, math.pi / 2)
 
     x_lo = float(cars[0].polygon()[:, 0].min())
     x_hi = float(cars[-1].polygon()[:, 0].max())
@@ -679,7 +698,6 @@ def _perpendicular(rng, vehicle, config, start) -> Scene:
         boxes,
         cylinders,
         slot,
-        goal_center,
         row_depth,
         aisle,
         x_lo,
@@ -821,7 +839,6 @@ def _painted_parallel(rng, vehicle, config, start) -> Scene:
     row_depth = max(outer, line_length + PARALLEL_LINE_GAP + MARKING_WIDTH / 2 - 0.1)
     s0, s1 = edges[free] + MARKING_WIDTH / 2, edges[free + 1] - MARKING_WIDTH / 2
     slot = Slot((s0 + s1) / 2, line_length / 2, 0.0, s1 - s0, line_length, "parallel")
-    goal_center = (slot.x, slot.y, 0.0)
 
     x_lo = float(cars[0].polygon()[:, 0].min())
     x_hi = float(cars[-1].polygon()[:, 0].max())
@@ -845,7 +862,6 @@ def _painted_parallel(rng, vehicle, config, start) -> Scene:
         boxes,
         cylinders,
         slot,
-        goal_center,
         row_depth,
         aisle,
         x_lo,
@@ -883,7 +899,6 @@ def _painted_perpendicular(rng, vehicle, config, start) -> Scene:
     row_depth = max(bay_depth, max(float(c.polygon()[:, 1].max()) for c in cars))
     s0, s1 = edges[free] + MARKING_WIDTH / 2, edges[free + 1] - MARKING_WIDTH / 2
     slot = Slot((s0 + s1) / 2, row_depth / 2, 0.0, s1 - s0, row_depth, "perpendicular")
-    goal_center = (slot.x, slot.y, math.pi / 2)
 
     x_lo = float(cars[0].polygon()[:, 0].min())
     x_hi = float(cars[-1].polygon()[:, 0].max())
@@ -904,7 +919,6 @@ def _painted_perpendicular(rng, vehicle, config, start) -> Scene:
         boxes,
         cylinders,
         slot,
-        goal_center,
         row_depth,
         aisle,
         x_lo,

@@ -325,3 +325,28 @@ def test_every_shipped_model_loads_and_drives_its_kind(name):
         assert env.action_space.contains(np.asarray(action, dtype=np.float32))
         obs, *_ = env.step(action)
     env.close()
+
+
+@pytest.mark.parametrize("name", SHIPPED_MODELS)
+def test_every_shipped_model_drives_with_a_perceived_goal(name):
+    # With LiDAR perception the goal comes from the detected slot (goal_source="perception")
+    # and the observation gains the key goal_detected, which the models were trained
+    # without: the agent drops it, and acts on the perceived goal.
+    kind, algo = name[: -len(".zip")].split("_", 1)
+    env = gym.make(
+        f"autopark/{kind.capitalize()}Parking-v0",
+        config={"start": "near", "perception": "lidar", "lidar_rate_hz": 2.0},
+    )
+    assert "goal_detected" in env.observation_space.spaces
+    agent = make_agent(
+        algo.split("-demo")[0],
+        action_space=env.action_space,
+        observation_space=env.observation_space,
+        model=os.path.join(MODELS_DIR, name),
+    )
+    obs, _ = env.reset(seed=1_000_000)
+    for _ in range(3):
+        action, _ = agent.predict(obs, deterministic=True)
+        assert env.action_space.contains(np.asarray(action, dtype=np.float32))
+        obs, *_ = env.step(action)
+    env.close()
