@@ -98,7 +98,8 @@ class EnvConfig:
     LiDAR has seen it). 'perception': the goal of the slot the LiDAR pipeline detects
     (``info['detected_slot']``), placed by the scene's own rule
     (:func:`~autopark_env.scenarios.slot_goal_pose`), refreshed with every scan that
-    detects one, a placeholder before the first (:mod:`autopark_env.reward`); needs
+    detects a slot of the held one's kind and row direction
+    (:meth:`~autopark_env.env.ParkingEnv._perceive_goal`), a placeholder before the first (:mod:`autopark_env.reward`); needs
     ``perception='lidar'`` (ground truth detects no slot). None (default): 'perception'
     with ``perception='lidar'``, else 'scene' (:attr:`resolved_goal_source`). Kept as given,
     so that ``with_(perception=...)`` moves the default along. ``info['is_success']`` and

@@ -47,6 +47,9 @@ RECONFIGURABLE = (
     "scene",
 )
 """Config keys :meth:`ParkingEnv.reconfigure` may change between episodes."""
+SAME_ROW_RAD = math.radians(30.0)
+"""A detected slot refreshes a held perceived goal only if it is of the held slot's kind
+and its row direction lies within this of the held one's (``goal_source="perception"``)."""
 
 
 def _reward_spec(cfg: EnvConfig) -> RewardSpec:
@@ -137,7 +140,9 @@ class ParkingEnv(gym.Env):
     (``info["detected_slot"]``), placed in it by the scene's own rule
     (:func:`~autopark_env.scenarios.slot_goal_pose`; a perpendicular slot's goal faces
     out of it, to the left of the row direction, as the scene's does), refreshed with each
-    scan that detects a slot and held through those that detect none. Before the first
+    scan whose slot agrees with the held one's kind and row direction (within 30 deg), held
+    through the others (once the car turns into the slot, the pipeline, which reads the row
+    relative to the car's heading, reports slots of another kind). Before the first
     detection ``desired_goal`` is a placeholder no pose produces (heading components 0)
     and the ego-frame goal entries are zeros; ``goal_detected`` says which.
 
@@ -324,6 +329,7 @@ class ParkingEnv(gym.Env):
         self._noise_rad = math.radians(cfg.localization_noise_deg)
         self._scan_period = 1.0 / cfg.lidar_rate_hz
         self._goal_source = cfg.resolved_goal_source
+        self._perceived_slot: Slot | None = None
         self._perceived_goal = None
         self._perceived_slot_in_goal = None
         # Set by reset().
@@ -378,6 +384,7 @@ class ParkingEnv(gym.Env):
             else slot_in_goal_frame((slot.x, slot.y, slot.yaw), *self._slot_frame[4:], self._goal)
         )
         # goal_source='perception': the goal of the latest detected slot (None until one is).
+        self._perceived_slot = None
         self._perceived_goal = None
         self._perceived_slot_in_goal = None
         self._set_rectangles(scene.obstacle_rectangles())
@@ -710,10 +717,23 @@ class ParkingEnv(gym.Env):
     def _perceive_goal(self, slot: Slot) -> None:
         """The goal and the reward's slot from a detected slot, by the scene's rule.
 
-        Held until a later scan detects a slot again (a scan that detects none keeps it).
+        The first detection sets them; a later one refreshes them only when it agrees with
+        the held slot's kind and row direction (within :data:`SAME_ROW_RAD`); a scan that
+        detects none, or a disagreeing slot, keeps them. Why: the pipeline reads a row
+        relative to the car's heading (:func:`~autopark_env.perception.slots.detect_slots`),
+        so once the car has turned more than 45 deg from the row to enter the slot, it sees
+        the row's cars as another kind of row and reports a slot metres away (measured on
+        the main job's episodes, ``docs/experiments.md``, 2026-12-17).
         """
+        held = self._perceived_slot
+        if held is not None and (
+            slot.kind != held.kind
+            or abs(math.remainder(slot.yaw - held.yaw, _TWO_PI)) > SAME_ROW_RAD
+        ):
+            return
         tol = self.config.slot_tolerance_m
         goal = slot_goal_pose(slot, self.config.vehicle)
+        self._perceived_slot = slot
         self._perceived_goal = goal
         self._perceived_slot_in_goal = slot_in_goal_frame(
             (slot.x, slot.y, slot.yaw), slot.length / 2.0 + tol, slot.depth / 2.0 + tol, goal

@@ -133,6 +133,26 @@ def test_the_flag_before_and_after_detection_on_a_search_start():
     env.close()
 
 
+def test_a_held_goal_takes_only_slots_of_its_kind_and_row_direction():
+    env = _lidar(PERP).unwrapped
+    env.reset(seed=3)
+    held = env._perceived_goal
+    slot = env._perceived_slot
+    assert held is not None and slot.kind == "perpendicular"
+    # What the pipeline reports once the car has turned into the slot: the row's cars read
+    # as a parallel row along the car's heading, metres away (docs/experiments.md).
+    turned = Slot(slot.x + 2.0, slot.y + 5.0, slot.yaw + math.pi / 2, 6.6, 2.0, "parallel")
+    env._perceive_goal(turned)
+    assert env._perceived_goal == held
+    env._perceive_goal(Slot(slot.x, slot.y, slot.yaw + math.radians(40), 2.6, 5.0, slot.kind))
+    assert env._perceived_goal == held
+    # The same row seen again, a little further on: taken.
+    again = Slot(slot.x + 0.1, slot.y, slot.yaw + math.radians(5), slot.length, 5.0, slot.kind)
+    env._perceive_goal(again)
+    assert env._perceived_goal == slot_goal_pose(again, DEFAULT_CAR)
+    assert env._perceived_slot is again
+
+
 def test_scene_goal_source_with_lidar_keeps_the_true_goal_from_reset():
     env = _lidar(start="search", goal_source="scene")
     obs, info = env.reset(seed=1_000_000)
