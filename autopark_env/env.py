@@ -383,10 +383,6 @@ class ParkingEnv(gym.Env):
             if self.case is not None
             else slot_in_goal_frame((slot.x, slot.y, slot.yaw), *self._slot_frame[4:], self._goal)
         )
-        # goal_source='perception': the goal of the latest detected slot (None until one is).
-        self._perceived_slot = None
-        self._perceived_goal = None
-        self._perceived_slot_in_goal = None
         self._set_rectangles(scene.obstacle_rectangles())
         self.time = 0.0
         self._collision = False
@@ -395,6 +391,10 @@ class ParkingEnv(gym.Env):
         self.trail.append((self.vehicle.x, self.vehicle.y))
         self.display_path = None
         self._detected_slot = None
+        # goal_source='perception': the goal of the latest detected slot (None until one is).
+        self._perceived_slot = None
+        self._perceived_goal = None
+        self._perceived_slot_in_goal = None
         self._points = None
         self._handed_points = None
         self._sensor_pose = None
