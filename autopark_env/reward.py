@@ -148,15 +148,16 @@ def reward_one(spec: RewardSpec, achieved, desired, info: dict[str, Any]) -> flo
     :func:`reward_batch`'s)."""
     a0, a1, a2, a3 = achieved
     d0, d1, d2, d3 = desired
-    crash = bool(info.get("collision", False) or info.get("out_of_bounds", False))
-    if d2 * d2 + d3 * d3 < PLACEHOLDER_NORM2:
-        return spec.placeholder_reward - (spec.collision_penalty if crash else 0.0)
+    placeholder = d2 * d2 + d3 * d3 < PLACEHOLDER_NORM2
     w0, w1, w2, w3 = spec.weights
     dist = abs(a0 - d0) * w0 + abs(a1 - d1) * w1 + abs(a2 - d2) * w2 + abs(a3 - d3) * w3
     # The batch's numpy power for p != 0.5: math.pow may round differently.
     reward = -math.sqrt(dist) if spec.p == 0.5 else -float(np.power(np.array([dist]), spec.p)[0])
+    crash = bool(info.get("collision", False) or info.get("out_of_bounds", False))
     if crash:
-        return reward - spec.collision_penalty
+        return (spec.placeholder_reward if placeholder else reward) - spec.collision_penalty
+    if placeholder:
+        return spec.placeholder_reward
     if abs(float(info.get("speed", math.inf))) > spec.speed_mps:
         return reward
     # The achieved pose in the desired goal's frame.
