@@ -251,8 +251,8 @@ class ParkingEnv(gym.Env):
     at the goal), ``goal`` (rear-axle pose), ``position_error_m``,
     ``heading_error_deg``, ``speed``, ``kind``, ``rear_axle_pose`` (true), ``time`` [s],
     ``detected_slot`` (``Slot.as_dict()`` or None; None unless ``perception="lidar"``),
-    ``perceived_goal`` (the rear-axle goal of the latest detected slot, held between
-    detections, or None; None unless ``perception="lidar"``; the observation's goal with
+    ``perceived_goal`` (the rear-axle goal of the latest detected slot taken, as above, held
+    between takes, or None; None unless ``perception="lidar"``; the observation's goal with
     ``goal_source="perception"``), ``slot_in_goal_frame`` (the reward's slot, above),
     and with ``expose_scan="info"``: ``lidar_points`` (n, 5) ``[x, y, z, intensity, class]``
     and ``lidar_pose`` (x, y, z, yaw).

@@ -259,3 +259,14 @@ def test_check_env_passes_with_a_perceived_goal():
         warnings.simplefilter("always")
         check_env(env, skip_render_check=True)
     assert [str(w.message) for w in caught] == []
+
+
+def test_sb3_check_env_passes_with_a_perceived_goal():
+    # SB3's checker also calls compute_reward on the goal keys, as HER does.
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = _lidar(lidar_rate_hz=1.0).unwrapped
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sb3_check_env(env, warn=True)
+    assert [str(w.message) for w in caught] == []
