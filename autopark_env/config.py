@@ -143,10 +143,10 @@ class EnvConfig:
     case_file: str | None = None
     """Path of a TPCAP case CSV (:mod:`autopark_env.tpcap_case`): required with kind
     'tpcap', refused with any other. ``from_dict`` takes a ``case_file`` without a ``kind``
-    as kind 'tpcap', and defaults the vehicle of kind 'tpcap' to ``TPCAP_CAR``. Kind 'tpcap'
-    has ground-truth perception only and no scans (its obstacles are outlines without
-    height, which the LiDAR does not cast against), and does not read ``start`` or
-    ``scene`` (the case fixes the start, the goal and the obstacles)."""
+    as kind 'tpcap', and defaults the vehicle of kind 'tpcap' to ``TPCAP_CAR``. With a
+    LiDAR, a case's obstacles are upright prisms over their outlines, 1.5 m tall
+    (:attr:`autopark_env.scene.PolygonObstacle.height`). Kind 'tpcap' does not read
+    ``start`` or ``scene`` (the case fixes the start, the goal and the obstacles)."""
     screen_width: int = 900
     """Rendered image width [px]."""
     screen_height: int = 500
@@ -274,7 +274,7 @@ class EnvConfig:
         return math.radians(self.success_heading_deg)
 
     def _check_case(self) -> None:
-        """Kind 'tpcap': a case file named, ground-truth perception, no LiDAR."""
+        """Kind 'tpcap': a case file named."""
         if self.case_file is None:
             raise ValueError(
                 "config.case_file is required for kind 'tpcap' (autopark/TPCAP-v0): the path "
@@ -285,15 +285,6 @@ class EnvConfig:
                 f"config.case_file must be a path (str), got {type(self.case_file).__name__}"
             )
         object.__setattr__(self, "case_file", os.fspath(self.case_file))
-        if self.perception != "ground_truth" or self.expose_scan != "none":
-            raise ValueError(
-                "kind 'tpcap' (autopark/TPCAP-v0) has ground-truth perception only and no "
-                "scans: a TPCAP case gives obstacle outlines without heights, and the LiDAR "
-                "casts only against the generated scenes' boxes and cylinders; set "
-                "perception='ground_truth' and expose_scan='none' (evaluate.py "
-                f"--perception ground_truth), got perception={self.perception!r}, "
-                f"expose_scan={self.expose_scan!r}"
-            )
 
     def _check_sensor_above_ground_band(self) -> None:
         """Raise if the sensor sits so low that LiDAR perception's height filter is empty.

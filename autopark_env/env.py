@@ -83,8 +83,10 @@ class ParkingEnv(gym.Env):
     box around start, goal and obstacles grown by 15 m), in the case's frame shifted to
     the goal for the cases near 1e9 m (``env.unwrapped.case.origin``), and the competition's
     car (``TPCAP_CAR``) unless ``vehicle`` says otherwise. The same every episode; the seed
-    draws the noise. Ground-truth perception only: the case gives outlines without
-    heights and the LiDAR casts against boxes and cylinders only.
+    draws the noise. A case gives outlines without heights: the LiDAR sees each obstacle
+    as an upright prism over its outline, from the ground to 1.5 m (a parked car's roof;
+    :class:`~autopark_env.scene.PolygonObstacle`), on bare asphalt (a case has no
+    markings, kerbs or trees).
 
     ## Action Space
 
@@ -132,7 +134,10 @@ class ParkingEnv(gym.Env):
     walls, trunks and poles as squares; a TPCAP polygon as its minimum-area bounding
     rectangle, which for a non-convex one covers its hollows too), plus
     ``rectangle_noise_m``; with ``"lidar"`` those found by
-    :func:`autopark_env.perception.perceive` in the latest scan, held between scans.
+    :func:`autopark_env.perception.perceive` in the latest scan, held between scans: one
+    per cluster of returns within its region of interest (8 m behind, 16 m ahead, 10 m to
+    the right and 8 m to the left of the sensor), so on a TPCAP case a polygon shows as
+    the rectangles of the faces in view, and a large or non-convex one as several.
 
     ## Rewards
 
@@ -198,7 +203,7 @@ class ParkingEnv(gym.Env):
     | kind | id's | 'parallel', 'perpendicular', 'random' (drawn per episode), 'tpcap' |
     | case_file | None | path of a TPCAP case CSV: required by kind 'tpcap' (a ``case_file`` alone means that kind), refused by the others; a missing or malformed file raises ``ValueError`` |
     | start | 'near' | 'near' or 'search' (not read by kind 'tpcap') |
-    | perception | 'ground_truth' | 'ground_truth' or 'lidar' |
+    | perception | 'ground_truth' | 'ground_truth' or 'lidar' (kind 'tpcap' too: its polygons as 1.5 m prisms) |
     | action_mode | 'acceleration' | 'acceleration' or 'pedals' |
     | vehicle | DEFAULT_CAR | dict of VehicleParams fields, or 'default' / 'tpcap' |
     | scene | SceneConfig() | dict of SceneConfig fields |

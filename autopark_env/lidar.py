@@ -10,18 +10,23 @@ What the rays hit (the scene model of :mod:`autopark_env.scene`):
   body centre and :data:`CABIN_WIDTH_RATIO` (0.85) times the body width (the glasshouse is
   narrower than the body: a roof ledge and the bonnet show as a real scan does). Rays pass
   under the body above the ground;
-- cylinders (poles, trunks, crowns) between ``z_min`` and ``z_max``.
+- cylinders (poles, trunks, crowns) between ``z_min`` and ``z_max``;
+- polygon obstacles (a TPCAP case's outlines, convex or not, either winding): upright
+  prisms from ``z = 0`` to their ``height``
+  (:attr:`~autopark_env.scene.PolygonObstacle.height`, 1.5 m unless set).
 
 Every shape is an upright prism: a 2-D outline extruded over a height interval. The fast
 caster uses that: for each primitive it visits only the azimuth columns the outline
 subtends from the sensor, intersects the column's horizontal ray with the outline once
-(a 2-D slab or circle test giving the horizontal distance interval ``[s_in, s_out]``), and
-then each of the 32 beams of that column with the height interval in closed form
-(``z(s) = s tan(elevation)``). The ground is analytic. The ego car is not part of the
-scene, so no ray can hit it.
+(a 2-D slab or circle test giving the horizontal distance interval ``[s_in, s_out]``; for
+a polygon, its crossings with every edge, sorted, giving one interval per stretch of the
+ray inside the outline), and then each of the 32 beams of that column with the height
+interval in closed form (``z(s) = s tan(elevation)``). The ground is analytic. The ego car
+is not part of the scene, so no ray can hit it.
 
 :func:`reference_scan` is the straightforward caster: one 3-D ray at a time, every
-primitive tested with the textbook 3-D slab (boxes) and quadratic (cylinders) formulas. It
+primitive tested with the textbook 3-D slab (boxes) and quadratic (cylinders) formulas, a
+polygon by the ray's crossings with each of its edges and an inside test between them. It
 is the oracle of the tests and the anchor of ``benchmarks/lidar_speed.py``.
 
 Cost (``benchmarks/lidar_speed.py --seed 0 --episodes 5``, one core): about 2.9 ms of CPU
@@ -62,12 +67,18 @@ CABIN_WIDTH_RATIO = 0.85
 _BOX = 0
 _CYLINDER = 1
 _MARKING = 2
+_POLYGON = 3
+_VERTEX = 4
 _GROUND_ID = -1
 _NO_HIT = -2
 # Columns of the packed primitive table (world frame).
 # box:      kind, cx, cy, cos(yaw), sin(yaw), half_length, half_width, z_lo, z_hi, intensity
 # cylinder: kind, cx, cy, radius, 0, 0, 0, z_lo, z_hi, intensity
 # marking:  kind, cx, cy, cos(yaw), sin(yaw), half_length, half_width, 0, 0, intensity
+# polygon:  kind, cx, cy, radius, n, 0, 0, z_lo, z_hi, intensity; (cx, cy) the centre of
+#           the vertices' bounding box, radius the largest distance from it to a vertex;
+#           the polygon's n vertices follow it, one row each, in outline order:
+# vertex:   kind, x, y, 0, 0, 0, 0, 0, 0, 0
 _N_COLS = 10
 
 
@@ -155,7 +166,8 @@ class RayCast:
 
     ``range`` (n_beams, n_azimuth) [m] is ``inf`` where nothing was hit within
     ``max_range``; ``intensity`` the surface's reflectivity there; ``hit_id`` the index of
-    the primitive hit in :func:`scene_primitives` order, -1 for the ground, -2 for none.
+    the primitive hit in :func:`scene_primitives` order (a polygon's: the index of its first
+    row), -1 for the ground, -2 for none.
     """
 
     range: np.ndarray
@@ -167,7 +179,8 @@ def scene_primitives(scene: Scene) -> np.ndarray:
     """The scene's shapes as upright prisms in the world frame, shape (P, 10).
 
     Rows: each box (kerbs, walls, markings as ``_MARKING``), then for each car its body and
-    its cabin box, then each cylinder. See the column layout at the top of the module.
+    its cabin box, then each cylinder, then each polygon obstacle (a row, then one row per
+    vertex). See the column layout at the top of the module.
     """
     rows = []
     for b in scene.boxes:
@@ -227,7 +240,24 @@ def scene_primitives(scene: Scene) -> np.ndarray:
                 cyl.intensity,
             )
         )
+    rows += _polygon_rows(scene.polygon_obstacles)
     return np.array(rows, dtype=np.float64).reshape(-1, _N_COLS)
+
+
+def _polygon_rows(obstacles) -> list[tuple]:
+    """Each polygon obstacle's row, followed by one row per vertex (the module's layout)."""
+    rows = []
+    for obstacle in obstacles:
+        poly = obstacle.polygon()
+        lo, hi = poly.min(axis=0), poly.max(axis=0)
+        cx, cy = (lo + hi) / 2.0
+        radius = float(np.hypot(poly[:, 0] - cx, poly[:, 1] - cy).max())
+        n = poly.shape[0]
+        rows.append(
+            (_POLYGON, cx, cy, radius, n, 0.0, 0.0, 0.0, obstacle.height, obstacle.intensity)
+        )
+        rows += [(_VERTEX, x, y, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0) for x, y in poly.tolist()]
+    return rows
 
 
 # ----------------------------------------------------------------------------------------
@@ -340,9 +370,129 @@ def _nearest_distance(prim, ox, oy):
     cx = prim[1] - ox
     cy = prim[2] - oy
     d = math.hypot(cx, cy)
-    if prim[0] == _CYLINDER:
+    if prim[0] == _CYLINDER or prim[0] == _POLYGON:
         return max(0.0, d - prim[3])
     return max(0.0, d - math.hypot(prim[5], prim[6]))
+
+
+@numba.njit(cache=True)
+def _polygon_sector(prims, p, ox, oy, yaw, step, n_az):
+    """Column index range [k_lo, k_hi] (unwrapped) that the polygon of row ``p`` subtends.
+
+    The vertices' bearings are unwrapped around the outline (each edge turns by less than
+    pi as seen from outside it): their range is the outline's. A sensor on or inside the
+    outline (the walk winds once around it) gets every column.
+    """
+    n = int(prims[p, 4])
+    x = prims[p + 1, 1] - ox
+    y = prims[p + 1, 2] - oy
+    if math.hypot(x, y) < 1e-9:
+        return 0, n_az - 1
+    first = math.atan2(y, x)
+    prev = first
+    bearing = first
+    lo = first
+    hi = first
+    for i in range(1, n + 1):
+        q = p + 1 + i % n
+        x = prims[q, 1] - ox
+        y = prims[q, 2] - oy
+        if math.hypot(x, y) < 1e-9:
+            return 0, n_az - 1
+        a = math.atan2(y, x)
+        turn = (a - prev + math.pi) % (2.0 * math.pi) - math.pi
+        if abs(turn) > math.pi - 1e-9:
+            return 0, n_az - 1
+        bearing += turn
+        prev = a
+        lo = min(lo, bearing)
+        hi = max(hi, bearing)
+    if abs(bearing - first) > math.pi:
+        return 0, n_az - 1
+    k_lo = int(math.floor((lo - yaw) / step)) - 1
+    k_hi = int(math.ceil((hi - yaw) / step)) + 1
+    if k_hi - k_lo >= n_az:
+        return 0, n_az - 1
+    return k_lo, k_hi
+
+
+@numba.njit(cache=True, inline="always")
+def _polygon_crossings(prims, p, ox, oy, dx, dy, out):
+    """Sorted distances along the line o + s d where it crosses the polygon of row ``p``.
+
+    Written to ``out``; returns their count, always even: the line is inside the outline
+    between ``out[0]`` and ``out[1]``, ``out[2]`` and ``out[3]``, ... An edge counts when
+    its ends lie strictly on opposite sides of the line, a vertex on the line counting as
+    the right side, so a line through a vertex crosses once, or twice, as it should.
+    """
+    n = int(prims[p, 4])
+    m = 0
+    x0 = prims[p + n, 1] - ox
+    y0 = prims[p + n, 2] - oy
+    v0 = dx * y0 - dy * x0  # left of the line: v > 0
+    for i in range(n):
+        x1 = prims[p + 1 + i, 1] - ox
+        y1 = prims[p + 1 + i, 2] - oy
+        v1 = dx * y1 - dy * x1
+        if (v0 > 0.0) != (v1 > 0.0):
+            u0 = dx * x0 + dy * y0
+            u1 = dx * x1 + dy * y1
+            s = u0 + (u1 - u0) * (v0 / (v0 - v1))
+            k = m
+            while k > 0 and out[k - 1] > s:
+                out[k] = out[k - 1]
+                k -= 1
+            out[k] = s
+            m += 1
+        x0 = x1
+        y0 = y1
+        v0 = v1
+    return m
+
+
+@numba.njit(cache=True)
+def _cast_polygon(
+    prims, p, ox, oy, oz, yaw, azimuths, tan_e, cos_e, max_range, rng_out, int_out, id_out
+):
+    """First hits of the polygon prism of row ``p`` where nearer than what is recorded."""
+    n_beams = tan_e.shape[0]
+    n_az = azimuths.shape[0]
+    step = 2.0 * math.pi / n_az
+    prim = prims[p]
+    z_lo = prim[7] - oz
+    z_hi = prim[8] - oz
+    crossings = np.empty(int(prim[4]))
+    k_lo, k_hi = _polygon_sector(prims, p, ox, oy, yaw, step, n_az)
+    for k in range(k_lo, k_hi + 1):
+        j = k % n_az
+        a = yaw + azimuths[j]
+        m = _polygon_crossings(prims, p, ox, oy, math.cos(a), math.sin(a), crossings)
+        if m == 0 or crossings[m - 1] < 0.0:
+            continue
+        for b in range(n_beams):
+            # The horizontal distances at which the beam is within the prism's height.
+            t = tan_e[b]
+            h_lo = 0.0
+            h_hi = np.inf
+            if t > 0.0:
+                h_lo = max(h_lo, z_lo / t)
+                h_hi = z_hi / t
+            elif t < 0.0:
+                h_lo = max(h_lo, z_hi / t)
+                h_hi = z_lo / t
+            elif z_lo > 0.0 or z_hi < 0.0:
+                continue
+            # The nearest stretch inside the outline that the beam meets within the height.
+            for q in range(0, m, 2):
+                lo = max(crossings[q], h_lo)
+                hi = min(crossings[q + 1], h_hi)
+                if lo <= hi:
+                    r = lo / cos_e[b]
+                    if r < rng_out[b, j] and r <= max_range:
+                        rng_out[b, j] = r
+                        int_out[b, j] = prim[9]
+                        id_out[b, j] = p
+                    break
 
 
 @numba.njit(cache=True)
@@ -367,9 +517,26 @@ def _cast_kernel(
     for p in range(n_prims):
         prim = prims[p]
         kind = int(prim[0])
-        if kind == _MARKING:
+        if kind == _MARKING or kind == _VERTEX:
             continue
         if _nearest_distance(prim, ox, oy) > max_s:
+            continue
+        if kind == _POLYGON:
+            _cast_polygon(
+                prims,
+                p,
+                ox,
+                oy,
+                oz,
+                yaw,
+                azimuths,
+                tan_e,
+                cos_e,
+                max_range,
+                rng_out,
+                int_out,
+                id_out,
+            )
             continue
         z_lo = prim[7] - oz
         z_hi = prim[8] - oz
@@ -661,6 +828,57 @@ def _ref_cylinder(o, d, prim) -> float:
     return max(t_near, 0.0)
 
 
+def _ref_polygon(o, d, prim, vertices) -> float:
+    """Ray against an upright polygon prism; the entry distance along the ray or inf.
+
+    The ray's horizontal trace meets each edge where the two 2-D lines cross; between
+    consecutive crossings it is inside the outline or not (an even-odd test at the
+    midpoint); the first inside stretch that the ray's height interval meets is the hit.
+    """
+    z_lo, z_hi = prim[7], prim[8]
+    n = len(vertices)
+    ts = [0.0]
+    for i in range(n):
+        (ax, ay), (bx, by) = vertices[i], vertices[(i + 1) % n]
+        ex, ey = bx - ax, by - ay
+        denom = d[0] * ey - d[1] * ex
+        if denom == 0.0:
+            continue
+        wx, wy = ax - o[0], ay - o[1]
+        t = (wx * ey - wy * ex) / denom
+        w = (wx * d[1] - wy * d[0]) / denom
+        if t > 0.0 and 0.0 <= w <= 1.0:
+            ts.append(t)
+    ts.sort()
+    ts.append(math.inf)
+    if d[2] == 0.0:
+        if not z_lo <= o[2] <= z_hi:
+            return math.inf
+        z_near, z_far = -math.inf, math.inf
+    else:
+        t1, t2 = (z_lo - o[2]) / d[2], (z_hi - o[2]) / d[2]
+        z_near, z_far = min(t1, t2), max(t1, t2)
+    for t_a, t_b in zip(ts[:-1], ts[1:], strict=True):
+        mid = t_a + 1.0 if math.isinf(t_b) else (t_a + t_b) / 2.0
+        if not _ref_in_polygon(o[0] + mid * d[0], o[1] + mid * d[1], vertices):
+            continue
+        near, far = max(t_a, z_near), min(t_b, z_far)
+        if near <= far:
+            return near
+    return math.inf
+
+
+def _ref_in_polygon(px, py, vertices) -> bool:
+    """Even-odd test: whether (px, py) lies inside the outline."""
+    inside = False
+    n = len(vertices)
+    for i in range(n):
+        (ax, ay), (bx, by) = vertices[i], vertices[(i + 1) % n]
+        if (ay > py) != (by > py) and px < ax + (py - ay) * (bx - ax) / (by - ay):
+            inside = not inside
+    return inside
+
+
 def _ref_in_rectangle(px, py, prim) -> bool:
     _, cx, cy, c, s, hl, hw = prim[:7]
     u = c * (px - cx) + s * (py - cy)
@@ -680,6 +898,11 @@ def reference_scan(
     config = config or LidarConfig()
     ox, oy, oz, yaw = _check_sensor_pose(sensor_pose)
     prims = [tuple(row) for row in scene_primitives(scene)]
+    outlines = {
+        p: [prims[p + 1 + i][1:3] for i in range(int(prim[4]))]
+        for p, prim in enumerate(prims)
+        if int(prim[0]) == _POLYGON
+    }
     azimuths = config.azimuths()
     cols = np.arange(config.n_azimuth) if columns is None else np.asarray(columns, dtype=int)
     elevations = config.elevations()
@@ -697,9 +920,14 @@ def reference_scan(
                 best, best_i, best_id = -oz / d[2], _ASPHALT, _GROUND_ID
             for p, prim in enumerate(prims):
                 kind = int(prim[0])
-                if kind == _MARKING:
+                if kind == _MARKING or kind == _VERTEX:
                     continue
-                t = _ref_box(o, d, prim) if kind == _BOX else _ref_cylinder(o, d, prim)
+                if kind == _BOX:
+                    t = _ref_box(o, d, prim)
+                elif kind == _CYLINDER:
+                    t = _ref_cylinder(o, d, prim)
+                else:
+                    t = _ref_polygon(o, d, prim, outlines[p])
                 if t < best:
                     best, best_i, best_id = t, prim[9], p
             if best_id == _GROUND_ID:

@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from autopark_env.geometry import rectangle_polygon
+from autopark_env.config_utils import check_range
+from autopark_env.geometry import as_polygon, rectangle_polygon
 
 __all__ = [
     "ParkedCar",
@@ -110,11 +111,14 @@ class Cylinder:
 
 @dataclass(frozen=True)
 class PolygonObstacle:
-    """An obstacle known only by its ground outline: any simple polygon (a TPCAP case's).
+    """An obstacle given by its ground outline: any simple polygon (a TPCAP case's).
 
     It collides as its exact outline (:mod:`autopark_env.collision` cuts a non-convex one
-    into triangles); the observation shows it as ``rectangle``. It has no height: the LiDAR
-    does not cast against it (``autopark/TPCAP-v0`` refuses LiDAR perception).
+    into triangles); the ground-truth observation shows it as ``rectangle``. The LiDAR sees
+    it as an upright prism over the outline, from the ground to ``height``, reflecting
+    ``intensity`` (:func:`autopark_env.lidar.scene_primitives`). Validated on construction:
+    a degenerate or self-crossing outline, a height that is not positive or an intensity
+    outside [0, 1] raises ``ValueError``.
     """
 
     vertices: tuple[tuple[float, float], ...]
@@ -122,6 +126,20 @@ class PolygonObstacle:
     rectangle: tuple[float, float, float, float, float]
     """Its minimum-area bounding rectangle ``(cx, cy, yaw, length, width)`` [m, m, rad, m,
     m]: the rectangle of the observation. For a non-convex outline it covers the hollows."""
+    height: float = 1.5
+    """Top of the prism the LiDAR sees [m]. A TPCAP case gives no heights; 1.5 m is a parked
+    car's roof (the generated scenes' parked cars are 1.40-1.70 m tall), below the 2 m
+    sensor, so the downward beams see the top face as they see a car's roof."""
+    intensity: float = INTENSITY["wall"]
+    """Reflectivity of the prism's faces in [0, 1] (a wall's: the renderer draws these
+    obstacles as walls)."""
+
+    def __post_init__(self) -> None:
+        as_polygon(self.vertices, f"PolygonObstacle vertices {list(self.vertices)}")
+        height = check_range("PolygonObstacle.height", self.height, 0.0, 100.0, low_inclusive=False)
+        intensity = check_range("PolygonObstacle.intensity", self.intensity, 0.0, 1.0)
+        object.__setattr__(self, "height", height)
+        object.__setattr__(self, "intensity", intensity)
 
     def polygon(self) -> np.ndarray:
         """Ground outline, shape (n, 2) [m]."""
@@ -187,7 +205,7 @@ class Scene:
         """Ground outlines of everything a car body can hit, each (N, 2) [m].
 
         Markings are flat and tree crowns start above ``max_height``, so neither counts;
-        polygon obstacles always count (they have no height).
+        polygon obstacles always count (they stand on the ground).
         """
         if self._polygons is None:
             polys = [c.polygon() for c in self.cars]

@@ -19,8 +19,8 @@ measured earlier on this kind of machine; OMPL runs in the same run when install
 With ``--closed-loop`` each case is also driven closed loop, as the competition scored it:
 the agent (default ``expert-hybrid-astar``: Hybrid A* on the case's map, the path tracker
 and the fuzzy pedals) in ``autopark/TPCAP-v0`` under ``evaluate.py``'s imperfections
-(steering lag 0.1 s, pedal lag 0.2 s, localisation noise 0.03 m; ground-truth perception,
-the only one the scene has), one episode per case, through the evaluation's own episode
+(steering lag 0.1 s, pedal lag 0.2 s, localisation noise 0.03 m; ground-truth perception:
+the expert is handed the case's map), one episode per case, through the evaluation's own episode
 runner. Columns: parked (the env's success: standing within 0.20 m and 3 deg of the goal),
 collision (or leaving the bounds), the largest distance of the driven rear axle from the
 path in hand, time to park (simulated, from the first plan), gear shifts, final errors,
@@ -60,7 +60,7 @@ REFERENCE = {
 }
 TPCAP_ENV = "autopark/TPCAP-v0"
 CLOSED_LOOP_CONFIG = {"perception": "ground_truth", **REALISTIC_IMPERFECTIONS}
-"""evaluate.py's imperfections, with the only perception a TPCAP scene has."""
+"""evaluate.py's imperfections, with ground-truth perception (the agent has the case's map)."""
 TOL_POSE = 0.05  # [m] start / goal position tolerance of the re-check
 TOL_YAW = math.radians(2.0)
 

@@ -201,8 +201,6 @@ def test_render_draws_the_polygons(tmp_path):
         ({}, "config.case_file is required for kind 'tpcap'"),
         ({"case_file": "no/such/Case.csv"}, "no/such/Case.csv: cannot read the TPCAP case file"),
         ({"case_file": 3}, "config.case_file must be a path"),
-        ({"case_file": "CASE", "perception": "lidar"}, "ground-truth perception only"),
-        ({"case_file": "CASE", "expose_scan": "info"}, "ground-truth perception only"),
         ({"case_file": "CASE", "kind": "parallel"}, "read only by kind 'tpcap'"),
     ],
 )
@@ -236,3 +234,33 @@ def test_a_case_file_alone_means_kind_tpcap_and_its_car(tmp_path):
     assert cfg.kind == "tpcap" and cfg.vehicle == autopark_env.TPCAP_CAR
     cfg = EnvConfig.from_dict({"case_file": path, "vehicle": "default"})
     assert cfg.vehicle == autopark_env.DEFAULT_CAR
+
+
+def test_lidar_perception_sees_the_case_polygons(tmp_path):
+    env = _make(_write(tmp_path), perception="lidar", expose_scan="info")
+    obs, info = env.reset(seed=0)
+    points, pose = info["lidar_points"], info["lidar_pose"]
+    sx, sy, sz, syaw = pose
+    c, s = math.cos(syaw), math.sin(syaw)
+    world = np.stack(
+        [sx + c * points[:, 0] - s * points[:, 1], sy + s * points[:, 0] + c * points[:, 1]], 1
+    )
+    above_ground = points[:, 2] + sz > 0.1
+    shapes = [shapely.Polygon(L_SHAPE), shapely.Polygon(SQUARE_CW)]
+    rects = env.unwrapped.layout.decode(obs).rectangles
+    assert len(rects) >= 2
+    centres = shapely.points(rects[:, :2])
+    for shape in shapes:
+        # Returns off the ground lie on the prism (within the range noise) near each outline...
+        near = shapely.distance(shape, shapely.points(world)) < 0.1
+        assert (near & above_ground).sum() > 100
+        # ... and a rectangle of the observation lies at it.
+        assert shapely.distance(shape, centres).min() < 1.0
+    # Every return off the ground is on one of the two prisms.
+    off = world[above_ground]
+    gaps = np.minimum(*(shapely.distance(shape, shapely.points(off)) for shape in shapes))
+    assert gaps.max() < 0.1
+    # None comes from the L's hollow (12, 7), which its bounding rectangle covers.
+    hollow = shapely.box(10.2, 5.2, 13.8, 8.8)
+    assert not shapely.contains(hollow, shapely.points(off)).any()
+    env.close()

@@ -16,7 +16,7 @@ from agents.policies.expert import ExpertAgent, ExpertConfig
 
 ROOT = Path(__file__).resolve().parents[2]
 TPCAP = "autopark/TPCAP-v0"
-# evaluate.py's imperfections, with the only perception a TPCAP scene has.
+# evaluate.py's imperfections, with ground-truth perception (the expert has the case's map).
 IMPERFECT = {"perception": "ground_truth", **REALISTIC_IMPERFECTIONS}
 # A bay 2.6 m wide between two blocks (the car is 1.94 m wide), a wall across the aisle;
 # the goal is reversed into the bay, the car starts in the aisle heading past it.
