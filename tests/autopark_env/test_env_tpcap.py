@@ -48,10 +48,13 @@ def test_registered_with_a_longer_time_limit_and_the_competition_car(tmp_path):
     assert env.unwrapped.config.vehicle == autopark_env.TPCAP_CAR
 
 
-def test_check_env_without_warnings(tmp_path):
+@pytest.mark.parametrize(
+    "config", [{}, {"perception": "lidar", "expose_scan": "info"}], ids=["truth", "lidar"]
+)
+def test_check_env_without_warnings(tmp_path, config):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        check_env(_make(_write(tmp_path)).unwrapped)
+        check_env(_make(_write(tmp_path), **config).unwrapped)
     assert [str(w.message) for w in caught] == []
 
 

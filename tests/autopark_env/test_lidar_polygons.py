@@ -137,6 +137,22 @@ def test_a_ray_through_the_concave_notch_reaches_the_base_and_the_ground_in_it()
     assert np.isclose(x, 10.0, atol=1e-9).sum() >= 3
 
 
+def test_a_ray_across_the_gap_between_two_arms_reaches_the_far_arm():
+    # An upside-down U: arms x in [8, 9] and [14, 15] from y = -3, joined at y in [3, 5].
+    # The ray at y = 0 enters and leaves the outline twice (four crossings).
+    arms = _obstacle([(8, -3), (9, -3), (9, 3), (14, 3), (14, -3), (15, -3), (15, 5), (8, 5)])
+    cast = HDL32E(NOISELESS).cast(_scene([arms]), (0.0, 0.0, 2.0, 0.0))
+    el = np.radians(HDL32E_ELEVATIONS_DEG)
+    on_arms = cast.hit_id[:, 0] == 0
+    x = cast.range[on_arms, 0] * np.cos(el[on_arms])
+    # Hits on the near arm's face and top, and on the far arm's face (a beam passing 8 cm
+    # over the near arm);
+    # none in the gap, where the outline's bounding box and hull are solid.
+    assert ((x >= 8.0 - 1e-9) & (x <= 9.0 + 1e-9)).any()
+    assert np.isclose(x, 14.0, atol=1e-9).any()
+    assert not ((x > 9.0 + 1e-9) & (x < 14.0 - 1e-9)).any()
+
+
 @pytest.mark.parametrize("height", [0.6, 1.0, 1.5])
 def test_the_prism_height_is_respected_beams_above_it_pass(height):
     # A square block from x = 10 to 12 straight ahead of a sensor 2 m up.
