@@ -181,7 +181,8 @@ def case_scene(case: TpcapCase, vehicle: VehicleParams) -> Scene:
     A case has no parked row and no slot: ``row_depth`` and ``aisle_width`` are NaN and
     the slot (kind ``'tpcap'``) is the car's footprint at the goal pose. Each obstacle is a
     :class:`~autopark_env.scene.PolygonObstacle` carrying its minimum-area bounding
-    rectangle (rotating calipers on its convex hull), which is what the observation shows.
+    rectangle (rotating calipers on its convex hull), which is what the ground-truth
+    observation shows, and the default height (1.5 m) of the prism the LiDAR sees.
     """
     from autopark_env.perception.boxes import min_area_rectangle
 
