@@ -101,7 +101,8 @@ class EnvConfig:
     detects a slot of the held one's kind and row direction
     (:meth:`~autopark_env.env.ParkingEnv._perceive_goal`), a placeholder before the first (:mod:`autopark_env.reward`); needs
     ``perception='lidar'`` (ground truth detects no slot). None (default): 'perception'
-    with ``perception='lidar'``, else 'scene' (:attr:`resolved_goal_source`). Kept as given,
+    with ``perception='lidar'``, else 'scene' (:attr:`resolved_goal_source`); kind 'tpcap'
+    always 'scene' (a TPCAP case gives its goal and has no slot to detect). Kept as given,
     so that ``with_(perception=...)`` moves the default along. ``info['is_success']`` and
     the evaluation score against the true slot either way."""
     action_mode: str = "acceleration"
@@ -182,6 +183,11 @@ class EnvConfig:
                     "made from the slot the LiDAR pipeline detects, and ground-truth "
                     f"perception detects none; got perception={self.perception!r} (use "
                     "goal_source='scene', or None for the default)"
+                )
+            if self.goal_source == "perception" and self.kind == "tpcap":
+                raise ValueError(
+                    "config.goal_source='perception' does not apply to kind 'tpcap': a TPCAP "
+                    "case gives its goal pose and has no slot to detect (use 'scene' or None)"
                 )
         check_choice("config.action_mode", self.action_mode, ACTION_MODES)
         check_choice("config.expose_scan", self.expose_scan, EXPOSE_SCAN)
@@ -296,11 +302,11 @@ class EnvConfig:
 
     @property
     def resolved_goal_source(self) -> str:
-        """``goal_source``, its default resolved: 'perception' with LiDAR perception, else
-        'scene'."""
+        """``goal_source``, its default resolved: 'perception' with LiDAR perception (but
+        kind 'tpcap'), else 'scene'."""
         if self.goal_source is not None:
             return self.goal_source
-        return "perception" if self.perception == "lidar" else "scene"
+        return "perception" if self.perception == "lidar" and self.kind != "tpcap" else "scene"
 
     @property
     def success_heading_rad(self) -> float:

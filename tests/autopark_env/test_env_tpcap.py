@@ -266,4 +266,12 @@ def test_lidar_perception_sees_the_case_polygons(tmp_path):
     # None comes from the L's hollow (12, 7), which its bounding rectangle covers.
     hollow = shapely.box(10.2, 5.2, 13.8, 8.8)
     assert not shapely.contains(hollow, shapely.points(off)).any()
+    # The case gives its goal: with LiDAR the observation's goal is still the case's.
+    assert env.unwrapped.config.resolved_goal_source == "scene"
+    assert "goal_detected" not in obs
+    np.testing.assert_allclose(
+        obs["desired_goal"][2:], [math.cos(info["goal"][2]), math.sin(info["goal"][2])], atol=1e-6
+    )
     env.close()
+    with pytest.raises(ValueError, match="goal_source"):
+        _make(_write(tmp_path), perception="lidar", goal_source="perception")
