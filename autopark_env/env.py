@@ -72,214 +72,210 @@ def _reward_spec(cfg: EnvConfig) -> RewardSpec:
 class ParkingEnv(gym.Env):
     """Park a car in a parallel or perpendicular slot of a seeded parking lot.
 
-        The world is a street-side (parallel) or a car park (perpendicular) lot drawn by
-        :func:`autopark_env.scenarios.generate_scene`: a kerb, a row of parked cars of varied
-        sizes with one free slot, an aisle, a wall or cars opposite, trees and poles. The ego car
-        is highway-env's kinematic bicycle with the real wheelbase and the rear axle as reference
-        (:class:`~autopark_env.ego_vehicle.EgoVehicle`), a rate-limited, lagged steering
-        actuator and a longitudinal plant. Poses are rear-axle poses ``(x, y, yaw)`` in the world
-        frame (x along the aisle, y to the left, the kerb face at ``y = 0``).
+    The world is a street-side (parallel) or a car park (perpendicular) lot drawn by
+    :func:`autopark_env.scenarios.generate_scene`: a kerb, a row of parked cars of varied
+    sizes with one free slot, an aisle, a wall or cars opposite, trees and poles. The ego car
+    is highway-env's kinematic bicycle with the real wheelbase and the rear axle as reference
+    (:class:`~autopark_env.ego_vehicle.EgoVehicle`), a rate-limited, lagged steering
+    actuator and a longitudinal plant. Poses are rear-axle poses ``(x, y, yaw)`` in the world
+    frame (x along the aisle, y to the left, the kerb face at ``y = 0``).
 
-        ``autopark/TPCAP-v0`` (kind ``'tpcap'``, ``config={"case_file": PATH}``) is a TPCAP
-        2022 case instead (:mod:`autopark_env.tpcap_case`): its start and goal poses, its
-        obstacle polygons (convex or not, colliding as their exact outlines), its bounds (the
-        box around start, goal and obstacles grown by 15 m), in the case's frame shifted to
-        the goal for the cases near 1e9 m (``env.unwrapped.case.origin``), and the competition's
-        car (``TPCAP_CAR``) unless ``vehicle`` says otherwise. The same every episode; the seed
-        draws the noise. A case gives outlines without heights: the LiDAR sees each obstacle
-        as an upright prism over its outline, from the ground to 1.5 m (a parked car's roof;
-        :class:`~autopark_env.scene.PolygonObstacle`), on bare asphalt (a case has no
-        markings, kerbs or trees).
+    ``autopark/TPCAP-v0`` (kind ``'tpcap'``, ``config={"case_file": PATH}``) is a TPCAP
+    2022 case instead (:mod:`autopark_env.tpcap_case`): its start and goal poses, its
+    obstacle polygons (convex or not, colliding as their exact outlines), its bounds (the
+    box around start, goal and obstacles grown by 15 m), in the case's frame shifted to
+    the goal for the cases near 1e9 m (``env.unwrapped.case.origin``), and the competition's
+    car (``TPCAP_CAR``) unless ``vehicle`` says otherwise. The same every episode; the seed
+    draws the noise. A case gives outlines without heights: the LiDAR sees each obstacle
+    as an upright prism over its outline, from the ground to 1.5 m (a parked car's roof;
+    :class:`~autopark_env.scene.PolygonObstacle`), on bare asphalt (a case has no
+    markings, kerbs or trees).
 
-        ## Action Space
+    ## Action Space
 
-        ``action_mode="acceleration"`` (default): ``Box(-1, 1, (2,), float32)``
+    ``action_mode="acceleration"`` (default): ``Box(-1, 1, (2,), float32)``
 
-        | index | action                                                   | unit |
-        |-------|----------------------------------------------------------|------|
-        | 0     | acceleration: a >= 0 drives along the motion (or from rest) with ``a * max_acceleration``; a < 0 against the motion brakes with ``a * max_deceleration``; from rest or in reverse, a < 0 accelerates backwards with ``a * max_acceleration`` | 1 |
-        | 1     | steering target as a fraction of ``max_steer`` (+ left)  | 1    |
+    | index | action                                                   | unit |
+    |-------|----------------------------------------------------------|------|
+    | 0     | acceleration: a >= 0 drives along the motion (or from rest) with ``a * max_acceleration``; a < 0 against the motion brakes with ``a * max_deceleration``; from rest or in reverse, a < 0 accelerates backwards with ``a * max_acceleration`` | 1 |
+    | 1     | steering target as a fraction of ``max_steer`` (+ left)  | 1    |
 
-        Precisely: the commanded acceleration is ``a * max_deceleration`` when ``a`` and the
-        speed at the decision have opposite signs (braking), else ``a * max_acceleration``. Speed passes through
-        zero (forward to reverse) and is clipped to ``[-max_reverse_speed, max_speed]``.
+    Precisely: the commanded acceleration is ``a * max_deceleration`` when ``a`` and the
+    speed at the decision have opposite signs (braking), else ``a * max_acceleration``. Speed passes through
+    zero (forward to reverse) and is clipped to ``[-max_reverse_speed, max_speed]``.
 
-        ``action_mode="pedals"``: ``Box([0, 0, -1, -1], [220, 70, 1, 1], float32)`` =
-        accelerator 0-220, brake 0-70 (the paper's scales; pedal map, creep and resistance in
-        :mod:`autopark_env.dynamics`), gear (>= 0 drive, < 0 reverse; changes only at
-        standstill), steering target fraction.
+    ``action_mode="pedals"``: ``Box([0, 0, -1, -1], [220, 70, 1, 1], float32)`` =
+    accelerator 0-220, brake 0-70 (the paper's scales; pedal map, creep and resistance in
+    :mod:`autopark_env.dynamics`), gear (>= 0 drive, < 0 reverse; changes only at
+    standstill), steering target fraction.
 
-        Out-of-range values are clipped; a NaN or infinite value, or an action that is not real
-        numbers (complex, strings, bools, objects), raises ``ValueError``. The steering follows
-        its target through the rate limit ``max_steer_rate`` and the lag ``steering_lag_s``; the
-        longitudinal response through the lag ``pedal_lag_s``.
+    Out-of-range values are clipped; a NaN or infinite value, or an action that is not real
+    numbers (complex, strings, bools, objects), raises ``ValueError``. The steering follows
+    its target through the rate limit ``max_steer_rate`` and the lag ``steering_lag_s``; the
+    longitudinal response through the lag ``pedal_lag_s``.
 
-        ## Observation Space
+    ## Observation Space
 
-        ``Dict`` (layout in :mod:`autopark_env.observation`, decoded by
-        :class:`~autopark_env.observation.ObservationLayout`), s = ``position_scale_m``:
+    ``Dict`` (layout in :mod:`autopark_env.observation`, decoded by
+    :class:`~autopark_env.observation.ObservationLayout`), s = ``position_scale_m``:
 
-        | key             | shape            | content                                          | bounds   |
-        |-----------------|------------------|--------------------------------------------------|----------|
-        | observation     | (12 [+6] + 7 K,) | ego: x/s, y/s, cos, sin yaw (observed), speed / max_speed, steer / max_steer, gear, acceleration / max_deceleration, goal in the ego frame (dx/s, dy/s, cos, sin); [latest sensor pose: x/s, y/s, z/s, cos, sin, valid]; K nearest obstacle rectangles in the ego frame (dx/s, dy/s, cos, sin dyaw, length/s, width/s, valid), zero-padded | lengths +-B, unit vectors +-1, speed +-V, acceleration +-A, steer and gear +-10 |
-        | achieved_goal   | (4,)             | observed rear-axle pose [x/s, y/s, cos yaw, sin yaw], world frame | +-B |
-        | desired_goal    | (4,)             | goal rear-axle pose, same encoding (``goal_source``: the scene's or the perceived goal; before the first detection the placeholder [x/s, y/s, 0, 0] of the observed pose) | +-B |
-        | goal_detected   | (1,)             | only with ``goal_source="perception"``: 1.0 once a slot has been detected, else 0.0 (HER does not relabel it) | [0, 1] |
-        | lidar           | (max_points, 5)  | only with ``expose_scan="observation"``: latest scan, sensor frame [x, y, z, intensity] [m] and each return's height class (``autopark_env.perception.classes``: ground, marking, kerb, obstacle, above; >= 1), zero rows = no return | +-inf |
+    | key             | shape            | content                                          | bounds   |
+    |-----------------|------------------|--------------------------------------------------|----------|
+    | observation     | (12 [+6] + 7 K,) | ego: x/s, y/s, cos, sin yaw (observed), speed / max_speed, steer / max_steer, gear, acceleration / max_deceleration, goal in the ego frame (dx/s, dy/s, cos, sin); [latest sensor pose: x/s, y/s, z/s, cos, sin, valid]; K nearest obstacle rectangles in the ego frame (dx/s, dy/s, cos, sin dyaw, length/s, width/s, valid), zero-padded | lengths +-B, unit vectors +-1, speed +-V, acceleration +-A, steer and gear +-10 |
+    | achieved_goal   | (4,)             | observed rear-axle pose [x/s, y/s, cos yaw, sin yaw], world frame | +-B |
+    | desired_goal    | (4,)             | goal rear-axle pose, same encoding (``goal_source``: the scene's or the perceived goal; before the first detection the placeholder [x/s, y/s, 0, 0] of the observed pose) | +-B |
+    | goal_detected   | (1,)             | only with ``goal_source="perception"``: 1.0 once a slot has been detected, else 0.0 (HER does not relabel it) | [0, 1] |
+    | lidar           | (max_points, 5)  | only with ``expose_scan="observation"``: latest scan, sensor frame [x, y, z, intensity] [m] and each return's height class (``autopark_env.perception.classes``: ground, marking, kerb, obstacle, above; >= 1), zero rows = no return | +-inf |
 
-        The bounds follow the config, so every observation lies in ``observation_space``:
-        B = max(1e3, 1e4 m / s), every length being clipped to +-1e4 m before scaling (reached
-        only by absurd cars: a scene spans a few hundred metres); V = max(10, max_reverse_speed
-        / max_speed); A = max(10, the largest acceleration the action mode's powertrain reaches
-        (:func:`autopark_env.dynamics.max_abs_acceleration`) / max_deceleration). With the
-        default car and s = 10 they are 1e3, 10 and 10.
+    The bounds follow the config, so every observation lies in ``observation_space``:
+    B = max(1e3, 1e4 m / s), every length being clipped to +-1e4 m before scaling (reached
+    only by absurd cars: a scene spans a few hundred metres); V = max(10, max_reverse_speed
+    / max_speed); A = max(10, the largest acceleration the action mode's powertrain reaches
+    (:func:`autopark_env.dynamics.max_abs_acceleration`) / max_deceleration). With the
+    default car and s = 10 they are 1e3, 10 and 10.
 
-        The goal (``goal_source``). ``"scene"`` (the default with ground-truth perception): the
-        true goal, the body centred in the scene's slot, from the reset on; with LiDAR
-        perception it is privileged, the agent is told where the slot is before the LiDAR has
-        seen it. ``"perception"`` (the default with ``perception="lidar"``, refused without
-        it): the goal of the slot the pipeline detects in the latest scan
-        (``info["detected_slot"]``), placed in it by the scene's own rule
-        (:func:`~autopark_env.scenarios.slot_goal_pose`; a perpendicular slot's goal faces
-        out of it, to the left of the row direction, as the scene's does), refreshed with each
-        scan whose slot agrees with the held one's kind and row direction (within 30 deg), held
-        through the others (once the car turns into the slot, the pipeline, which reads the row
-        relative to the car's heading, reports slots of another kind). Before the first
-        detection ``desired_goal`` is a placeholder no pose produces (heading components 0)
-        and the ego-frame goal entries are zeros; ``goal_detected`` says which.
+    The goal (``goal_source``). ``"scene"`` (the default with ground-truth perception): the
+    true goal, the body centred in the scene's slot, from the reset on; with LiDAR
+    perception it is privileged, the agent is told where the slot is before the LiDAR has
+    seen it. ``"perception"`` (the default with ``perception="lidar"``, refused without
+    it): the goal of the slot the pipeline detects in the latest scan
+    (``info["detected_slot"]``), placed in it by the scene's own rule
+    (:func:`~autopark_env.scenarios.slot_goal_pose`; a perpendicular slot's goal faces
+    out of it, to the left of the row direction, as the scene's does), refreshed with each
+    scan whose slot agrees with the held one's kind and row direction (within 30 deg), held
+    through the others (once the car turns into the slot, the pipeline, which reads the row
+    relative to the car's heading, reports slots of another kind). Before the first
+    detection ``desired_goal`` is a placeholder no pose produces (heading components 0)
+    and the ego-frame goal entries are zeros; ``goal_detected`` says which.
 
-        With ``perception="ground_truth"`` the rectangles are the true obstacles (cars, kerb,
-        walls, trunks and poles as squares; a TPCAP polygon as its minimum-area bounding
-        rectangle, which for a non-convex one covers its hollows too), plus
-        ``rectangle_noise_m``; with ``"lidar"`` those found by
-        :func:`autopark_env.perception.perceive` in the latest scan, held between scans: one
-        per cluster of returns within its region of interest (8 m behind, 16 m ahead, 10 m to
-        the right and 8 m to the left of the sensor), so on a TPCAP case a polygon shows as
-        the rectangles of the faces in view, and a large or non-convex one as several.
+    With ``perception="ground_truth"`` the rectangles are the true obstacles (cars, kerb,
+    walls, trunks and poles as squares; a TPCAP polygon as its minimum-area bounding
+    rectangle, which for a non-convex one covers its hollows too), plus
+    ``rectangle_noise_m``; with ``"lidar"`` those found by
+    :func:`autopark_env.perception.perceive` in the latest scan, held between scans: one
+    per cluster of returns within its region of interest (8 m behind, 16 m ahead, 10 m to
+    the right and 8 m to the left of the sensor), so on a TPCAP case a polygon shows as
+    the rectangles of the faces in view, and a large or non-convex one as several.
 
-        ## Rewards
+    ## Rewards
 
-        ``compute_reward(achieved_goal, desired_goal, info)`` (vectorised; info a dict or a
-        sequence of dicts, as SB3's HER passes) is highway-env parking's weighted p-norm
-        ``-(w . |achieved - desired|) ** p`` (``reward_weights``, ``reward_p``), minus
-        ``collision_penalty`` if ``info["collision"]`` or ``info["out_of_bounds"]``, plus
-        ``success_reward`` when the achieved goal is parked at the desired one: within
-        ``success_position_m`` and ``success_heading_deg`` of it, the footprint inside the slot
-        carried to the desired goal (``info["slot_in_goal_frame"]``; no slot test in a TPCAP
-        case), standing (``|info["speed"]| <= success_speed_mps``), not crashed. The step reward
-        equals ``compute_reward(obs["achieved_goal"], obs["desired_goal"], info)``.
+    ``compute_reward(achieved_goal, desired_goal, info)`` (vectorised; info a dict or a
+    sequence of dicts, as SB3's HER passes) is highway-env parking's weighted p-norm
+    ``-(w . |achieved - desired|) ** p`` (``reward_weights``, ``reward_p``), minus
+    ``collision_penalty`` if ``info["collision"]`` or ``info["out_of_bounds"]``, plus
+    ``success_reward`` when the achieved goal is parked at the desired one: within
+    ``success_position_m`` and ``success_heading_deg`` of it, the footprint inside the slot
+    carried to the desired goal (``info["slot_in_goal_frame"]``; no slot test in a TPCAP
+    case), standing (``|info["speed"]| <= success_speed_mps``), not crashed. The step reward
+    equals ``compute_reward(obs["achieved_goal"], obs["desired_goal"], info)``.
 
-        It is HER-correct (:mod:`autopark_env.reward`): every goal-dependent term is computed
-        from the two goal vectors, so a relabelled goal the car reached earns the bonus and an
-        original success relabelled with a missed goal does not; only the goal-independent
-        flags (crash, speed) come from the stored ``info``. At the episode's own goal the bonus
-        is ``is_success`` judged on the observed pose (the achieved goal): without localisation
-        noise the two agree, with it the reward follows what the agent observes while
-        ``is_success``, the termination and the evaluation use the true pose. Likewise with
-        ``goal_source="perception"``: the reward and HER work on the perceived goal (its
-        footprint test on the detected slot, ``info["slot_in_goal_frame"]``), ``is_success``
-        on the true goal and slot. A placeholder goal (no slot detected yet) earns the constant
-        ``RewardSpec.placeholder_reward`` (-2.28 with the defaults; minus the collision
-        penalty on a crash) and never the bonus: the first detected goal pays more, so staying
-        blind does not pay (:mod:`autopark_env.reward`).
+    It is HER-correct (:mod:`autopark_env.reward`): every goal-dependent term is computed
+    from the two goal vectors, so a relabelled goal the car reached earns the bonus and an
+    original success relabelled with a missed goal does not; only the goal-independent
+    flags (crash, speed) come from the stored ``info``. At the episode's own goal the bonus
+    is ``is_success`` judged on the observed pose (the achieved goal): without localisation
+    noise the two agree, with it the reward follows what the agent observes while
+    ``is_success``, the termination and the evaluation use the true pose. Likewise with
+    ``goal_source="perception"``: the reward and HER work on the perceived goal (its
+    footprint test on the detected slot, ``info["slot_in_goal_frame"]``), ``is_success``
+    on the true goal and slot. A placeholder goal (no slot detected yet) earns the constant
+    ``RewardSpec.placeholder_reward`` (-2.28 with the defaults; minus the collision
+    penalty on a crash) and never the bonus: the first detected goal pays more, so staying
+    blind does not pay (:mod:`autopark_env.reward`).
 
-        ## Starting State
+    ## Starting State
 
-        ``start="near"``: at rest near the nominal start point of the slot's manoeuvre, with
-        random offsets (``scene.near_*``). ``start="search"``: at rest behind the row of
-        parked cars, heading along the aisle, as in the paper (the car must find the slot).
-        Steering centred, drive gear. The start lies in the aisle, 0.2 m
-        (``scenarios.START_CLEARANCE``) clear of the row and of the far side: where the drawn
-        offsets would put the car into either, its heading is turned toward the aisle's
-        direction as far as the footprint needs to fit across the aisle, and its lateral
-        position moved inside; the scene's bounds reach past the start footprint. A config
-        whose car is not 0.4 m narrower than every aisle it can draw is rejected when built.
-        Should a start still touch an obstacle or leave the bounds, the whole scene is drawn
-        again from the same generator, at most ``MAX_START_DRAWS`` (100) times, after which
-        ``reset`` raises a ``ValueError`` naming the scene keys. A free first draw is kept as
-        drawn (one scene per episode). A TPCAP case starts at its start pose, at rest; a
-        start that touches an obstacle or leaves the bounds raises ``ValueError`` when the env
-        is made. Everything is drawn from ``self.np_random``:
-        ``reset(seed=s)`` fixes the whole episode (scene, start, noise, scans); ``options``
-        (a dict, or None) may set ``kind`` and ``start`` for one episode (neither, for a TPCAP
-        case).
+    ``start="near"``: at rest near the nominal start point of the slot's manoeuvre, with
+    random offsets (``scene.near_*``). ``start="search"``: at rest behind the row of
+    parked cars, heading along the aisle, as in the paper (the car must find the slot).
+    Steering centred, drive gear. The start lies in the aisle, 0.2 m
+    (``scenarios.START_CLEARANCE``) clear of the row and of the far side: where the drawn
+    offsets would put the car into either, its heading is turned toward the aisle's
+    direction as far as the footprint needs to fit across the aisle, and its lateral
+    position moved inside; the scene's bounds reach past the start footprint. A config
+    whose car is not 0.4 m narrower than every aisle it can draw is rejected when built.
+    Should a start still touch an obstacle or leave the bounds, the whole scene is drawn
+    again from the same generator, at most ``MAX_START_DRAWS`` (100) times, after which
+    ``reset`` raises a ``ValueError`` naming the scene keys. A free first draw is kept as
+    drawn (one scene per episode). A TPCAP case starts at its start pose, at rest; a
+    start that touches an obstacle or leaves the bounds raises ``ValueError`` when the env
+    is made. Everything is drawn from ``self.np_random``:
+    ``reset(seed=s)`` fixes the whole episode (scene, start, noise, scans); ``options``
+    (a dict, or None) may set ``kind`` and ``start`` for one episode (neither, for a TPCAP
+    case).
 
-        ## Episode End
+    ## Episode End
 
-        Terminated on success (``|speed| <= success_speed_mps``, the footprint inside the slot
-        polygon within ``slot_tolerance_m``, rear-axle distance to the goal
-        ``<= success_position_m`` (0.20 m) and heading error ``<= success_heading_deg``
-        (3 deg): far stricter than highway-env parking's, which accepts about 1.4 m and 34 deg;
-        a TPCAP case has no slot, so there the footprint test is left out),
-        on a collision (footprint touches an obstacle, checked every simulation step) or on
-        leaving ``scene.bounds``. Truncated by the registry's ``max_episode_steps`` (1000 = 100 s
-        at 10 Hz); an env built without ``gym.make`` never truncates.
+    Terminated on success (``|speed| <= success_speed_mps``, the footprint inside the slot
+    polygon within ``slot_tolerance_m``, rear-axle distance to the goal
+    ``<= success_position_m`` (0.20 m) and heading error ``<= success_heading_deg``
+    (3 deg): far stricter than highway-env parking's, which accepts about 1.4 m and 34 deg;
+    a TPCAP case has no slot, so there the footprint test is left out),
+    on a collision (footprint touches an obstacle, checked every simulation step) or on
+    leaving ``scene.bounds``. Truncated by the registry's ``max_episode_steps`` (1000 = 100 s
+    at 10 Hz); an env built without ``gym.make`` never truncates.
 
-        ## Arguments
+    ## Arguments
 
-        ``gym.make(id, config={...}, render_mode=None)``; ``config`` is a highway-env style
-        dict (or an :class:`~autopark_env.config.EnvConfig`); unknown keys and out-of-range
-        values raise ``ValueError``. An explicit ``config["kind"]`` (or an ``EnvConfig``'s kind)
-        wins over the id's kind.
+    ``gym.make(id, config={...}, render_mode=None)``; ``config`` is a highway-env style
+    dict (or an :class:`~autopark_env.config.EnvConfig`); unknown keys and out-of-range
+    values raise ``ValueError``. An explicit ``config["kind"]`` (or an ``EnvConfig``'s kind)
+    wins over the id's kind.
 
-        | key | default | meaning |
-        |-----|---------|---------|
-        | kind | id's | 'parallel', 'perpendicular', 'random' (drawn per episode), 'tpcap' |
-        | case_file | None | path of a TPCAP case CSV: required by kind 'tpcap' (a ``case_file`` alone means that kind), refused by the others; a missing or malformed file raises ``ValueError`` |
-        | start | 'near' | 'near' or 'search' (not read by kind 'tpcap') |
-    <<<<<<< HEAD
-        | perception | 'ground_truth' | 'ground_truth' or 'lidar' |
-        | goal_source | None | 'scene' (the true goal; privileged with LiDAR) or 'perception' (the goal of the detected slot; needs 'lidar'); None: 'perception' with 'lidar', else 'scene' |
-    =======
-        | perception | 'ground_truth' | 'ground_truth' or 'lidar' (kind 'tpcap' too: its polygons as 1.5 m prisms) |
-    >>>>>>> tpcap-lidar
-        | action_mode | 'acceleration' | 'acceleration' or 'pedals' |
-        | vehicle | DEFAULT_CAR | dict of VehicleParams fields, or 'default' / 'tpcap' |
-        | scene | SceneConfig() | dict of SceneConfig fields |
-        | lidar | {} | dict of LidarConfig fields (checked when given, used only with a LiDAR; with LiDAR perception, ``mount_height`` above its 0.2 m ground margin) |
-        | policy_frequency | 10 | agent steps per second [Hz] |
-        | simulation_frequency | 20 | integration / collision steps per second [Hz], a multiple of the above |
-        | steering_lag_s | 0.1 | steering lag [s] |
-        | pedal_lag_s | 0.2 | longitudinal lag [s] |
-        | localization_noise_m / _deg | 0 / 0 | std of the observed pose error [m] / [deg] |
-        | rectangle_noise_m | 0 | std of ground-truth rectangle noise [m] |
-        | observation_rectangles | 12 | K nearest rectangles |
-        | expose_scan | 'none' | 'none', 'info' (info['lidar_points'], info['lidar_pose']), 'observation' |
-        | lidar_rate_hz | 10 | scans per second (at decision times) [Hz] |
-        | position_scale_m | 10 | s, the length scale of the observation, in [0.001, 1000] [m] |
-        | success_position_m, success_heading_deg, success_speed_mps | 0.20, 3.0, 0.05 | success tolerances |
-        | slot_tolerance_m | 0.02 | footprint may leave the slot by this much [m] |
-        | reward_weights | (1, 1, 0.3, 0.3) | weights of the goal components |
-        | reward_p | 0.5 | p of the p-norm |
-        | collision_penalty, success_reward | 5, 5 | terminal penalty and bonus |
-        | screen_width, screen_height | 900, 500 | rendered size [px] |
-        | trail_length | 400 | past positions drawn |
+    | key | default | meaning |
+    |-----|---------|---------|
+    | kind | id's | 'parallel', 'perpendicular', 'random' (drawn per episode), 'tpcap' |
+    | case_file | None | path of a TPCAP case CSV: required by kind 'tpcap' (a ``case_file`` alone means that kind), refused by the others; a missing or malformed file raises ``ValueError`` |
+    | start | 'near' | 'near' or 'search' (not read by kind 'tpcap') |
+    | perception | 'ground_truth' | 'ground_truth' or 'lidar' (kind 'tpcap' too: its polygons as 1.5 m prisms) |
+    | goal_source | None | 'scene' (the true goal; privileged with LiDAR) or 'perception' (the goal of the detected slot; needs 'lidar'; not kind 'tpcap'); None: 'perception' with 'lidar' (but kind 'tpcap'), else 'scene' |
+    | action_mode | 'acceleration' | 'acceleration' or 'pedals' |
+    | vehicle | DEFAULT_CAR | dict of VehicleParams fields, or 'default' / 'tpcap' |
+    | scene | SceneConfig() | dict of SceneConfig fields |
+    | lidar | {} | dict of LidarConfig fields (checked when given, used only with a LiDAR; with LiDAR perception, ``mount_height`` above its 0.2 m ground margin) |
+    | policy_frequency | 10 | agent steps per second [Hz] |
+    | simulation_frequency | 20 | integration / collision steps per second [Hz], a multiple of the above |
+    | steering_lag_s | 0.1 | steering lag [s] |
+    | pedal_lag_s | 0.2 | longitudinal lag [s] |
+    | localization_noise_m / _deg | 0 / 0 | std of the observed pose error [m] / [deg] |
+    | rectangle_noise_m | 0 | std of ground-truth rectangle noise [m] |
+    | observation_rectangles | 12 | K nearest rectangles |
+    | expose_scan | 'none' | 'none', 'info' (info['lidar_points'], info['lidar_pose']), 'observation' |
+    | lidar_rate_hz | 10 | scans per second (at decision times) [Hz] |
+    | position_scale_m | 10 | s, the length scale of the observation, in [0.001, 1000] [m] |
+    | success_position_m, success_heading_deg, success_speed_mps | 0.20, 3.0, 0.05 | success tolerances |
+    | slot_tolerance_m | 0.02 | footprint may leave the slot by this much [m] |
+    | reward_weights | (1, 1, 0.3, 0.3) | weights of the goal components |
+    | reward_p | 0.5 | p of the p-norm |
+    | collision_penalty, success_reward | 5, 5 | terminal penalty and bonus |
+    | screen_width, screen_height | 900, 500 | rendered size [px] |
+    | trail_length | 400 | past positions drawn |
 
-        ``info``: ``is_success``, ``collision``, ``out_of_bounds``, ``slot``
-        (``Slot.as_dict()``, the true slot; for a TPCAP case, kind 'tpcap', the car's footprint
-        at the goal), ``goal`` (rear-axle pose), ``position_error_m``,
-        ``heading_error_deg``, ``speed``, ``kind``, ``rear_axle_pose`` (true), ``time`` [s],
-        ``detected_slot`` (``Slot.as_dict()`` or None; None unless ``perception="lidar"``),
-        ``perceived_goal`` (the rear-axle goal of the latest detected slot taken, as above, held
-        between takes, or None; None unless ``perception="lidar"``; the observation's goal with
-        ``goal_source="perception"``), ``slot_in_goal_frame`` (the reward's slot, above),
-        and with ``expose_scan="info"``: ``lidar_points`` (n, 5) ``[x, y, z, intensity, class]``
-        and ``lidar_pose`` (x, y, z, yaw).
+    ``info``: ``is_success``, ``collision``, ``out_of_bounds``, ``slot``
+    (``Slot.as_dict()``, the true slot; for a TPCAP case, kind 'tpcap', the car's footprint
+    at the goal), ``goal`` (rear-axle pose), ``position_error_m``,
+    ``heading_error_deg``, ``speed``, ``kind``, ``rear_axle_pose`` (true), ``time`` [s],
+    ``detected_slot`` (``Slot.as_dict()`` or None; None unless ``perception="lidar"``),
+    ``perceived_goal`` (the rear-axle goal of the latest detected slot taken, as above, held
+    between takes, or None; None unless ``perception="lidar"``; the observation's goal with
+    ``goal_source="perception"``), ``slot_in_goal_frame`` (the reward's slot, above),
+    and with ``expose_scan="info"``: ``lidar_points`` (n, 5) ``[x, y, z, intensity, class]``
+    and ``lidar_pose`` (x, y, z, yaw).
 
-        ## Version History
+    ## Version History
 
-        - v0: initial version; ``goal_source`` added (with LiDAR perception the observation's
-          goal now defaults to the perceived one; ``goal_source="scene"`` gives the old one).
+    - v0: initial version; ``goal_source`` added (with LiDAR perception the observation's
+      goal now defaults to the perceived one; ``goal_source="scene"`` gives the old one).
 
-        ## Example
+    ## Example
 
-        >>> import gymnasium as gym, autopark_env
-        >>> env = gym.make("autopark/ParallelParking-v0", config={"start": "near"})
-        >>> obs, info = env.reset(seed=0)
-        >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
-        >>> info["is_success"], info["slot"]["kind"]
-        (False, 'parallel')
-        >>> env = gym.make("autopark/TPCAP-v0", config={"case_file": "Case1.csv"})  # doctest: +SKIP
+    >>> import gymnasium as gym, autopark_env
+    >>> env = gym.make("autopark/ParallelParking-v0", config={"start": "near"})
+    >>> obs, info = env.reset(seed=0)
+    >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    >>> info["is_success"], info["slot"]["kind"]
+    (False, 'parallel')
+    >>> env = gym.make("autopark/TPCAP-v0", config={"case_file": "Case1.csv"})  # doctest: +SKIP
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
