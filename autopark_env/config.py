@@ -96,10 +96,10 @@ class EnvConfig:
     reward) comes from. 'scene': the true goal of the scene's slot, known from the reset on
     (privileged with ``perception='lidar'``: the agent is told where the slot is before its
     LiDAR has seen it). 'perception': the goal of the slot the LiDAR pipeline detects
-    (``info['detected_slot']``), placed by the scene's own rule
-    (:func:`~autopark_env.scenarios.slot_goal_pose`), refreshed with every scan that
-    detects a slot of the held one's kind and row direction
-    (:meth:`~autopark_env.env.ParkingEnv._perceive_goal`), a placeholder before the first (:mod:`autopark_env.reward`); needs
+    (``info['detected_slot']``), fused over the scans
+    (:class:`~autopark_env.perception.slot_fusion.SlotFusion`) and placed by the scene's
+    own rule (:func:`~autopark_env.scenarios.slot_goal_pose`), a placeholder before the
+    first detection (:mod:`autopark_env.reward`); needs
     ``perception='lidar'`` (ground truth detects no slot). None (default): 'perception'
     with ``perception='lidar'``, else 'scene' (:attr:`resolved_goal_source`); kind 'tpcap'
     always 'scene' (a TPCAP case gives its goal and has no slot to detect). Kept as given,

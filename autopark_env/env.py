@@ -47,9 +47,6 @@ RECONFIGURABLE = (
     "scene",
 )
 """Config keys :meth:`ParkingEnv.reconfigure` may change between episodes."""
-SAME_ROW_RAD = math.radians(30.0)
-"""A detected slot refreshes a held perceived goal only if it is of the held slot's kind
-and its row direction lies within this of the held one's (``goal_source="perception"``)."""
 
 
 def _reward_spec(cfg: EnvConfig) -> RewardSpec:
@@ -138,13 +135,19 @@ class ParkingEnv(gym.Env):
         true goal, the body centred in the scene's slot, from the reset on; with LiDAR
         perception it is privileged, the agent is told where the slot is before the LiDAR has
         seen it. ``"perception"`` (the default with ``perception="lidar"``, refused without
-        it): the goal of the slot the pipeline detects in the latest scan
-        (``info["detected_slot"]``), placed in it by the scene's own rule
+        it): the goal of the slot the pipeline detects (``info["detected_slot"]``: the latest
+        scan's), fused over the scans so far
+        (:class:`~autopark_env.perception.slot_fusion.SlotFusion`: per edge, the median of
+        the measurements, the back's low quantile, a perpendicular bay as deep as its painted
+        lines) and placed in it by the scene's own rule
         (:func:`~autopark_env.scenarios.slot_goal_pose`; a perpendicular slot's goal faces
-        out of it, to the left of the row direction, as the scene's does), refreshed with each
-        scan whose slot agrees with the held one's kind and row direction (within 30 deg), held
-        through the others (once the car turns into the slot, the pipeline, which reads the row
-        relative to the car's heading, reports slots of another kind). Before the first
+        out of it, to the left of the row direction, as the scene's does). Only detections of
+        the first one's kind and row direction (within 30 deg) are taken, and none once the
+        car's heading has left the row direction by more than 10 deg (it has begun its
+        manoeuvre; from inside the slot, the pipeline, which reads the row relative to the
+        car's heading, misreads the neighbours). The detections are carried into the world
+        through the reported (noisy) sensor pose, as the car itself would place them, so the
+        goal agrees with the observed pose. Before the first
         detection ``desired_goal`` is a placeholder no pose produces (heading components 0)
         and the ego-frame goal entries are zeros; ``goal_detected`` says which.
 
@@ -177,7 +180,7 @@ class ParkingEnv(gym.Env):
         noise the two agree, with it the reward follows what the agent observes while
         ``is_success``, the termination and the evaluation use the true pose. Likewise with
         ``goal_source="perception"``: the reward and HER work on the perceived goal (its
-        footprint test on the detected slot, ``info["slot_in_goal_frame"]``), ``is_success``
+        footprint test on the fused slot, ``info["slot_in_goal_frame"]``), ``is_success``
         on the true goal and slot. A placeholder goal (no slot detected yet) earns the constant
         ``RewardSpec.placeholder_reward`` (-2.28 with the defaults; minus the collision
         penalty on a crash) and never the bonus: the first detected goal pays more, so staying
@@ -260,8 +263,8 @@ class ParkingEnv(gym.Env):
         at the goal), ``goal`` (rear-axle pose), ``position_error_m``,
         ``heading_error_deg``, ``speed``, ``kind``, ``rear_axle_pose`` (true), ``time`` [s],
         ``detected_slot`` (``Slot.as_dict()`` or None; None unless ``perception="lidar"``),
-        ``perceived_goal`` (the rear-axle goal of the latest detected slot taken, as above, held
-        between takes, or None; None unless ``perception="lidar"``; the observation's goal with
+        ``perceived_goal`` (the rear-axle goal of the fused slot, as above, or None before the
+        first detection; None unless ``perception="lidar"``; the observation's goal with
         ``goal_source="perception"``), ``slot_in_goal_frame`` (the reward's slot, above),
         and with ``expose_scan="info"``: ``lidar_points`` (n, 5) ``[x, y, z, intensity, class]``
         and ``lidar_pose`` (x, y, z, yaw).
@@ -270,6 +273,7 @@ class ParkingEnv(gym.Env):
 
         - v0: initial version; ``goal_source`` added (with LiDAR perception the observation's
           goal now defaults to the perceived one; ``goal_source="scene"`` gives the old one).
+          The perceived goal is fused over the scans (it was the latest scan's slot's).
 
         ## Example
 
@@ -341,6 +345,11 @@ class ParkingEnv(gym.Env):
         self._perceived_slot: Slot | None = None
         self._perceived_goal = None
         self._perceived_slot_in_goal = None
+        self._slot_fusion = None
+        if cfg.perception == "lidar":
+            from autopark_env.perception.slot_fusion import SlotFusion
+
+            self._slot_fusion = SlotFusion()
         # Set by reset().
         self.scene: Scene | None = None
         self.vehicle: EgoVehicle | None = None
@@ -400,7 +409,9 @@ class ParkingEnv(gym.Env):
         self.trail.append((self.vehicle.x, self.vehicle.y))
         self.display_path = None
         self._detected_slot = None
-        # goal_source='perception': the goal of the latest detected slot (None until one is).
+        # The slot fused over the scans, its goal (None until a slot is detected).
+        if self._slot_fusion is not None:
+            self._slot_fusion.reset()
         self._perceived_slot = None
         self._perceived_goal = None
         self._perceived_slot_in_goal = None
@@ -703,8 +714,7 @@ class ParkingEnv(gym.Env):
             classes = result.classes
             self._set_rectangles(result.rectangles)
             self._detected_slot = None if result.slot is None else result.slot.as_dict()
-            if result.slot is not None:
-                self._perceive_goal(result.slot)
+            self._perceive_goal(result, points, classes)
         else:
             classes = classify_points(
                 points,
@@ -723,29 +733,37 @@ class ParkingEnv(gym.Env):
         if self._next_scan <= self.time + 1e-9:
             self._next_scan = self.time + period
 
-    def _perceive_goal(self, slot: Slot) -> None:
-        """The goal and the reward's slot from a detected slot, by the scene's rule.
+    def _perceive_goal(self, result, points: np.ndarray, classes: np.ndarray) -> None:
+        """Fuse this scan's detections into the perceived slot; its goal, the reward's slot.
 
-        The first detection sets them; a later one refreshes them only when it agrees with
-        the held slot's kind and row direction (within :data:`SAME_ROW_RAD`); a scan that
-        detects none, or a disagreeing slot, keeps them. Why: the pipeline reads a row
-        relative to the car's heading (:func:`~autopark_env.perception.slots.detect_slots`),
-        so once the car has turned more than 45 deg from the row to enter the slot, it sees
-        the row's cars as another kind of row and reports a slot metres away (measured on
-        the main job's episodes, ``docs/experiments.md``, 2026-12-17).
+        The pipeline ran on the true sensor pose; its detected slots and the
+        scan's paint returns are carried into the world as the car localises itself, through
+        the reported sensor pose (the observed pose's), so that the goal lies where the car
+        would put it. Without ``localization_noise_m`` / ``_deg`` the two agree.
+        :class:`~autopark_env.perception.slot_fusion.SlotFusion` takes them; the goal is the
+        fused slot's, by the scene's rule (:func:`~autopark_env.scenarios.slot_goal_pose`).
         """
-        held = self._perceived_slot
-        if held is not None and (
-            slot.kind != held.kind
-            or abs(math.remainder(slot.yaw - held.yaw, _TWO_PI)) > SAME_ROW_RAD
-        ):
+        from autopark_env.perception.classes import MARKING
+        from autopark_env.perception.slot_fusion import carry_slot
+
+        tx, ty, _, tyaw = self._sensor_pose
+        rx, ry, _, ryaw = self._reported_sensor_pose
+        true, reported = (tx, ty, tyaw), (rx, ry, ryaw)
+        slots = [carry_slot(q, true, reported) for q in result.slots]
+        paint = points[classes == MARKING, :2].astype(np.float64)
+        c, s = math.cos(ryaw), math.sin(ryaw)
+        paint = np.column_stack(
+            [rx + c * paint[:, 0] - s * paint[:, 1], ry + s * paint[:, 0] + c * paint[:, 1]]
+        )
+        fused = self._slot_fusion.update(slots, reported, paint)
+        if fused is None or fused is self._perceived_slot:
             return
         tol = self.config.slot_tolerance_m
-        goal = slot_goal_pose(slot, self.config.vehicle)
-        self._perceived_slot = slot
+        goal = slot_goal_pose(fused, self.config.vehicle)
+        self._perceived_slot = fused
         self._perceived_goal = goal
         self._perceived_slot_in_goal = slot_in_goal_frame(
-            (slot.x, slot.y, slot.yaw), slot.length / 2.0 + tol, slot.depth / 2.0 + tol, goal
+            (fused.x, fused.y, fused.yaw), fused.length / 2.0 + tol, fused.depth / 2.0 + tol, goal
         )
 
     @property

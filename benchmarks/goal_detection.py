@@ -4,9 +4,11 @@ The expert drives the main job's episodes (``evaluate.py``'s defaults: ``start="
 LiDAR perception, the realistic imperfections); the env's observation carries the goal of
 the slot its pipeline detects (``goal_source="perception"``, the default with LiDAR). Per
 episode: the step and simulated time of the first detection, the perceived goal's error
-against the true goal (position [m], heading [deg]) at that step and at the episode's end,
-the largest error after the first detection, how often the goal jumps by more than 0.5 m
-between two steps, and the reward of the first detected step against the placeholder's.
+against the true goal (position [m], heading [deg]) at that step, when the expert starts
+its manoeuvre (its first plan at the start point, ``parking_started_time_s``) and at the
+episode's end, the largest error after the first detection, how often the goal jumps by
+more than 0.5 m between two steps, and the reward of the first detected step against the
+placeholder's. Per kind: median, 95th percentile and worst of each error.
 
     python benchmarks/goal_detection.py --episodes 10 --json runs/goal_detection.json
 """
@@ -34,6 +36,14 @@ def _error(goal, true) -> tuple[float, float]:
     return math.hypot(goal[0] - true[0], goal[1] - true[1]), abs(math.degrees(dyaw))
 
 
+def _start_error(seen: list[tuple], started: float | None) -> tuple[float, float] | None:
+    """The error at the first detected step at or after ``started`` [s] (None: never)."""
+    if started is None:
+        return None
+    at = next((row for row in seen if row[1] >= started - 1e-9), None)
+    return None if at is None else _error(at[2], at[3])
+
+
 def run(kind: str, seed: int) -> dict:
     import gymnasium as gym
 
@@ -57,6 +67,7 @@ def run(kind: str, seed: int) -> dict:
         )
 
     out = rollout(env, agent, seed, on_reset=on_reset, on_step=on_step)
+    started = agent.parking_started_time_s
     placeholder = env.unwrapped._reward.placeholder_reward
     env.close()
     seen = [row for row in trace if row[2] is not None]
@@ -80,6 +91,8 @@ def run(kind: str, seed: int) -> dict:
             first_step=first[0],
             first_time_s=first[1],
             first_error=errors[0],
+            start_time_s=started,
+            start_error=_start_error(seen, started),
             final_error=_error(last[2], last[3]),
             max_error=(max(e[0] for e in errors), max(e[1] for e in errors)),
             jumps=jumps,
@@ -91,37 +104,46 @@ def run(kind: str, seed: int) -> dict:
 def _summary(records: list[dict]) -> str:
     lines = [
         "| kind | seed | ok | steps | first step | first t [s] | err at first [m, deg] | "
-        "err at end [m, deg] | max err [m, deg] | jumps | reward at first |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "err at start [m, deg] | err at end [m, deg] | max err [m, deg] | jumps | "
+        "reward at first |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in records:
         if not r["detected"]:
             lines.append(f"| {r['kind']} | {r['seed']} | {r['success']} | {r['steps']} | never |")
             continue
-        e0, e1, em = r["first_error"], r["final_error"], r["max_error"]
+        e0, es, e1, em = r["first_error"], r["start_error"], r["final_error"], r["max_error"]
         reward = "-" if r["first_reward"] is None else f"{r['first_reward']:.2f}"
+        start = "-" if es is None else f"{es[0]:.3f}, {es[1]:.2f}"
         lines.append(
             f"| {r['kind']} | {r['seed']} | {r['success']} | {r['steps']} | {r['first_step']} | "
-            f"{r['first_time_s']:.1f} | {e0[0]:.3f}, {e0[1]:.2f} | {e1[0]:.3f}, {e1[1]:.2f} | "
-            f"{em[0]:.3f}, {em[1]:.2f} | {r['jumps']} | {reward} |"
+            f"{r['first_time_s']:.1f} | {e0[0]:.3f}, {e0[1]:.2f} | {start} | "
+            f"{e1[0]:.3f}, {e1[1]:.2f} | {em[0]:.3f}, {em[1]:.2f} | {r['jumps']} | {reward} |"
         )
     for kind in ENV_IDS:
         rs = [r for r in records if r["kind"] == kind and r["detected"]]
         if not rs:
             continue
-
-        def med(key: str, i: int, rs=rs) -> float:
-            return float(np.median([r[key][i] for r in rs]))
-
+        n = sum(r["kind"] == kind for r in records)
         lines.append(
-            f"{kind}: detected {len(rs)}/{sum(r['kind'] == kind for r in records)}; median first "
-            f"step {np.median([r['first_step'] for r in rs]):.0f} "
-            f"({np.median([r['first_time_s'] for r in rs]):.1f} s); median error at first "
-            f"{med('first_error', 0):.3f} m, {med('first_error', 1):.2f} deg; at end "
-            f"{med('final_error', 0):.3f} m, {med('final_error', 1):.2f} deg; worst at end "
-            f"{max(r['final_error'][0] for r in rs):.3f} m, "
-            f"{max(r['final_error'][1] for r in rs):.2f} deg"
+            f"{kind}: detected {len(rs)}/{n}; median first step "
+            f"{np.median([r['first_step'] for r in rs]):.0f} "
+            f"({np.median([r['first_time_s'] for r in rs]):.1f} s)"
         )
+        for key, name in (
+            ("first_error", "first"),
+            ("start_error", "start"),
+            ("final_error", "end"),
+        ):
+            errs = np.array([r[key] for r in rs if r[key] is not None]).reshape(-1, 2)
+            if len(errs) == 0:
+                continue
+            med, p95 = np.median(errs, axis=0), np.percentile(errs, 95, axis=0)
+            worst = errs.max(axis=0)
+            lines.append(
+                f"  at {name} ({len(errs)}): median {med[0]:.3f} m, {med[1]:.2f} deg; "
+                f"p95 {p95[0]:.3f} m, {p95[1]:.2f} deg; worst {worst[0]:.3f} m, {worst[1]:.2f} deg"
+            )
     lines.append(f"placeholder reward {records[0]['placeholder_reward']:.3f}")
     return "\n".join(lines)
 

@@ -74,29 +74,71 @@ def test_the_scene_goal_is_the_shared_rule_of_its_slot(kind):
 
 
 @pytest.mark.parametrize("env_id, seed", [(PARALLEL, 3), (PERP, 3), (PERP, 4)])
-def test_a_detected_slot_gives_a_goal_near_the_true_one(env_id, seed):
+def test_the_goal_and_the_reward_slot_are_the_fused_slots(env_id, seed):
     # Near starts where one scan sees the slot and both its neighbours.
     env = _lidar(env_id)
     obs, info = env.reset(seed=seed)
     goal, true = info["perceived_goal"], info["goal"]
     assert obs["goal_detected"][0] == 1.0 and goal is not None
-    assert math.hypot(goal[0] - true[0], goal[1] - true[1]) < 0.10
+    # One scan from a near start: the fusion has one view (0.21 m at PERP seed 4, whose
+    # back the scan does not see; the drive-by below measures the fusion).
+    assert math.hypot(goal[0] - true[0], goal[1] - true[1]) < 0.25
     # The same one of the perpendicular axis's two directions as the scene's.
     assert abs(math.degrees(math.remainder(goal[2] - true[2], 2 * math.pi))) < 1.5
     layout = env.unwrapped.layout
     np.testing.assert_array_equal(obs["desired_goal"], layout.goal_vector(goal))
-    # The reward's slot is the detected slot in the perceived goal's frame.
-    detected = _slot(info["detected_slot"])
-    assert slot_goal_pose(detected, DEFAULT_CAR) == goal
+    # The goal and the reward's slot are the fused slot's, by the scene's rule.
+    fused = env.unwrapped._slot_fusion.slot
+    assert env.unwrapped._perceived_slot is fused
+    assert slot_goal_pose(fused, DEFAULT_CAR) == goal
     tol = env.unwrapped.config.slot_tolerance_m
     want = slot_in_goal_frame(
-        detected.as_dict()["center"],
-        detected.length / 2 + tol,
-        detected.depth / 2 + tol,
-        goal,
+        (fused.x, fused.y, fused.yaw), fused.length / 2 + tol, fused.depth / 2 + tol, goal
     )
     assert info["slot_in_goal_frame"] == want
     env.close()
+
+
+def _drive_by(env, seed: int, steps: int, past_m: float | None = None) -> list:
+    """Drive along the aisle at about 1.5 m/s, straight; the perceived goal per step."""
+    obs, info = env.reset(seed=seed)
+    goals = [info["perceived_goal"]]
+    slot_x = env.unwrapped.scene.slot.x
+    for _ in range(steps):
+        acc = float(np.clip(2.0 * (1.5 - info["speed"]), -1.0, 1.0))
+        obs, _, terminated, _, info = env.step(np.array([acc, 0.0], dtype=np.float32))
+        goals.append(info["perceived_goal"])
+        if terminated or (past_m is not None and info["rear_axle_pose"][0] > slot_x + past_m):
+            break
+    return goals, info
+
+
+def test_a_drive_by_fuses_a_goal_closer_than_one_scan():
+    # The main job's first perpendicular episode (search start, 3 cm localisation noise),
+    # driven straight past the slot; the single-scan goal is that of the scan's slot.
+    env = _lidar(start="search", lidar_rate_hz=5.0, localization_noise_m=0.03)
+    goals, info = _drive_by(env, 1_000_000, 250, past_m=3.0)
+    true = info["goal"]
+    assert info["rear_axle_pose"][0] > env.unwrapped.scene.slot.x + 3.0
+    fused = goals[-1]
+    single = slot_goal_pose(_slot(info["detected_slot"]), DEFAULT_CAR)
+    fused_err = math.hypot(fused[0] - true[0], fused[1] - true[1])
+    single_err = math.hypot(single[0] - true[0], single[1] - true[1])
+    assert fused_err < 0.05 < single_err
+    assert abs(math.degrees(math.remainder(fused[2] - true[2], 2 * math.pi))) < 1.0
+    env.close()
+
+
+def test_the_goal_sequence_is_deterministic_and_reset_forgets_the_last_slot():
+    config = {"start": "search", "lidar_rate_hz": 5.0, "localization_noise_m": 0.03}
+    first, _ = _drive_by(_lidar(**config), 1_000_000, 40)
+    again, _ = _drive_by(_lidar(**config), 1_000_000, 40)
+    assert any(g is not None for g in first) and first == again
+    # An env that drove another episode first starts this one as a fresh env does.
+    env = _lidar(**config)
+    _drive_by(env, 1_000_003, 40)
+    assert env.unwrapped._slot_fusion.slot is not None
+    assert _drive_by(env, 1_000_000, 40)[0] == first
 
 
 def test_the_flag_before_and_after_detection_on_a_search_start():
@@ -131,26 +173,6 @@ def test_the_flag_before_and_after_detection_on_a_search_start():
             assert info["perceived_goal"] == held
         held = info["perceived_goal"]
     env.close()
-
-
-def test_a_held_goal_takes_only_slots_of_its_kind_and_row_direction():
-    env = _lidar(PERP).unwrapped
-    env.reset(seed=3)
-    held = env._perceived_goal
-    slot = env._perceived_slot
-    assert held is not None and slot.kind == "perpendicular"
-    # What the pipeline reports once the car has turned into the slot: the row's cars read
-    # as a parallel row along the car's heading, metres away (docs/experiments.md).
-    turned = Slot(slot.x + 2.0, slot.y + 5.0, slot.yaw + math.pi / 2, 6.6, 2.0, "parallel")
-    env._perceive_goal(turned)
-    assert env._perceived_goal == held
-    env._perceive_goal(Slot(slot.x, slot.y, slot.yaw + math.radians(40), 2.6, 5.0, slot.kind))
-    assert env._perceived_goal == held
-    # The same row seen again, a little further on: taken.
-    again = Slot(slot.x + 0.1, slot.y, slot.yaw + math.radians(5), slot.length, 5.0, slot.kind)
-    env._perceive_goal(again)
-    assert env._perceived_goal == slot_goal_pose(again, DEFAULT_CAR)
-    assert env._perceived_slot is again
 
 
 def test_scene_goal_source_with_lidar_keeps_the_true_goal_from_reset():
