@@ -750,11 +750,12 @@ class ParkingEnv(gym.Env):
         rx, ry, _, ryaw = self._reported_sensor_pose
         true, reported = (tx, ty, tyaw), (rx, ry, ryaw)
         slots = [carry_slot(q, true, reported) for q in result.slots]
-        paint = points[classes == MARKING, :2].astype(np.float64)
-        c, s = math.cos(ryaw), math.sin(ryaw)
-        paint = np.column_stack(
-            [rx + c * paint[:, 0] - s * paint[:, 1], ry + s * paint[:, 0] + c * paint[:, 1]]
-        )
+        paint = None
+        if self._slot_fusion.reads_markings:
+            idx = np.flatnonzero(classes == MARKING)
+            px, py = points[idx, 0].astype(np.float64), points[idx, 1].astype(np.float64)
+            c, s = math.cos(ryaw), math.sin(ryaw)
+            paint = np.column_stack([rx + c * px - s * py, ry + s * px + c * py])
         fused = self._slot_fusion.update(slots, reported, paint)
         if fused is None or fused is self._perceived_slot:
             return

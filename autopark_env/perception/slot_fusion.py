@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -77,16 +76,29 @@ def carry_slot(slot: Slot, source, target) -> Slot:
     return Slot(x, y, yaw, slot.length, slot.depth, slot.kind)
 
 
-@dataclass
 class _Track:
     """The measurements of one gap in the row frame, one row per scan."""
 
-    u: float
-    """Median centre along the row [m]."""
-    edges: list = field(default_factory=list)
-    """(u0, u1, v0, v1, dyaw) per scan [m, m, m, m, rad]."""
-    line_ends: list = field(default_factory=list)
-    """Far end across the row of the bay lines at the gap's edges, one per scan [m]."""
+    def __init__(self, u: float) -> None:
+        self.u = u
+        """Median centre along the row [m]."""
+        self._edges = np.empty((64, 5))
+        self.n = 0
+        self.line_ends: list[float] = []
+        """Far end across the row of the bay lines at the gap's edges, one per scan [m]."""
+
+    @property
+    def edges(self) -> np.ndarray:
+        """(u0, u1, v0, v1, dyaw) per scan, shape (n, 5) [m, m, m, m, rad] (a view)."""
+        return self._edges[: self.n]
+
+    def add(self, row: tuple[float, float, float, float, float]) -> None:
+        if self.n == len(self._edges):
+            self._edges = np.concatenate([self._edges, np.empty_like(self._edges)])
+        self._edges[self.n] = row
+        self.n += 1
+        e = self.edges
+        self.u = float(np.median((e[:, 0] + e[:, 1]) / 2.0))
 
 
 class SlotFusion:
@@ -124,6 +136,12 @@ class SlotFusion:
         self._tracks: list[_Track] = []
         self._active: _Track | None = None
         self._slot: Slot | None = None
+
+    @property
+    def reads_markings(self) -> bool:
+        """Whether :meth:`update` would read paint returns (a perpendicular slot's bay
+        lines): not once the slot is parallel; the caller may then pass None."""
+        return self._kind != "parallel"
 
     @property
     def slot(self) -> Slot | None:
@@ -167,7 +185,7 @@ class SlotFusion:
             du, dv = q.x - ox, q.y - oy
             u, v = c * du + s * dv, c * dv - s * du
             track = self._track_at(u)
-            track.edges.append(
+            track.add(
                 (
                     u - q.length / 2.0,
                     u + q.length / 2.0,
@@ -176,7 +194,6 @@ class SlotFusion:
                     math.remainder(q.yaw - oyaw, _TWO_PI),
                 )
             )
-            track.u = float(np.median([(e[0] + e[1]) / 2.0 for e in track.edges]))
             if self._kind == "perpendicular":
                 self._measure_front(track, markings)
             if q is nearest:
@@ -212,15 +229,13 @@ class SlotFusion:
                 track.line_ends.append(float(mv[on_line].max()))
 
     def _fused(self, track: _Track | None) -> Slot | None:
-        if track is None or not track.edges:
+        if track is None or track.n == 0:
             return self._slot
-        e = np.array(track.edges)
-        u0, u1 = float(np.median(e[:, 0])), float(np.median(e[:, 1]))
+        e = track.edges
+        u0, u1, _, v1, dyaw = np.median(e, axis=0).tolist()
         v0 = float(np.quantile(e[:, 2], self.back_quantile))
-        v1 = float(np.median(e[:, 3]))
         if track.line_ends:
             v1 = max(v1, float(np.quantile(track.line_ends, self.front_quantile)))
-        dyaw = float(np.median(e[:, 4]))
         ox, oy, oyaw = self._frame
         c, s = math.cos(oyaw), math.sin(oyaw)
         um, vm = (u0 + u1) / 2.0, (v0 + v1) / 2.0
