@@ -22,12 +22,12 @@ taken: once the car has turned more than 45 deg from the row, the pipeline, whic
 the row relative to the car's heading, reports slots of the other kind metres away. The
 measurements of one gap form a track (centres within ``gate_m`` along the row); the slot
 reported is the track of this scan's nearest agreeing detection, held through scans with
-none. Once the car's heading departs from the row direction by more than ``freeze_rad``
-(it starts its manoeuvre), no scan is taken any more: from there on the slot's
-neighbours are seen from within it and the pipeline misreads them (measured on the main
-job's episodes, ``docs/experiments.md``, 2026-12-17).
+none. After the first detection, no scan is taken while the car's heading departs from
+the row direction by more than ``freeze_rad`` (it has started its manoeuvre): from there
+on the slot's neighbours are seen from within it and the pipeline misreads them (measured
+on the main job's episodes, ``docs/experiments.md``, 2026-12-17).
 
-Pure numpy, no state beyond the lists of measurements; deterministic.
+Pure numpy; the state is the measurements of the episode so far; deterministic.
 """
 
 from __future__ import annotations
@@ -169,7 +169,9 @@ class SlotFusion:
             self._kind = first.kind
             self._frame = (first.x, first.y, first.yaw)
         ox, oy, oyaw = self._frame
-        if abs(math.remainder(syaw - oyaw, _TWO_PI)) > self.freeze_rad:
+        # The first detection is taken at any heading: a goal as soon as a slot is seen.
+        turned = abs(math.remainder(syaw - oyaw, _TWO_PI)) > self.freeze_rad
+        if turned and self._active is not None:
             return self._slot
         agree = [
             q

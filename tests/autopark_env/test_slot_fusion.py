@@ -79,6 +79,8 @@ def test_no_scan_is_taken_once_the_heading_leaves_the_row():
     assert fusion.update([off], (x, y, FREEZE_RAD + 0.01)) is held
     assert fusion.update([off], (x, y, -FREEZE_RAD - 0.01)) is held
     assert fusion.update([off], (x, y, FREEZE_RAD - 0.01)) != held
+    # The first detection is taken at any heading (a goal as soon as a slot is seen).
+    assert SlotFusion().update([TRUE], (x, y, 0.6)) == TRUE
 
 
 def test_another_gap_is_a_track_of_its_own():
