@@ -2,7 +2,8 @@
 
 The expert drives the main job's episodes (``evaluate.py``'s defaults: ``start="search"``,
 LiDAR perception, the realistic imperfections); the env's observation carries the goal of
-the slot its pipeline detects (``goal_source="perception"``, the default with LiDAR). Per
+the slot its pipeline detects, fused over the scans (``goal_source="perception"``, the
+default with LiDAR). Per
 episode: the step and simulated time of the first detection, the perceived goal's error
 against the true goal (position [m], heading [deg]) at that step, when the expert starts
 its manoeuvre (its first plan at the start point, ``parking_started_time_s``) and at the
