@@ -3,13 +3,13 @@
 The expert drives the main job's episodes (``evaluate.py``'s defaults: ``start="search"``,
 LiDAR perception, the realistic imperfections); the env's observation carries the goal of
 the slot its pipeline detects, fused over the scans (``goal_source="perception"``, the
-default with LiDAR). Per
-episode: the step and simulated time of the first detection, the perceived goal's error
-against the true goal (position [m], heading [deg]) at that step, when the expert starts
-its manoeuvre (its first plan at the start point, ``parking_started_time_s``) and at the
-episode's end, the largest error after the first detection, how often the goal jumps by
-more than 0.5 m between two steps, and the reward of the first detected step against the
-placeholder's. Per kind: median, 95th percentile and worst of each error.
+default with LiDAR). Per episode: the step and simulated time of the first detection, the
+perceived goal's error against the true goal (position [m], heading [deg]) at that step,
+when the expert starts its manoeuvre (its first plan at the start point,
+``parking_started_time_s``) and at the episode's end, the largest error after the first
+detection, how often the goal jumps by more than 0.5 m between two steps, and the reward of
+the first detected step against the placeholder's. Per kind: median, 95th percentile and
+worst of each error.
 
     python benchmarks/goal_detection.py --episodes 10 --json runs/goal_detection.json
 """
