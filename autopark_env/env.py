@@ -17,6 +17,7 @@ from autopark_env.config import EnvConfig
 from autopark_env.config_utils import key_names
 from autopark_env.dynamics import ACCEL_MAX, BRAKE_MAX
 from autopark_env.ego_vehicle import EgoVehicle
+from autopark_env.movers import MoverSim
 from autopark_env.observation import ObservationLayout
 from autopark_env.reward import RewardSpec, reward_batch, reward_one, slot_in_goal_frame
 from autopark_env.scenarios import KINDS as SCENE_KINDS
@@ -308,7 +309,10 @@ class ParkingEnv(gym.Env):
         self.display_path: np.ndarray | None = None
         self._renderer = None
         self._collision = False
+        self._moving_contact = False
         self._out_of_bounds = False
+        self.movers: MoverSim | None = None
+        """The episode's moving obstacles (None: the scene has none)."""
         self.case = None
         """The :class:`~autopark_env.tpcap_case.TpcapCase` of kind 'tpcap' (None otherwise)."""
         if cfg.kind == "tpcap":
@@ -350,9 +354,14 @@ class ParkingEnv(gym.Env):
             if self.case is not None
             else slot_in_goal_frame((slot.x, slot.y, slot.yaw), *self._slot_frame[4:], self._goal)
         )
-        self._set_rectangles(scene.obstacle_rectangles())
+        self._static_rects = scene.obstacle_rectangles()
+        self.movers = MoverSim(scene.movers) if scene.movers else None
+        self._set_rectangles(self._static_rects)
+        if self.movers is not None and cfg.perception == "ground_truth":
+            self._set_rectangles(np.concatenate([self._static_rects, self.movers.rectangles()]))
         self.time = 0.0
         self._collision = False
+        self._moving_contact = False
         self._out_of_bounds = False
         self.trail.clear()
         self.trail.append((self.vehicle.x, self.vehicle.y))
@@ -379,6 +388,7 @@ class ParkingEnv(gym.Env):
         vehicle = self.vehicle
         checker = self.collision_checker
         dt = self._sim_dt
+        movers = self.movers
         for _ in range(self._substeps):
             vehicle.step(dt)
             self.time += dt
@@ -387,6 +397,14 @@ class ParkingEnv(gym.Env):
                 self._collision = contact == CONTACT_OBSTACLE
                 self._out_of_bounds = contact == CONTACT_BOUNDS
                 break
+            if movers is not None:
+                footprint = checker.corners(vehicle.x, vehicle.y, vehicle.yaw)
+                movers.step(dt, footprint)
+                if movers.touches(footprint):
+                    self._moving_contact = True
+                    break
+        if movers is not None and self.config.perception == "ground_truth":
+            self._set_rectangles(np.concatenate([self._static_rects, movers.rectangles()]))
         self.trail.append((vehicle.x, vehicle.y))
         self._observed_pose = self._observe_pose()
         if self.lidar is not None and self.time >= self._next_scan - 1e-9:
@@ -394,7 +412,9 @@ class ParkingEnv(gym.Env):
         obs = self._observation()
         info = self._info()
         reward = self.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)
-        terminated = info["is_success"] or self._collision or self._out_of_bounds
+        terminated = (
+            info["is_success"] or self._collision or self._out_of_bounds or self._moving_contact
+        )
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, False, info
@@ -490,6 +510,7 @@ class ParkingEnv(gym.Env):
             trail=self.trail,
             display_path=self.display_path,
             perceived_rectangles=self._rects if lidar_perception else None,
+            movers=self.movers.shapes() if self.movers is not None else ((), ()),
             detected_slot=self._detected_slot if lidar_perception else None,
         )
         return self._renderer.render(snapshot)
@@ -642,7 +663,8 @@ class ParkingEnv(gym.Env):
         """Take one LiDAR revolution; with LiDAR perception, refresh the rectangles."""
         true_pose = self.vehicle.rear_axle_pose
         sensor_pose = self.lidar.sensor_pose(true_pose)
-        points = self.lidar.scan(self.scene, sensor_pose, self.np_random)
+        shapes = self.movers.shapes() if self.movers is not None else ((), ())
+        points = self.lidar.scan(self.scene, sensor_pose, self.np_random, movers=shapes)
         self._sensor_pose = sensor_pose
         # What the car reports: the sensor pose through its own (noisy) localisation.
         self._reported_sensor_pose = self.lidar.sensor_pose(self._observed_pose)
@@ -722,6 +744,7 @@ class ParkingEnv(gym.Env):
         success = (
             not self._collision
             and not self._out_of_bounds
+            and not self._moving_contact
             and abs(v.speed) <= cfg.success_speed_mps
             and pos_err <= cfg.success_position_m
             and head_err <= cfg.success_heading_rad
@@ -730,6 +753,7 @@ class ParkingEnv(gym.Env):
         info = {
             "is_success": bool(success),
             "collision": self._collision,
+            "moving_contact": self._moving_contact,
             "out_of_bounds": self._out_of_bounds,
             "slot": dict(self._slot_info),
             "goal": self._goal,

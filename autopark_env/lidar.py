@@ -163,11 +163,13 @@ class RayCast:
     hit_id: np.ndarray
 
 
-def scene_primitives(scene: Scene) -> np.ndarray:
+def scene_primitives(scene: Scene, movers=((), ())) -> np.ndarray:
     """The scene's shapes as upright prisms in the world frame, shape (P, 10).
 
     Rows: each box (kerbs, walls, markings as ``_MARKING``), then for each car its body and
-    its cabin box, then each cylinder. See the column layout at the top of the module.
+    its cabin box, then each cylinder; then the ``movers`` ``(cars, cylinders)`` at their
+    pose now (:meth:`autopark_env.movers.MoverSim.shapes`) the same way. See the column
+    layout at the top of the module.
     """
     rows = []
     for b in scene.boxes:
@@ -180,7 +182,15 @@ def scene_primitives(scene: Scene) -> np.ndarray:
             rows.append(
                 (_BOX, b.x, b.y, c, s, b.length / 2, b.width / 2, 0.0, b.height, b.intensity)
             )
-    for car in scene.cars:
+    rows += _car_rows(scene.cars) + _cylinder_rows(scene.cylinders)
+    rows += _car_rows(movers[0]) + _cylinder_rows(movers[1])
+    return np.array(rows, dtype=np.float64).reshape(-1, _N_COLS)
+
+
+def _car_rows(cars) -> list[tuple]:
+    """Body and cabin rows of each car."""
+    rows = []
+    for car in cars:
         c, s = math.cos(car.yaw), math.sin(car.yaw)
         rows.append(
             (
@@ -212,22 +222,14 @@ def scene_primitives(scene: Scene) -> np.ndarray:
                 car.paint,
             )
         )
-    for cyl in scene.cylinders:
-        rows.append(
-            (
-                _CYLINDER,
-                cyl.x,
-                cyl.y,
-                cyl.radius,
-                0.0,
-                0.0,
-                0.0,
-                cyl.z_min,
-                cyl.z_max,
-                cyl.intensity,
-            )
-        )
-    return np.array(rows, dtype=np.float64).reshape(-1, _N_COLS)
+    return rows
+
+
+def _cylinder_rows(cylinders) -> list[tuple]:
+    return [
+        (_CYLINDER, cyl.x, cyl.y, cyl.radius, 0.0, 0.0, 0.0, cyl.z_min, cyl.z_max, cyl.intensity)
+        for cyl in cylinders
+    ]
 
 
 # ----------------------------------------------------------------------------------------
@@ -477,15 +479,21 @@ class HDL32E:
         syaw = math.pi - (math.pi - syaw) % (2.0 * math.pi)
         return (float(sx), float(sy), float(cfg.mount_height), float(syaw))
 
-    def _primitives(self, scene: Scene) -> np.ndarray:
-        # Scenes are frozen: pack once per scene, not once per revolution.
+    def _primitives(self, scene: Scene, movers=((), ())) -> np.ndarray:
+        # Scenes are frozen: pack once per scene, not once per revolution; the movers,
+        # where there are any, are packed at every revolution, at their pose then.
         if scene is not self._scene:
             self._prims = scene_primitives(scene)
             self._scene = scene
+        if movers[0] or movers[1]:
+            rows = _car_rows(movers[0]) + _cylinder_rows(movers[1])
+            return np.concatenate([self._prims, np.array(rows, dtype=np.float64)])
         return self._prims
 
-    def cast(self, scene: Scene, sensor_pose) -> RayCast:
-        """Noise-free first hits of every ray (see :class:`RayCast`)."""
+    def cast(self, scene: Scene, sensor_pose, movers=((), ())) -> RayCast:
+        """Noise-free first hits of every ray (see :class:`RayCast`); ``movers``: the moving
+        obstacles ``(cars, cylinders)`` where they are at scan time (their ``hit_id`` follow
+        the scene's, in :func:`scene_primitives` order)."""
         ox, oy, oz, yaw = _check_sensor_pose(sensor_pose)
         cfg = self.config
         shape = (cfg.n_beams, cfg.n_azimuth)
@@ -493,7 +501,7 @@ class HDL32E:
         int_out = np.zeros(shape)
         id_out = np.full(shape, _NO_HIT, dtype=np.int64)
         _cast_kernel(
-            self._primitives(scene),
+            self._primitives(scene, movers),
             ox,
             oy,
             oz,
@@ -508,18 +516,21 @@ class HDL32E:
         )
         return RayCast(rng_out, int_out, id_out)
 
-    def scan(self, scene: Scene, sensor_pose, rng: np.random.Generator) -> np.ndarray:
+    def scan(
+        self, scene: Scene, sensor_pose, rng: np.random.Generator, movers=((), ())
+    ) -> np.ndarray:
         """One revolution: returns, shape (N, 4) float32 ``[x, y, z, intensity]``, sensor frame.
 
         Sensor frame: x ahead, y left, z up, origin at the sensor (the ground under it is at
         ``z = -mount_height``). Rays with no hit within ``max_range``, hits closer than
         ``min_range`` and dropped-out returns are left out. Noise: Gaussian on the range
         (along the ray) and on the intensity; ``rng`` draws, in this order, the range
-        noise, the dropout and the intensity noise of the hit rays.
+        noise, the dropout and the intensity noise of the hit rays. ``movers``: as in
+        :meth:`cast`.
         """
         if not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-        cast = self.cast(scene, sensor_pose)
+        cast = self.cast(scene, sensor_pose, movers)
         return self._to_points(cast, rng)
 
     def _to_points(self, cast: RayCast, rng: np.random.Generator) -> np.ndarray:
@@ -669,7 +680,7 @@ def _ref_in_rectangle(px, py, prim) -> bool:
 
 
 def reference_scan(
-    scene: Scene, sensor_pose, config: LidarConfig | None = None, columns=None
+    scene: Scene, sensor_pose, config: LidarConfig | None = None, columns=None, movers=((), ())
 ) -> RayCast:
     """Straightforward caster: every ray against every primitive, one ray at a time.
 
@@ -679,7 +690,7 @@ def reference_scan(
     """
     config = config or LidarConfig()
     ox, oy, oz, yaw = _check_sensor_pose(sensor_pose)
-    prims = [tuple(row) for row in scene_primitives(scene)]
+    prims = [tuple(row) for row in scene_primitives(scene, movers)]
     azimuths = config.azimuths()
     cols = np.arange(config.n_azimuth) if columns is None else np.asarray(columns, dtype=int)
     elevations = config.elevations()

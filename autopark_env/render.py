@@ -45,6 +45,7 @@ CROWN = (46, 130, 60, 150)
 POLE = (40, 40, 44)
 TYRE = (20, 20, 20)
 GLASS = (40, 52, 66)
+MOVER = (230, 60, 50)
 PALETTE = [
     (180, 40, 40),
     (220, 220, 225),
@@ -80,6 +81,8 @@ class Snapshot:
     None where perception is ground truth (nothing perceived to draw)."""
     detected_slot: Mapping[str, Any] | None = None
     """The slot the LiDAR perception found (``center``, ``length``, ``depth``), or None."""
+    movers: tuple = ((), ())
+    """The moving obstacles now: cars (``ParkedCar``) and pedestrians (``Cylinder``)."""
 
 
 def _shade(color, factor: float):
@@ -265,6 +268,28 @@ class Renderer:
                 pg.draw.circle(self.overlay, (30, 90, 40, 180), center, radius, 1)
         surf.blit(self.overlay, (0, 0))
 
+    def _draw_movers(self, cars, people) -> None:
+        """Moving cars in the mover colour, pedestrians as a body disc with a head."""
+        pg = self.pygame
+        for car in cars:
+            self._draw_car(
+                car.x,
+                car.y,
+                car.yaw,
+                car.length,
+                car.width,
+                MOVER,
+                car.cabin_length,
+                car.cabin_offset,
+                outline=(255, 255, 255),
+            )
+        for person in people:
+            center = self._px((person.x, person.y))[0]
+            radius = max(3, int(person.radius * self.scale))
+            pg.draw.circle(self.surface, MOVER, center, radius)
+            pg.draw.circle(self.surface, (255, 255, 255), center, radius, 1)
+            pg.draw.circle(self.surface, (240, 200, 160), center, max(2, radius // 2))
+
     def render(self, snap: Snapshot):
         """Draw ``snap``; an RGB image, shape (H, W, 3) uint8, in ``rgb_array`` mode, else None."""
         pg = self.pygame
@@ -289,6 +314,7 @@ class Renderer:
             d = snap.detected_slot
             cx, cy, yaw = d["center"]
             self._poly(surf, PERCEIVED, rectangle_polygon(cx, cy, yaw, d["length"], d["depth"]), 1)
+        self._draw_movers(*snap.movers)
         veh = snap.vehicle
         v = veh.params
         cx, cy = veh.position
@@ -315,6 +341,8 @@ class Renderer:
             )
             if info["collision"]:
                 text += "  COLLISION"
+            if info.get("moving_contact"):
+                text += "  CONTACT"
             if info["is_success"]:
                 text += "  PARKED"
             label = self.font.render(text, True, (255, 255, 255), (0, 0, 0))

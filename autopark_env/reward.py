@@ -17,7 +17,8 @@ stored ``info`` (where ``is_success`` was judged against the original goal):
   case), the car stands (``|info["speed"]| <= speed_mps``), and it has not crashed. At the
   episode's own goal this is the env's ``is_success`` judged on the observed pose (the one
   the goal vector encodes; without localisation noise, the true one);
-* **crash** (``info["collision"]`` or ``info["out_of_bounds"]``) and **standing** do not
+* **crash** (``info["collision"]``, ``info["out_of_bounds"]`` or ``info["moving_contact"]``)
+  and **standing** do not
   depend on the goal, so they are read from ``info``.
 
 A relabelled goal the car did reach earns the bonus; an original success relabelled with
@@ -102,7 +103,7 @@ def reward_one(spec: RewardSpec, achieved, desired, info: dict[str, Any]) -> flo
     dist = abs(a0 - d0) * w0 + abs(a1 - d1) * w1 + abs(a2 - d2) * w2 + abs(a3 - d3) * w3
     # The batch's numpy power for p != 0.5: math.pow may round differently.
     reward = -math.sqrt(dist) if spec.p == 0.5 else -float(np.power(np.array([dist]), spec.p)[0])
-    crash = bool(info.get("collision", False) or info.get("out_of_bounds", False))
+    crash = _crashed(info)
     if crash:
         return reward - spec.collision_penalty
     if abs(float(info.get("speed", math.inf))) > spec.speed_mps:
@@ -143,7 +144,7 @@ def reward_batch(spec: RewardSpec, achieved: np.ndarray, desired: np.ndarray, in
     has_slot = np.zeros(n, dtype=bool)
     slots = np.zeros((n, 6))
     for i, info in enumerate(infos):
-        crash[i] = bool(info.get("collision", False) or info.get("out_of_bounds", False))
+        crash[i] = _crashed(info)
         speed[i] = abs(float(info.get("speed", math.inf)))
         slot = info.get("slot_in_goal_frame")
         if slot is not None:
@@ -171,3 +172,13 @@ def reward_batch(spec: RewardSpec, achieved: np.ndarray, desired: np.ndarray, in
         inside &= (np.abs(sc * qx + ss * qy) <= hl) & (np.abs(sc * qy - ss * qx) <= hd)
     success &= inside | ~has_slot
     return reward - spec.collision_penalty * crash + spec.success_reward * success
+
+
+def _crashed(info) -> bool:
+    """A crash: a collision with a static obstacle, leaving the bounds, or a contact with a
+    moving obstacle (``info["moving_contact"]``, absent where the scene has none)."""
+    return bool(
+        info.get("collision", False)
+        or info.get("out_of_bounds", False)
+        or info.get("moving_contact", False)
+    )

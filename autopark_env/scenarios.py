@@ -23,6 +23,7 @@ import numpy as np
 
 from autopark_env.config_utils import check_choice, check_interval, check_range
 from autopark_env.geometry import pose_from_body_center
+from autopark_env.movers import MOVER_KINDS, draw_movers
 from autopark_env.scene import INTENSITY, Box, Cylinder, ParkedCar, Scene, Slot
 from autopark_env.vehicle_params import VehicleParams
 
@@ -99,6 +100,12 @@ FAMILIES: dict[str, SceneFamily] = {
         "one or two gaps too small to park in (parallel 1.1-1.3 car lengths, 0.78-0.92x "
         "eq 3; perpendicular 0.9-1.05 car widths, 0.74-0.86x eq 6) before the real slot",
     ),
+    "moving": SceneFamily(
+        {"movers": ("pedestrian", "car"), "parallel_aisle_width": (6.0, 7.0)},
+        "a pedestrian crossing the aisle ahead of the car and a car driving along the aisle "
+        "toward it, yielding (:mod:`autopark_env.movers`); parallel aisles of 6-7 m, so that "
+        "the oncoming car passes the searching car",
+    ),
 }
 """The scene families, by name: ``SceneConfig(family=name)``, or ``config={"scene":
 {"family": name}}`` at ``gym.make``. Sizes are in the generator's units (car lengths, car
@@ -112,6 +119,8 @@ _FAMILY_DEFAULTS: dict[str, Any] = {
     "cars_before_slot": (2, 4),
     "exact_slot": False,
     "decoys": (0, 0),
+    "movers": (),
+    "parallel_aisle_width": (5.0, 7.0),
 }
 """Values of the fields a family may set (default None), where the family leaves them."""
 START_CLEARANCE = 0.2
@@ -144,8 +153,9 @@ class SceneConfig:
     (the cars after the slot move along the row to make it so); default False: it is the gap
     between their untilted extents, and tilted neighbours take up to a few centimetres
     (parallel) or about 0.15 m (perpendicular) off it."""
-    parallel_aisle_width: tuple[float, float] = (5.0, 7.0)
-    """Clear width between the parallel row and the obstacles opposite [m]."""
+    parallel_aisle_width: tuple[float, float] | None = None
+    """Clear width between the parallel row and the obstacles opposite [m]; default
+    (5.0, 7.0)."""
     perpendicular_aisle_width: tuple[float, float] | None = None
     """Clear width between the perpendicular row and the opposite row [m] (the drivable
     bounds end there); default (6.0, 7.5). The wide-aisle exit of eq 5-6 sweeps 4.56 m for
@@ -179,6 +189,10 @@ class SceneConfig:
     """'near' start: heading drawn within +- this many degrees of the aisle direction."""
     search_start_distance: tuple[float, float] = (3.0, 6.0)
     """'search' start: distance of the front bumper behind the first parked car [m]."""
+    movers: tuple[str, ...] | None = None
+    """Moving obstacles, each one of :data:`autopark_env.movers.MOVER_KINDS` ('pedestrian',
+    'car'), at most one of each; default (): none. Drawn after everything static, so a
+    scene without movers is the scene the same seed draws without them asked for."""
 
     def __post_init__(self) -> None:
         check_choice("scene.family", self.family, tuple(FAMILIES))
@@ -186,6 +200,14 @@ class SceneConfig:
         for name, default in _FAMILY_DEFAULTS.items():
             if getattr(self, name) is None:
                 object.__setattr__(self, name, preset.get(name, default))
+        movers = self.movers
+        if isinstance(movers, str) or not isinstance(movers, (tuple, list)):
+            raise ValueError(f"scene.movers must be a list of {list(MOVER_KINDS)}, got {movers!r}")
+        for kind in movers:
+            check_choice("scene.movers", kind, MOVER_KINDS)
+        if len(set(movers)) != len(movers):
+            raise ValueError(f"scene.movers may name each kind once, got {list(movers)}")
+        object.__setattr__(self, "movers", tuple(str(k) for k in movers))
         # Ranges are stored as checked: tuples of Python floats (ints for the counts).
         for name, low, high in _FLOAT_RANGES:
             value = check_interval(f"scene.{name}", getattr(self, name), low, high)
@@ -456,6 +478,19 @@ def _finish(
     x_min = min(x_lo, x) - max(12.0, rear_reach + START_ROOM)
     x_max = max(x_hi + 12.0, x + front_reach + START_ROOM)
     bounds = (x_min, x_max, -KERB_WIDTH, row_depth + aisle_width)
+    movers = ()
+    if config.movers:  # no draw at all without movers: the other scenes keep their draws
+        movers = draw_movers(
+            rng,
+            config.movers,
+            start_pose,
+            start,
+            vehicle.wheelbase + vehicle.front_overhang,
+            bounds,
+            row_depth,
+            aisle_width,
+            _draw_parked_car,
+        )
     return Scene(
         kind=kind,
         cars=tuple(cars),
@@ -467,6 +502,7 @@ def _finish(
         bounds=bounds,
         row_depth=row_depth,
         aisle_width=aisle_width,
+        movers=movers,
     )
 
 

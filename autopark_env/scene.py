@@ -161,7 +161,7 @@ class Slot:
 
 @dataclass(frozen=True)
 class Scene:
-    """Everything static in one episode, plus the start and goal poses of the ego car."""
+    """Everything static in one episode, the movers' specs, the start and goal poses of the ego car."""
 
     kind: str
     cars: tuple[ParkedCar, ...]
@@ -181,6 +181,10 @@ class Scene:
     """Clear width of the aisle between the row and the obstacles opposite [m] (NaN: no row)."""
     polygon_obstacles: tuple[PolygonObstacle, ...] = ()
     """Obstacles known only by their outline (a TPCAP case's)."""
+    movers: tuple = ()
+    """Moving obstacles (:mod:`autopark_env.movers` specs: a pedestrian, a car), drawn with
+    the scene; not part of the static outlines and rectangles below (the env moves them
+    and tests them apart)."""
     _polygons: list = field(default=None, repr=False, compare=False)
 
     def obstacle_polygons(self, max_height: float = 1.5) -> list[np.ndarray]:
