@@ -27,7 +27,10 @@ footprint, grown by :data:`CAR_YIELD_MARGIN`, lies in the strip it would sweep b
 stopping (its braking distance at :data:`CAR_DECELERATION` plus :data:`CAR_YIELD_GAP`
 ahead of its front), it brakes to a stop and waits; it accelerates
 (:data:`CAR_ACCELERATION`) back to its speed once the strip is clear, passing the ego on
-the far side of the aisle. It never drives into the ego: a contact is the ego's doing.
+the far side of the aisle. Stopped for :data:`CAR_BACKOFF_AFTER` with the ego still in its
+way (the ego wants to go where the car stands: a start point in the car's lane), it backs
+off along its lane at :data:`CAR_BACKOFF_SPEED` until :data:`CAR_BACKOFF_GAP` more lies
+between them, and waits there. It never drives into the ego: a contact is the ego's doing.
 """
 
 from __future__ import annotations
@@ -68,6 +71,13 @@ CAR_DECELERATION = 3.0
 """Braking of the moving car [m/s^2]."""
 CAR_ACCELERATION = 1.5
 """Acceleration of the moving car back to its speed [m/s^2]."""
+CAR_BACKOFF_AFTER = 2.0
+"""The moving car, stopped this long for the ego, backs off [s] ..."""
+CAR_BACKOFF_SPEED = 1.0
+"""... at this speed [m/s] ..."""
+CAR_BACKOFF_GAP = 5.0
+"""... until the ego is this far ahead of its yield strip's end [m] (or it is back where
+it entered)."""
 
 
 @dataclass(frozen=True)
@@ -211,6 +221,7 @@ class MoverSim:
         self._progress = [0.0 for _ in self.specs]
         self._speed = [s.speed if isinstance(s, MovingCarSpec) else 0.0 for s in self.specs]
         self._done = [False for _ in self.specs]
+        self._waited = [0.0 for _ in self.specs]
 
     def step(self, dt: float, ego_polygon: np.ndarray) -> None:
         """Advance every mover by ``dt`` [s]; ``ego_polygon`` (4, 2): the ego's footprint."""
@@ -241,13 +252,35 @@ class MoverSim:
         x = spec.x_from + direction * self._progress[i]
         v = self._speed[i]
         length, width = spec.body.length, spec.body.width
+        backing = self._waited[i] >= CAR_BACKOFF_AFTER
         reach = v * v / (2.0 * CAR_DECELERATION) + CAR_YIELD_GAP
+        if backing:
+            reach += CAR_BACKOFF_GAP
         # The strip swept before stopping: from its rear to ``reach`` past its front.
         cx = x + direction * reach / 2.0
         strip = rectangle_polygon(cx, spec.y, 0.0, length + reach, width)
         if polygons_touch(strip, _grown(ego, CAR_YIELD_MARGIN)):
-            v = max(0.0, v - CAR_DECELERATION * dt)
+            if v > 0.0:
+                v = max(0.0, v - CAR_DECELERATION * dt)
+            elif backing:
+                self._progress[i] = max(0.0, self._progress[i] - CAR_BACKOFF_SPEED * dt)
+            else:
+                self._waited[i] += dt
+        elif backing:
+            self._waited[i] = CAR_BACKOFF_AFTER  # backed off: wait there while the ego is near
+            if not polygons_touch(
+                rectangle_polygon(
+                    x + direction * (reach + CAR_BACKOFF_GAP) / 2.0,
+                    spec.y,
+                    0.0,
+                    length + reach + CAR_BACKOFF_GAP,
+                    width,
+                ),
+                _grown(ego, CAR_YIELD_MARGIN),
+            ):
+                self._waited[i] = 0.0  # the ego has gone: drive on
         else:
+            self._waited[i] = 0.0
             v = min(spec.speed, v + CAR_ACCELERATION * dt)
         self._speed[i] = v
         self._progress[i] += v * dt

@@ -78,7 +78,7 @@ class EpisodeRecord:
     success: bool
     """The env's ``is_success`` on the last step."""
     collision: bool
-    """The env reported a collision on any step."""
+    """The env reported a collision with a static obstacle on any step."""
     out_of_bounds: bool
     """The car left the drivable area (the env ends the episode; not a collision)."""
     truncated: bool
@@ -117,6 +117,9 @@ class EpisodeRecord:
     wrong_slot_attempts: int | None = None
     """How many of those wrong slots the agent planned a parking manoeuvre into (its
     ``slots_attempted``), rather than giving them up on a closer look first."""
+    moving_contact: bool | None = None
+    """The car touched a moving obstacle (the env's ``info["moving_contact"]``; it ends the
+    episode, and is not a collision); None in records written before movers existed."""
     video_path: str | None = None
     error: str | None = None
     """The exception that ended the episode, if one did (then nothing else is measured)."""
@@ -288,7 +291,9 @@ def summarize(records: list[EpisodeRecord] | list[dict], include_series: bool = 
     Returns a dict with ``episodes_count``; ``success_rate``, ``collision_rate`` and their
     95 % Wilson intervals ``success_rate_ci95``, ``collision_rate_ci95`` (``[low, high]``);
     ``wrong_slots_taken`` and ``wrong_slot_attempts``, totals over the episodes that count
-    them (None if none does);
+    them (None if none does); ``moving_contacts``, ``moving_contact_rate`` and its
+    ``moving_contact_rate_ci95``, over every episode (a record without the field counts as
+    no contact);
     for each of :data:`SUMMARY_METRICS` a dict ``{"median", "p95", "n"}`` over the episodes
     where that metric is finite (``None`` where there are none; an episode that ended in an
     exception counts as a failure and adds to no metric); and ``episodes``, one
@@ -298,6 +303,7 @@ def summarize(records: list[EpisodeRecord] | list[dict], include_series: bool = 
     n = len(recs)
     successes = sum(bool(r.success) for r in recs)
     collisions = sum(bool(r.collision) for r in recs)
+    contacts = sum(bool(r.moving_contact) for r in recs)
     out: dict[str, Any] = {
         "episodes_count": n,
         "successes": successes,
@@ -307,6 +313,9 @@ def summarize(records: list[EpisodeRecord] | list[dict], include_series: bool = 
         "success_rate_ci95": list(wilson_interval(successes, n)),
         "collision_rate": collisions / n if n else math.nan,
         "collision_rate_ci95": list(wilson_interval(collisions, n)),
+        "moving_contacts": contacts,
+        "moving_contact_rate": contacts / n if n else math.nan,
+        "moving_contact_rate_ci95": list(wilson_interval(contacts, n)),
         "wrong_slots_taken": _total(r.wrong_slots_taken for r in recs),
         "wrong_slot_attempts": _total(r.wrong_slot_attempts for r in recs),
     }

@@ -144,6 +144,7 @@ TABLE_COLUMNS = (
     ("n", None),
     ("success [95% CI]", None),
     ("collision [95% CI]", None),
+    ("mover contact [95% CI]", None),
     ("pos err cm", ("final_position_error_m", 100.0, 1)),
     ("heading err deg", ("final_heading_error_deg", 1.0, 2)),
     ("max track err cm", ("max_tracking_error_m", 100.0, 1)),
@@ -193,8 +194,9 @@ def format_table(results: dict) -> str:
                 str(s["episodes_count"]),
                 _rate(s, "success_rate"),
                 _rate(s, "collision_rate"),
+                _rate(s, "moving_contact_rate") if "moving_contact_rate" in s else "-",
             ]
-            row += [_fmt(s[m], scale, d) for _, spec in TABLE_COLUMNS[5:] for m, scale, d in [spec]]
+            row += [_fmt(s[m], scale, d) for _, spec in TABLE_COLUMNS[6:] for m, scale, d in [spec]]
             if s["errors"]:
                 row[2] += f" ({s['errors']} errors)"
             rows.append(row)

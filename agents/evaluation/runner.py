@@ -86,6 +86,7 @@ class EpisodeLog:
         self.times: list[float] = []
         self.frames: list[np.ndarray] = []
         self.collision = bool(info.get("collision", False))
+        self.moving_contact = bool(info.get("moving_contact", False))
         self.out_of_bounds = bool(info.get("out_of_bounds", False))
         self.parked_time: float | None = None
         self.parking_started: float | None = None
@@ -107,6 +108,7 @@ class EpisodeLog:
         self.poses.append(pose)
         self.speeds.append(float(info.get("speed", math.nan)))
         self.collision = self.collision or bool(info.get("collision", False))
+        self.moving_contact = self.moving_contact or bool(info.get("moving_contact", False))
         self.out_of_bounds = self.out_of_bounds or bool(info.get("out_of_bounds", False))
         # The env's own clock when it reports one (its substeps may end early on contact).
         self.times.append(float(info.get("time", (step.index + 1) * self.dt)))
@@ -190,6 +192,7 @@ class EpisodeLog:
             slot_tightness=slot_length / slot_min if slot_min > 0 else math.nan,
             success=bool(info.get("is_success", False)),
             collision=self.collision,
+            moving_contact=self.moving_contact,
             out_of_bounds=self.out_of_bounds,
             truncated=bool(outcome.truncated and not outcome.terminated),
             final_position_error_m=float(info.get("position_error_m", math.nan)),

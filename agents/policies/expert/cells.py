@@ -5,7 +5,8 @@ A scan adds its returns in time proportional to their number: an open-addressing
 table finds each return's cell, rows are kept in the order the cells were first seen, and
 what is read (keys, counts, mean points) is sorted by cell key once after each change.
 A scan's returns are summed per cell first, in point order, and each cell's scan sum is
-then added to its total.
+then added to its total. A cell can be emptied (:meth:`CellLayer.erase`: the map forgets
+what a later scan saw through); it is read as never seen until a return falls in it again.
 """
 
 from __future__ import annotations
@@ -112,6 +113,28 @@ def _accumulate(
     return n
 
 
+@numba.njit(cache=True)
+def _erase(keys_to_erase, table, keys, counts, sums):  # pragma: no cover (compiled)
+    """Empty the cells of ``keys_to_erase`` (absent keys are skipped); return how many."""
+    mask = table.shape[0] - 1
+    erased = 0
+    for key in keys_to_erase:
+        h = _slot(key, mask)
+        while True:
+            r = table[h]
+            if r < 0:
+                break
+            if keys[r] == key:
+                if counts[r] > 0.0:
+                    erased += 1
+                counts[r] = 0.0
+                sums[r, 0] = 0.0
+                sums[r, 1] = 0.0
+                break
+            h = (h + 1) & mask
+    return erased
+
+
 class CellLayer:
     """Cells of one layer: their keys, the number of returns in each, their coordinate sums.
 
@@ -172,6 +195,17 @@ class CellLayer:
         self._scans += 1
         self._sorted = None
 
+    def erase(self, keys: np.ndarray) -> int:
+        """Empty the cells of ``keys`` (int64, as :func:`cell_keys`): they read as never
+        seen until a return falls in them again. Returns how many were not empty."""
+        keys = np.ascontiguousarray(keys, dtype=np.int64)
+        if len(keys) == 0 or self._n == 0:
+            return 0
+        erased = _erase(keys, self._table, self._keys, self._counts, self._sums)
+        if erased:
+            self._sorted = None
+        return int(erased)
+
     def _reserve(self, rows: int) -> None:
         """Room for ``rows`` cells, the hash table at most half full (capacities doubled)."""
         capacity = len(self._keys)
@@ -200,6 +234,9 @@ class CellLayer:
         if self._sorted is None:
             order, keys = self._key_order()
             counts = self._counts[order]
+            kept = counts > 0.0  # erased cells (:meth:`erase`) are left out
+            if not kept.all():
+                order, keys, counts = order[kept], keys[kept], counts[kept]
             points = self._sums[order] / counts[:, None] if len(order) else np.zeros((0, 2))
             view = (keys, counts, points)
             for arr in view:

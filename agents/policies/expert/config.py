@@ -33,6 +33,9 @@ _POSITIVE = (
     "map_cusp_position",
     "map_cusp_heading_deg",
     "map_settle_s",
+    "guard_standoff",
+    "guard_deceleration",
+    "replan_blocked_s",
 )
 _CLEARANCES = (
     "search_gap",
@@ -42,6 +45,8 @@ _CLEARANCES = (
     "start_lateral_window",
     "obstacle_inflation",
     "planner_margin",
+    "guard_margin",
+    "guard_explained",
 )
 _COUNTS = ("detect_every", "confirmations", "plan_attempts", "corrections", "redraws")
 
@@ -147,7 +152,32 @@ class ExpertConfig:
     stop_deceleration: float = 2.5
     """Deceleration of the full brake in the tracker's stopping distance [m/s^2]."""
 
+    guard_margin: float = 0.15
+    """The footprint swept along the way ahead grows by this much on each side when looking
+    for obstacles in it (:mod:`.guard`) [m]."""
+    guard_standoff: float = 1.0
+    """The car stops this far (along its way) before an obstacle in it [m]."""
+    guard_deceleration: float = 1.0
+    """The desired speed is at most ``sqrt(2 * this * (free distance - standoff))``
+    [m/s^2]."""
+    guard_band: tuple[float, float] = (0.3, 1.9)
+    """Heights above the ground of the returns that can stand in the way [m]."""
+    guard_explained: float = 0.3
+    """While parking, a return this close to the map's obstacles is one the plan went clear
+    of, not in the way [m]."""
+    replan_blocked_s: float = 5.0
+    """Following a path, blocked this long by an obstacle: plan again from there [s]."""
+
     def __post_init__(self) -> None:
+        lo, hi = (
+            check_range(f"ExpertConfig.guard_band[{i}]", v, 0.0, 5.0)
+            for i, v in enumerate(self.guard_band)
+        )
+        if not lo < hi:
+            raise ValueError(
+                f"ExpertConfig.guard_band must be (low, high) with low < high, got {self.guard_band}"
+            )
+        object.__setattr__(self, "guard_band", (lo, hi))
         for name in _POSITIVE:
             check_range(f"ExpertConfig.{name}", getattr(self, name), 0.0, low_inclusive=False)
         for name in _CLEARANCES:

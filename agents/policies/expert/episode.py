@@ -85,6 +85,12 @@ class Drive:
     """Gear of the last pedal action, held while braking."""
     rest: tuple[np.ndarray, np.ndarray] | None = None
     """On a known map: the plan after the move being driven, poses (N, 3) and directions (N,)."""
+    guard_points: np.ndarray | None = None
+    """The latest scan's obstacle returns (k, 2) [m], world frame (:mod:`.guard`)."""
+    guard_sensor: np.ndarray | None = None
+    """Sensor pose of the scan of ``guard_points``."""
+    blocked_s: float = 0.0
+    """How long the way has been blocked [s]."""
 
 
 @dataclass

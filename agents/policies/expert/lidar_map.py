@@ -103,6 +103,15 @@ class MapConfig:
     on the accumulated grid; parked cars stand at least 0.5 m apart)."""
     min_cluster_cells: int = 4
     """Smaller clusters are dropped as noise."""
+    clear_band: tuple[float, float] = (0.35, 0.75)
+    """Heights above the ground [m] at which every static obstacle of the map is solid
+    (car bodies, walls, posts, trunks): a ray that passes an obstacle cell at such a height
+    and returns from beyond it has seen through the cell (see :meth:`LidarMap.add_scan`)."""
+    clear_margin: float = 0.3
+    """A ray sees through a cell when it returns this much beyond it [m]; a cell this close
+    to a return of the same scan is kept (a surface seen at a grazing angle)."""
+    clear_range: float = 20.0
+    """Cells farther than this from the sensor are not cleared [m]."""
 
     def __post_init__(self) -> None:
         if not 0.005 <= self.resolution <= 0.5:
@@ -230,6 +239,73 @@ def _select(pts, classes, pose, roi, bands, marking_intensity):  # pragma: no co
     return xy[:k], bits[:k], per_layer, returns
 
 
+@numba.njit(cache=True)
+def _range_image(pts, classes, tan_e, n_az):  # pragma: no cover (compiled)
+    """Horizontal range [m] of each ray's return, (beams, columns); -1 where none came back.
+
+    A return's beam is the one of nearest elevation, its column the nearest azimuth step
+    (range noise lies along the ray, so neither moves).
+    """
+    n_beams = tan_e.shape[0]
+    image = np.full((n_beams, n_az), -1.0)
+    step = 2.0 * math.pi / n_az
+    for i in range(pts.shape[0]):
+        if classes[i] == NO_RETURN:
+            continue
+        x = np.float64(pts[i, 0])
+        y = np.float64(pts[i, 1])
+        h = math.hypot(x, y)
+        if h <= 0.0:
+            continue
+        t = np.float64(pts[i, 2]) / h
+        b = np.searchsorted(tan_e, t)
+        if b == n_beams or (b > 0 and t - tan_e[b - 1] < tan_e[b] - t):
+            b -= 1
+        a = math.atan2(y, x)
+        if a < 0.0:
+            a += 2.0 * math.pi
+        j = int(math.floor(a / step + 0.5)) % n_az
+        image[b, j] = h
+    return image
+
+
+@numba.njit(cache=True)
+def _seen_through(cells, pose, tan_e, image, params):  # pragma: no cover (compiled)
+    """Whether a ray of ``image`` passes each cell (m, 2) at a height of the band and
+    returns beyond it, none returning at it. ``pose``: ``(x, y, height, cos yaw, sin yaw)``
+    of the sensor; ``params``: band low, band high, margin, largest range."""
+    n_beams, n_az = image.shape
+    step = 2.0 * math.pi / n_az
+    sx, sy, sz, c, s = pose[0], pose[1], pose[2], pose[3], pose[4]
+    lo, hi, margin, far = params[0], params[1], params[2], params[3]
+    out = np.zeros(cells.shape[0], dtype=np.bool_)
+    for i in range(cells.shape[0]):
+        dx = cells[i, 0] - sx
+        dy = cells[i, 1] - sy
+        d = math.hypot(dx, dy)
+        if d > far or d <= margin:
+            continue
+        a = math.atan2(-s * dx + c * dy, c * dx + s * dy)
+        if a < 0.0:
+            a += 2.0 * math.pi
+        j = int(math.floor(a / step + 0.5)) % n_az
+        through = False
+        hit = False
+        for b in range(n_beams):
+            h = sz + d * tan_e[b]
+            if h < lo or h > hi:
+                continue
+            r = image[b, j]
+            if r < 0.0:
+                continue
+            if r > d + margin:
+                through = True
+            elif r > d - margin:
+                hit = True  # (a ray stopped short of the cell says nothing about it)
+        out[i] = through and not hit
+    return out
+
+
 class LidarMap:
     """Accumulated obstacle, kerb and marking returns in the world frame.
 
@@ -248,8 +324,15 @@ class LidarMap:
         self._cache: dict = {}
 
     # Input ----------------------------------------------------------------------------
-    def add_scan(self, points: np.ndarray, sensor_pose) -> bool:
+    def add_scan(self, points: np.ndarray, sensor_pose, sensor=None) -> bool:
         """Add one scan; False (nothing added, not counted) when it holds no return.
+
+        With ``sensor`` (the scan's :class:`autopark_env.lidar.LidarConfig`: its beams and
+        columns), the scan first clears the map of what it sees through: an obstacle cell
+        that a ray passes at a height of ``clear_band`` and returns ``clear_margin`` beyond
+        it, with no return of this scan within ``clear_margin`` of it, is emptied in every
+        layer. Static obstacles are solid there, so what is cleared is what has moved away
+        (a pedestrian, a car driving by): the map keeps only where things are now.
 
         Parameters
         ----------
@@ -296,12 +379,41 @@ class LidarMap:
         )
         if returns == 0:
             return False
+        if sensor is not None and self._obstacle.keys.size:
+            self._clear_seen_through(pts, classes, (sx, sy, sz, syaw), sensor, xy[bits & 1 > 0])
         layers = (self._obstacle, self._faces, self._kerb, self._marking)
         for layer, bit, count in zip(layers, _LAYER_BITS, per_layer, strict=True):
             layer.add(xy, cfg.resolution, bits, bit, count)
         self.scans += 1
         self._cache.clear()
         return True
+
+    def _clear_seen_through(self, pts, classes, sensor_pose, sensor, hits) -> None:
+        """Empty the cells this scan sees through (see :meth:`add_scan`); ``hits``: the
+        scan's obstacle returns, world frame (k, 2)."""
+        cfg = self.config
+        sx, sy, sz, syaw = sensor_pose
+        tan_e = np.tan(np.radians(np.asarray(sensor.elevation_angles_deg, dtype=float)))
+        image = _range_image(pts, classes, tan_e, int(sensor.n_azimuth))
+        cells = self._obstacle.points()
+        through = _seen_through(
+            cells,
+            np.array([sx, sy, sz, math.cos(syaw), math.sin(syaw)]),
+            tan_e,
+            image,
+            np.array([*cfg.clear_band, cfg.clear_margin, cfg.clear_range]),
+        )
+        if not through.any():
+            return
+        idx = np.flatnonzero(through)
+        if len(hits):
+            idx = idx[far_from(cells[idx], hits, cfg.clear_margin)]
+        if len(idx) == 0:
+            return
+        keys = self._obstacle.keys[idx].copy()
+        for layer in (self._obstacle, self._faces, self._kerb):
+            layer.erase(keys)
+        self._cache.clear()
 
     # Layers ---------------------------------------------------------------------------
     def obstacle_points(self) -> np.ndarray:

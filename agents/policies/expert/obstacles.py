@@ -30,11 +30,13 @@ def planning_obstacles(
 
 
 def planning_bounds(
-    lidar_map: LidarMap, estimate: SlotEstimate, cfg: ExpertConfig
+    lidar_map: LidarMap, estimate: SlotEstimate, cfg: ExpertConfig, standing=None
 ) -> tuple[float, float, float, float]:
     """The part of the lot seen ``(x_min, x_max, y_min, y_max)`` [m]: ``plan_half_length``
     along the row either side of the slot, from behind the kerb to the near face of whatever
-    stands across the aisle.
+    stands across the aisle, and at least past ``standing`` (the car's footprint (4, 2) now,
+    if given: where it stands is free, even when a car that stopped in the aisle beside it
+    is taken for the far side).
 
     The planners get it as their bounds, so that no path leaves the aisle for space the
     LiDAR never saw (axis-aligned box around that row-frame rectangle).
@@ -42,6 +44,8 @@ def planning_bounds(
     row = estimate.row
     u0 = float(row.to_row(np.array([estimate.slot.x, estimate.slot.y]))[0])
     far = _aisle_far_side(lidar_map.rectangles(), estimate, u0, cfg)
+    if standing is not None:
+        far = max(far, float(row.to_row(np.asarray(standing))[:, 1].max()) + 0.05)
     h = cfg.plan_half_length
     box = row.to_world(
         np.array(

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from agents.policies.expert.episode import Episode
+from agents.policies.expert.guard import limit
 from autopark_env.dynamics import BRAKE_MAX
 
 __all__ = ["brake", "hold", "pedal_action"]
@@ -26,7 +27,10 @@ def hold(ep: Episode) -> np.ndarray:
 
 
 def pedal_action(ep: Episode, desired: float, gear: int, steer: float) -> np.ndarray:
-    """Pedals toward the ``desired`` speed [m/s] in ``gear`` (+1 / -1), ``steer`` [rad]."""
+    """Pedals toward the ``desired`` speed [m/s] in ``gear`` (+1 / -1), ``steer`` [rad],
+    no faster than the way ahead allows (:func:`.guard.limit`)."""
+    desired, stop = limit(ep, desired, gear)
+    ep.desired_speed = float(desired)
     if ep.drive.pedals is None:
         from controllers import FuzzySpeedController
 
@@ -37,4 +41,6 @@ def pedal_action(ep: Episode, desired: float, gear: int, steer: float) -> np.nda
     ep.drive.hold_gear = int(gear)
     max_steer = ep.setup.vehicle.max_steer
     frac = max(-1.0, min(1.0, steer / max_steer))
+    if stop:
+        accel, brake_ = 0.0, BRAKE_MAX  # an obstacle inside the standoff: the full brake
     return np.array([accel, brake_, float(gear), frac], dtype=np.float32)

@@ -79,6 +79,7 @@ def _measure_again(ep: Episode) -> None:
 
 def _timed_plan(ep: Episode):
     """One answer of :func:`draw_plan` from the car's pose, its wall time counted."""
+    from autopark_env.geometry import footprint_polygon
     from planners.problem import PlanningProblem
 
     cfg = ep.setup.config
@@ -88,7 +89,9 @@ def _timed_plan(ep: Episode):
         goal=target,
         obstacles=planning_obstacles(ep.map, ep.estimate, cfg),
         vehicle=ep.setup.vehicle,
-        bounds=planning_bounds(ep.map, ep.estimate, cfg),
+        bounds=planning_bounds(
+            ep.map, ep.estimate, cfg, footprint_polygon(ep.pose, ep.setup.vehicle)
+        ),
     )
     t0 = time.perf_counter()
     plan = draw_plan(ep, problem, ep.estimate.goal, tail)

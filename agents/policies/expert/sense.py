@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from agents.policies.expert.episode import Episode
+from agents.policies.expert.guard import GUARDED_PHASES, note_scan
 from autopark_env.geometry import wrap_angle
 
 __all__ = ["sense", "MAPPING_PHASES"]
@@ -35,9 +36,15 @@ def sense(ep: Episode, observation: Any) -> None:
     ep.accel = (dec.speed - ep.speed) / dt if ep.steps > 1 else 0.0
     ep.speed = dec.speed
     ep.steer = dec.steer
+    scan = observation.get("lidar") if isinstance(observation, Mapping) else None
     if ep.phase in MAPPING_PHASES:
-        scan = observation.get("lidar") if isinstance(observation, Mapping) else None
         add_scan(ep, dec, scan)
+    if ep.phase in GUARDED_PHASES and scan is not None and dec.sensor_pose is not None:
+        taken_at = np.array(dec.sensor_pose)
+        last = ep.drive.guard_sensor
+        if last is None or not _same_pose(taken_at, last):
+            note_scan(ep, scan, _anchored(ep, dec))
+            ep.drive.guard_sensor = taken_at
 
 
 def _without_scan(observation: Any) -> Any:
@@ -56,8 +63,15 @@ def add_scan(ep: Episode, dec, scan: np.ndarray | None) -> None:
     if ep.last_sensor is not None and _same_pose(sp, ep.last_sensor):
         return  # the same scan as last step (LiDAR slower than the policy)
     taken_at = np.array(sp)
+    if ep.map.add_scan(scan, _anchored(ep, dec), ep.setup.lidar):  # False: no return in it
+        ep.last_sensor = taken_at
+
+
+def _anchored(ep: Episode, dec) -> tuple:
+    """The scan's sensor pose; re-anchored on the filtered pose when the scan was taken at
+    this step's pose."""
+    sp = dec.sensor_pose
     lc = ep.setup.lidar
-    # Was the scan taken at this step's pose? Then re-anchor it on the filtered pose.
     ox, oy, oyaw = dec.ego_pose
     c, s = math.cos(oyaw), math.sin(oyaw)
     expect = (ox + c * lc.mount_x - s * lc.mount_y, oy + s * lc.mount_x + c * lc.mount_y)
@@ -70,8 +84,7 @@ def add_scan(ep: Episode, dec, scan: np.ndarray | None) -> None:
             sp[2],
             wrap_angle(yaw + math.radians(lc.mount_yaw_deg)),
         )
-    if ep.map.add_scan(scan, sp):  # False: no return in it (every row padding)
-        ep.last_sensor = taken_at
+    return sp
 
 
 def _same_pose(a, b) -> bool:

@@ -65,6 +65,11 @@ def step(ep: Episode) -> np.ndarray | None:
         return hold(ep)
     ep.desired_speed = float(cmd.desired_speed)
     action = pedal_action(ep, cmd.desired_speed, cmd.gear, cmd.steer)
+    if ep.drive.blocked_s > ep.setup.config.replan_blocked_s:
+        ep.event(f"blocked for {ep.drive.blocked_s:.1f} s: replanning")
+        ep.drive.blocked_s = 0.0
+        ep.phase = "plan"
+        return hold(ep)
     if cmd.desired_speed == 0.0 and abs(ep.speed) > 0.0:
         # Stopping at a cusp or at the end: the full brake (Table 2's B), so that the car
         # stands where the tracker's stopping distance says, not a few cm further on.

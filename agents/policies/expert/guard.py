@@ -1,0 +1,129 @@
+"""Stopping for what stands in the car's way: the desired speed limited by the free distance.
+
+Every new scan, the obstacle returns (height band of the map's obstacle layer) are taken
+to the world frame through the filtered pose (:func:`note_scan`). Before the pedals act
+(:func:`limit`), the car's footprint is swept along where it is about to drive: the lane
+ahead while searching, the path being tracked otherwise (its current move, in its gear),
+grown by ``guard_margin`` on each side. The first return inside it is at the free distance
+``d`` along the way; the desired speed is then at most ``sqrt(2 a (d - standoff))`` (``a``:
+``guard_deceleration``), and zero inside ``guard_standoff``. The paper's fuzzy brake (Table
+2) reads the speed difference, so a desired speed that falls with the distance makes it
+brake for the obstacle, harder the closer it is; inside the standoff the full brake holds
+the car.
+
+While parking (phase 'park') the map is not updated, and the path was planned clear of
+everything on it, so only returns farther than ``guard_explained`` from every obstacle cell
+of the map count: what was not there when the path was planned (a pedestrian, a car
+driving by). Blocked for longer than ``replan_blocked_s`` while following a path, the car
+plans again from where it stands, from a map that now holds the obstacle.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agents.policies.expert.clearance import far_from
+from agents.policies.expert.episode import Episode
+from autopark_env.perception.classes import OBSTACLE
+
+__all__ = ["note_scan", "limit", "free_distance", "GUARDED_PHASES"]
+
+GUARDED_PHASES = ("search", "approach", "park", "nudge")
+"""Phases in which the car drives and :func:`limit` watches its way."""
+_REACH = 12.0
+"""Returns farther than this from the car are not looked at [m]."""
+_STEP = 0.2
+"""Spacing of the swept footprints along the way [m]."""
+
+
+def note_scan(ep: Episode, scan: np.ndarray, sensor_pose) -> None:
+    """Keep the obstacle returns of ``scan`` (the observation's rows, sensor frame) in the
+    world frame, through ``sensor_pose`` (x, y, height, yaw) on the filtered pose."""
+    band = ep.setup.config
+    rows = np.asarray(scan)
+    h = rows[:, 2].astype(float) + float(sensor_pose[2])
+    keep = (rows[:, 4] == OBSTACLE) & (h > band.guard_band[0]) & (h < band.guard_band[1])
+    if not keep.any():
+        ep.drive.guard_points = np.zeros((0, 2))
+        return
+    px, py = rows[keep, 0].astype(float), rows[keep, 1].astype(float)
+    near = px * px + py * py < _REACH * _REACH
+    px, py = px[near], py[near]
+    sx, sy, _, syaw = (float(v) for v in sensor_pose)
+    c, s = math.cos(syaw), math.sin(syaw)
+    ep.drive.guard_points = np.stack([sx + c * px - s * py, sy + s * px + c * py], axis=1)
+
+
+def _way(ep: Episode, gear: int, length: float) -> np.ndarray:
+    """Rear-axle poses (k, 3) every ``_STEP`` along where the car drives next, from its
+    pose: the tracked path's current move, or (searching) straight ahead."""
+    pose = np.asarray(ep.pose, dtype=float)
+    tracker = ep.drive.tracker
+    if ep.phase != "search" and tracker is not None and tracker.segments:
+        poses = tracker.segments[tracker.segment_index].poses
+        i = int(np.argmin(np.hypot(poses[:, 0] - pose[0], poses[:, 1] - pose[1])))
+        ahead = poses[i:]
+        s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(ahead[:, :2], axis=0).T))])
+        ahead = ahead[s <= length]
+        s = s[: len(ahead)]
+        picks = np.searchsorted(s, np.arange(0.0, s[-1] + 1e-9, _STEP))
+        return np.vstack([pose[None, :], ahead[np.unique(picks)]])
+    s = np.arange(0.0, length + 1e-9, _STEP) * (1 if gear >= 0 else -1)
+    c, si = math.cos(pose[2]), math.sin(pose[2])
+    return np.stack([pose[0] + c * s, pose[1] + si * s, np.full_like(s, pose[2])], axis=1)
+
+
+def free_distance(ep: Episode, points: np.ndarray, gear: int, length: float) -> float:
+    """Distance [m] along the way (see :func:`_way`) to the first footprint, grown by
+    ``guard_margin`` across, that holds one of ``points`` (k, 2); inf if none does."""
+    if len(points) == 0:
+        return math.inf
+    vehicle, margin = ep.setup.vehicle, ep.setup.config.guard_margin
+    way = _way(ep, gear, length)
+    front = vehicle.wheelbase + vehicle.front_overhang
+    rear = vehicle.rear_overhang
+    half = vehicle.width / 2 + margin
+    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(way[:, :2], axis=0).T))])
+    reach = math.hypot(max(front, rear), half)
+    lo, hi = way[:, :2].min(axis=0) - reach, way[:, :2].max(axis=0) + reach
+    inside_box = np.all((points >= lo) & (points <= hi), axis=1)
+    pts = points[inside_box]
+    if len(pts) == 0:
+        return math.inf
+    for (x, y, yaw), s in zip(way, travelled, strict=True):
+        c, si = math.cos(yaw), math.sin(yaw)
+        dx, dy = pts[:, 0] - x, pts[:, 1] - y
+        u = c * dx + si * dy
+        v = -si * dx + c * dy
+        if np.any((u >= -rear) & (u <= front) & (np.abs(v) <= half)):
+            return float(s)
+    return math.inf
+
+
+def limit(ep: Episode, desired: float, gear: int) -> tuple[float, bool]:
+    """The desired speed [m/s, signed] allowed by the free distance, and whether the car
+    must stop where it is (inside the standoff)."""
+    cfg = ep.setup.config
+    points = ep.drive.guard_points
+    if desired == 0.0 or ep.phase not in GUARDED_PHASES or points is None or len(points) == 0:
+        ep.drive.blocked_s = 0.0
+        return desired, False
+    if ep.phase == "park":
+        cells = ep.map.obstacle_points()
+        if len(cells):
+            points = points[far_from(points, cells, cfg.guard_explained)]
+    a, standoff = cfg.guard_deceleration, cfg.guard_standoff
+    speed = max(abs(desired), abs(ep.speed))
+    length = standoff + speed * speed / (2.0 * a) + 2.0
+    d = free_distance(ep, points, gear, length)
+    allowed = math.sqrt(2.0 * a * max(0.0, d - standoff)) if math.isfinite(d) else math.inf
+    if allowed >= abs(desired):
+        ep.drive.blocked_s = 0.0
+        return desired, False
+    if allowed < 0.1:
+        ep.drive.blocked_s += ep.setup.dt
+        ep.note_once(f"waiting: an obstacle {d:.1f} m ahead")
+        return 0.0, True
+    return math.copysign(allowed, desired), False
