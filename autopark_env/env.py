@@ -132,7 +132,7 @@ class ParkingEnv(gym.Env):
     With ``perception="ground_truth"`` the rectangles are the true obstacles (cars, kerb,
     walls, trunks and poles as squares; a TPCAP polygon as its minimum-area bounding
     rectangle, which for a non-convex one covers its hollows too), plus
-    ``rectangle_noise_m``; with ``"lidar"`` those found by
+    ``rectangle_noise_m``, and the movers where they are now; with ``"lidar"`` those found by
     :func:`autopark_env.perception.perceive` in the latest scan, held between scans.
 
     ## Rewards
@@ -183,8 +183,9 @@ class ParkingEnv(gym.Env):
     ``<= success_position_m`` (0.20 m) and heading error ``<= success_heading_deg``
     (3 deg): far stricter than highway-env parking's, which accepts about 1.4 m and 34 deg;
     a TPCAP case has no slot, so there the footprint test is left out),
-    on a collision (footprint touches an obstacle, checked every simulation step) or on
-    leaving ``scene.bounds``. Truncated by the registry's ``max_episode_steps`` (1000 = 100 s
+    on a collision (footprint touches an obstacle, checked every simulation step), on a
+    contact with a moving obstacle (``info["moving_contact"]``, not a collision; a crash in
+    the reward) or on leaving ``scene.bounds``. Truncated by the registry's ``max_episode_steps`` (1000 = 100 s
     at 10 Hz); an env built without ``gym.make`` never truncates.
 
     ## Arguments
@@ -222,13 +223,19 @@ class ParkingEnv(gym.Env):
     | screen_width, screen_height | 900, 500 | rendered size [px] |
     | trail_length | 400 | past positions drawn |
 
-    ``info``: ``is_success``, ``collision``, ``out_of_bounds``, ``slot``
+    ``info``: ``is_success``, ``collision`` (static obstacles), ``moving_contact`` (the
+    footprint touched a mover), ``out_of_bounds``, ``slot``
     (``Slot.as_dict()``, the true slot; for a TPCAP case, kind 'tpcap', the car's footprint
     at the goal), ``goal`` (rear-axle pose), ``position_error_m``,
     ``heading_error_deg``, ``speed``, ``kind``, ``rear_axle_pose`` (true), ``time`` [s],
     ``detected_slot`` (``Slot.as_dict()`` or None; None unless ``perception="lidar"``),
     and with ``expose_scan="info"``: ``lidar_points`` (n, 5) ``[x, y, z, intensity, class]``
     and ``lidar_pose`` (x, y, z, yaw).
+
+    Moving obstacles (``scene.movers``, the ``moving`` family; :mod:`autopark_env.movers`):
+    a pedestrian crossing the aisle and a car driving along it, drawn with the scene and
+    moved every simulation step (``env.unwrapped.movers``); the LiDAR sees them where they
+    are at scan time, the renderer draws them.
 
     ## Version History
 
