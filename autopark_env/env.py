@@ -406,7 +406,7 @@ class ParkingEnv(gym.Env):
                 break
             if movers is not None:
                 footprint = checker.corners(vehicle.x, vehicle.y, vehicle.yaw)
-                movers.step(dt, footprint)
+                movers.step(dt, footprint, vehicle.speed)
                 if movers.touches(footprint):
                     self._moving_contact = True
                     break

@@ -12,9 +12,10 @@ Motion models (world frame, x along the aisle, y across it, as in :mod:`.scenari
 **Pedestrian** (:class:`PedestrianSpec`): an upright cylinder (radius about 0.3 m, 1.6-1.8 m
 tall) that steps out at one edge of the aisle at ``t_start``, walks straight across it at
 ``speed`` (0.8-1.5 m/s) and steps out at the other edge, where it leaves the scene (it
-walks on between the cars there, which the model leaves out). It waits while the ego's
-footprint is within :data:`PEDESTRIAN_CAUTION` of it on the side it walks toward (the ego
-right in front of it) and walks on once the ego has cleared that side. Its crossing lies
+walks on between the cars there, which the model leaves out). It waits while the ego
+drives (faster than :data:`PEDESTRIAN_STANDING`) with its footprint within
+:data:`PEDESTRIAN_CAUTION` of it on the side it walks toward (the ego right in front of
+it), and walks on once the ego has stopped or cleared that side. Its crossing lies
 ahead of the ego's start, timed for a car that drives toward it at about
 :data:`MEET_SPEED` to meet it (a 'search' start), or within a few metres of the start in
 the first seconds (a 'near' start).
@@ -59,6 +60,8 @@ MEET_SPEED = 1.2
 """Speed [m/s] of the car the pedestrian is timed to meet (a car searching at walking pace)."""
 PEDESTRIAN_CAUTION = 0.6
 """A pedestrian waits while the ego's footprint is this close to it [m], ahead of it."""
+PEDESTRIAN_STANDING = 0.1
+"""An ego slower than this [m/s] stands: a pedestrian walks on in front of it."""
 PEDESTRIAN_INTENSITY = 0.25
 """Reflectivity of clothing."""
 CAR_SIDE_GAP = 0.3
@@ -223,26 +226,28 @@ class MoverSim:
         self._done = [False for _ in self.specs]
         self._waited = [0.0 for _ in self.specs]
 
-    def step(self, dt: float, ego_polygon: np.ndarray) -> None:
-        """Advance every mover by ``dt`` [s]; ``ego_polygon`` (4, 2): the ego's footprint."""
+    def step(self, dt: float, ego_polygon: np.ndarray, ego_speed: float = 0.0) -> None:
+        """Advance every mover by ``dt`` [s]; ``ego_polygon`` (4, 2): the ego's footprint,
+        ``ego_speed`` its speed [m/s]."""
         self.time += dt
         for i, spec in enumerate(self.specs):
             if self._done[i] or self.time < spec.t_start:
                 continue
             if isinstance(spec, PedestrianSpec):
-                self._walk(i, spec, dt, ego_polygon)
+                self._walk(i, spec, dt, ego_polygon, ego_speed)
             else:
                 self._drive(i, spec, dt, ego_polygon)
 
-    def _walk(self, i: int, spec: PedestrianSpec, dt: float, ego: np.ndarray) -> None:
+    def _walk(self, i: int, spec: PedestrianSpec, dt: float, ego: np.ndarray, speed) -> None:
         total = abs(spec.y_to - spec.y_from)
         direction = math.copysign(1.0, spec.y_to - spec.y_from)
         y = spec.y_from + direction * self._progress[i]
-        # Wait while the ego is right in front (within the caution distance, on the side
-        # walked toward): the ego's corners or the nearest point of its outline.
-        near = _distance_to_polygon(spec.x, y, ego) <= spec.radius + PEDESTRIAN_CAUTION
-        if near and np.any((ego[:, 1] - y) * direction > 0.0):
-            return
+        # Wait while the ego drives right in front (within the caution distance, on the
+        # side walked toward); walk on in front of a car that stands.
+        if abs(speed) > PEDESTRIAN_STANDING:
+            near = _distance_to_polygon(spec.x, y, ego) <= spec.radius + PEDESTRIAN_CAUTION
+            if near and np.any((ego[:, 1] - y) * direction > 0.0):
+                return
         self._progress[i] = min(total, self._progress[i] + spec.speed * dt)
         if self._progress[i] >= total:
             self._done[i] = True

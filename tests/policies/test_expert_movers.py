@@ -36,9 +36,9 @@ def test_the_expert_stops_for_a_pedestrian_crossing_in_front_and_drives_on():
     x, y, _ = u.vehicle.rear_axle_pose
     front = DEFAULT_CAR.wheelbase + DEFAULT_CAR.front_overhang
     row, top = u.scene.row_depth, u.scene.row_depth + u.scene.aisle_width
-    # Slowly across the car's lane, 6 m ahead of its bumper: in its way for about 8 s.
+    # Slowly across the car's lane, 6 m ahead of its bumper: in its way for some 5 s.
     u.movers = MoverSim(
-        (PedestrianSpec(x + front + 6.0, row + 0.3, top - 0.3, 0.3, 0.0, 0.3, 1.7),)
+        (PedestrianSpec(x + front + 6.0, row + 0.3, top - 0.3, 0.5, 0.0, 0.3, 1.7),)
     )
     gaps, speeds = [], []
     for _ in range(150):

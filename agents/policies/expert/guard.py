@@ -4,7 +4,7 @@ Every new scan, the obstacle returns (height band of the map's obstacle layer) a
 to the world frame through the filtered pose (:func:`note_scan`). Before the pedals act
 (:func:`limit`), the car's footprint is swept along where it is about to drive: the lane
 ahead while searching, the path being tracked otherwise (its current move, in its gear),
-grown by ``guard_margin`` on each side. The first return inside it is at the free distance
+grown by ``guard_margin`` on each side (searching: along the arc the wheels are turned to). The first return inside it is at the free distance
 ``d`` along the way; the desired speed is then at most ``sqrt(2 a (d - standoff))`` (``a``:
 ``guard_deceleration``), and zero inside ``guard_standoff``. The paper's fuzzy brake (Table
 2) reads the speed difference, so a desired speed that falls with the distance makes it
@@ -58,7 +58,7 @@ def note_scan(ep: Episode, scan: np.ndarray, sensor_pose) -> None:
 
 def _way(ep: Episode, gear: int, length: float) -> np.ndarray:
     """Rear-axle poses (k, 3) every ``_STEP`` along where the car drives next, from its
-    pose: the tracked path's current move, or (searching) straight ahead."""
+    pose: the tracked path's current move, or (searching) the arc of its steering angle."""
     pose = np.asarray(ep.pose, dtype=float)
     tracker = ep.drive.tracker
     if ep.phase != "search" and tracker is not None and tracker.segments:
@@ -70,9 +70,17 @@ def _way(ep: Episode, gear: int, length: float) -> np.ndarray:
         s = s[: len(ahead)]
         picks = np.searchsorted(s, np.arange(0.0, s[-1] + 1e-9, _STEP))
         return np.vstack([pose[None, :], ahead[np.unique(picks)]])
+    # Searching: the arc the wheels are turned to (the lane is straight; a car steering
+    # back to it is not heading for what lies straight ahead).
     s = np.arange(0.0, length + 1e-9, _STEP) * (1 if gear >= 0 else -1)
-    c, si = math.cos(pose[2]), math.sin(pose[2])
-    return np.stack([pose[0] + c * s, pose[1] + si * s, np.full_like(s, pose[2])], axis=1)
+    kappa = math.tan(ep.steer) / ep.setup.vehicle.wheelbase
+    yaw = pose[2] + kappa * s
+    if abs(kappa) < 1e-6:
+        xs, ys = pose[0] + math.cos(pose[2]) * s, pose[1] + math.sin(pose[2]) * s
+    else:
+        xs = pose[0] + (np.sin(yaw) - math.sin(pose[2])) / kappa
+        ys = pose[1] - (np.cos(yaw) - math.cos(pose[2])) / kappa
+    return np.stack([xs, ys, yaw], axis=1)
 
 
 def free_distance(ep: Episode, points: np.ndarray, gear: int, length: float) -> float:
@@ -124,6 +132,6 @@ def limit(ep: Episode, desired: float, gear: int) -> tuple[float, bool]:
         return desired, False
     if allowed < 0.1:
         ep.drive.blocked_s += ep.setup.dt
-        ep.note_once(f"waiting: an obstacle {d:.1f} m ahead")
+        ep.note_once("waiting: an obstacle in the way")
         return 0.0, True
     return math.copysign(allowed, desired), False

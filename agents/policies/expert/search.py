@@ -25,6 +25,10 @@ from autopark_env.geometry import rectangle_polygon, wrap_angle
 
 __all__ = ["step", "approach", "row_frame"]
 
+_ROW_REACH = 1.0
+"""The parked row's objects reach within this of the kerb face [m] (parked cars stand
+0.15-0.5 m from it): what stays farther out is in the aisle, not in the row."""
+
 
 def step(ep: Episode) -> np.ndarray | None:
     """One search step; a slot taken hands over to 'approach' (or 'plan') at once."""
@@ -105,6 +109,10 @@ def _keep_gap(ep: Episode, row: RowFrame, ego_uv: np.ndarray, rects: np.ndarray)
     u, v = corners[..., 0], corners[..., 1]
     near = (u.max(axis=1) > ego_uv[0] - 10) & (u.min(axis=1) < ego_uv[0] + 15)
     right = near & (v.max(axis=1) < ego_uv[1] - 0.3) & (v.min(axis=1) > ego_uv[1] - 12.0)
+    if s.row is not None:
+        # The row stands on the kerb: what stands clear of it in the aisle (a pedestrian
+        # crossing, a car driving by) is not part of the row's envelope.
+        right &= v.min(axis=1) < _ROW_REACH
     if not np.any(right):
         return
     envelope = float(v[right].max())

@@ -17,11 +17,11 @@ import math
 import numpy as np
 
 from agents.policies.expert.episode import Episode, Setup
-from agents.policies.expert.obstacles import collides
+from agents.policies.expert.obstacles import collides, planning_bounds
 from agents.policies.expert.paths import quintic_lane_change
 from agents.policies.expert.slot_estimate import SlotEstimate
 from agents.policies.expert.track import set_path
-from autopark_env.geometry import wrap_angle
+from autopark_env.geometry import footprint_polygon, wrap_angle
 from autopark_env.scene import Slot
 
 __all__ = [
@@ -146,10 +146,24 @@ def begin_approach(ep: Episode) -> None:
     if path is None:
         return
     if collides(ep, path[0]):
-        ep.event("approach path blocked: planning from here")
-        return
+        if _can_plan_from(ep, pose):
+            ep.event("approach path blocked: planning from here")
+            return
+        # Too far from the slot to plan from here: drive on, stopping for what stands in
+        # the way (:mod:`.guard`), which a pedestrian or a car driving by soon leaves.
+        ep.event("approach path blocked, the slot out of reach from here: driving on")
     set_path(ep, *path, "approach")
     ep.phase = "approach"
+
+
+def _can_plan_from(ep: Episode, pose: np.ndarray) -> bool:
+    """Whether the car's footprint at ``pose`` lies inside the planners' bounds."""
+    x_min, x_max, y_min, y_max = planning_bounds(ep.map, ep.estimate, ep.setup.config)
+    corners = footprint_polygon(pose, ep.setup.vehicle)
+    return bool(
+        np.all((corners[:, 0] >= x_min) & (corners[:, 0] <= x_max))
+        and np.all((corners[:, 1] >= y_min) & (corners[:, 1] <= y_max))
+    )
 
 
 def _start_from_lane(ep: Episode) -> np.ndarray:
