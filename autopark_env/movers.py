@@ -15,7 +15,9 @@ tall) that steps out at one edge of the aisle at ``t_start``, walks straight acr
 walks on between the cars there, which the model leaves out). It waits while the ego
 drives (faster than :data:`PEDESTRIAN_STANDING`) with its footprint within
 :data:`PEDESTRIAN_CAUTION` of it on the side it walks toward (the ego right in front of
-it), and walks on once the ego has stopped or cleared that side. Its crossing lies
+it), and walks on once the ego has stopped or cleared that side; it never walks closer
+than :data:`PEDESTRIAN_CLEARANCE` to the ego (it waits for a car that stands across its
+way to leave). Its crossing lies
 ahead of the ego's start, timed for a car that drives toward it at about
 :data:`MEET_SPEED` to meet it (a 'search' start), or within a few metres of the start in
 the first seconds (a 'near' start).
@@ -51,6 +53,7 @@ __all__ = [
     "MoverSim",
     "draw_movers",
     "polygons_touch",
+    "distance_to_polygon",
     "MEET_SPEED",
 ]
 
@@ -60,6 +63,8 @@ MEET_SPEED = 1.2
 """Speed [m/s] of the car the pedestrian is timed to meet (a car searching at walking pace)."""
 PEDESTRIAN_CAUTION = 0.6
 """A pedestrian waits while the ego's footprint is this close to it [m], ahead of it."""
+PEDESTRIAN_CLEARANCE = 0.2
+"""A pedestrian never walks closer than this to the ego [m] (it waits for it to leave)."""
 PEDESTRIAN_STANDING = 0.1
 """An ego slower than this [m/s] stands: a pedestrian walks on in front of it."""
 PEDESTRIAN_INTENSITY = 0.25
@@ -131,6 +136,7 @@ def draw_movers(
     start: tuple[float, float, float],
     start_mode: str,
     vehicle_front: float,
+    vehicle_rear: float,
     bounds: tuple[float, float, float, float],
     row_depth: float,
     aisle_width: float,
@@ -138,8 +144,8 @@ def draw_movers(
 ) -> tuple:
     """The movers of ``kinds``, in that order, each drawn from ``rng`` in a fixed order.
 
-    ``start``: the ego's rear-axle start pose; ``vehicle_front``: rear axle to front bumper
-    [m]; ``draw_car(rng, x, y, yaw, length, width)``: the generator's parked car builder.
+    ``start``: the ego's rear-axle start pose; ``vehicle_front``, ``vehicle_rear``: rear
+    axle to front and rear bumper [m]; ``draw_car(rng, x, y, yaw, length, width)``: the generator's parked car builder.
     """
     out = []
     x0, y0, _ = start
@@ -156,8 +162,12 @@ def draw_movers(
             if start_mode == "search":
                 x = front + _uniform(rng, 6.0, 14.0)
                 meet = (x - front) / MEET_SPEED
-            else:
-                x = x0 + _uniform(rng, -4.0, 8.0)
+            else:  # ahead of the car or behind it, clear of its footprint
+                ahead = bool(rng.uniform() < 0.5)
+                if ahead:
+                    x = front + _uniform(rng, 1.0, 8.0)
+                else:
+                    x = x0 - vehicle_rear - _uniform(rng, 1.0, 5.0)
                 meet = _uniform(rng, 1.0, 6.0)
             walk = abs(y0 - y_from) / speed
             t_start = max(0.0, meet - walk + _uniform(rng, -2.0, 2.0))
@@ -193,7 +203,7 @@ def _grown(polygon: np.ndarray, margin: float) -> np.ndarray:
     return polygon + margin * math.sqrt(2.0) * d / np.maximum(n, 1e-9)
 
 
-def _distance_to_polygon(px: float, py: float, polygon: np.ndarray) -> float:
+def distance_to_polygon(px: float, py: float, polygon: np.ndarray) -> float:
     """Distance from (px, py) to a convex polygon's boundary (0 inside)."""
     p = np.array([px, py])
     a, b = polygon, np.roll(polygon, -1, axis=0)
@@ -243,11 +253,11 @@ class MoverSim:
         direction = math.copysign(1.0, spec.y_to - spec.y_from)
         y = spec.y_from + direction * self._progress[i]
         # Wait while the ego drives right in front (within the caution distance, on the
-        # side walked toward); walk on in front of a car that stands.
-        if abs(speed) > PEDESTRIAN_STANDING:
-            near = _distance_to_polygon(spec.x, y, ego) <= spec.radius + PEDESTRIAN_CAUTION
-            if near and np.any((ego[:, 1] - y) * direction > 0.0):
-                return
+        # side walked toward); walk on in front of a car that stands, but never into it.
+        gap = distance_to_polygon(spec.x, y, ego) - spec.radius
+        wary = PEDESTRIAN_CAUTION if abs(speed) > PEDESTRIAN_STANDING else PEDESTRIAN_CLEARANCE
+        if gap <= wary and np.any((ego[:, 1] - y) * direction > 0.0):
+            return
         self._progress[i] = min(total, self._progress[i] + spec.speed * dt)
         if self._progress[i] >= total:
             self._done[i] = True

@@ -285,7 +285,7 @@ class Renderer:
             )
         for person in people:
             center = self._px((person.x, person.y))[0]
-            radius = max(3, int(person.radius * self.scale))
+            radius = max(5, int(person.radius * self.scale))
             pg.draw.circle(self.surface, MOVER, center, radius)
             pg.draw.circle(self.surface, (255, 255, 255), center, radius, 1)
             pg.draw.circle(self.surface, (240, 200, 160), center, max(2, radius // 2))

@@ -486,6 +486,7 @@ def _finish(
             start_pose,
             start,
             vehicle.wheelbase + vehicle.front_overhang,
+            vehicle.rear_overhang,
             bounds,
             row_depth,
             aisle_width,

@@ -33,7 +33,7 @@ def test_movers_are_drawn_after_the_static_scene(kind, start):
         assert 0.8 <= ped.speed <= 1.5 and 2.0 <= car.speed <= 4.0
         top = moving.row_depth + moving.aisle_width
         assert moving.row_depth < min(ped.y_from, ped.y_to) < max(ped.y_from, ped.y_to) < top
-        assert car.y + car.body.width / 2 < top and car.body.length == car.body.length
+        assert car.y + car.body.width / 2 < top and car.x_from > moving.bounds[1] > car.x_to
 
 
 def test_the_moving_family_turns_them_on():
@@ -180,3 +180,21 @@ def test_the_moving_car_yields_to_the_ego():
     for _ in range(600):
         sim.step(0.05, away)
     assert sim.shapes() == ([], [])
+
+
+def test_a_pedestrian_waits_for_a_driving_car_and_never_walks_into_one():
+    ego = np.array([[0.0, 5.0], [4.3, 5.0], [4.3, 6.8], [0.0, 6.8]])
+    across = PedestrianSpec(2.0, 2.5, 9.0, 1.2, 0.0, 0.3, 1.7)  # its line runs under the car
+    sim = MoverSim((across,))
+    for _ in range(200):
+        sim.step(0.05, ego, 0.0)
+        assert not sim.touches(ego)
+    person = sim.shapes()[1][0]
+    assert 5.0 - 0.3 - 0.25 < person.y < 5.0 - 0.3, "it waits just short of a standing car"
+    # Beside the car's front, 0.5 m clear: it waits while the car drives, not once it stands.
+    beside = PedestrianSpec(4.3 + 0.5 + 0.3, 2.5, 9.0, 1.2, 0.0, 0.3, 1.7)
+    driving, standing = MoverSim((beside,)), MoverSim((beside,))
+    for _ in range(150):
+        driving.step(0.05, ego, 1.0)
+        standing.step(0.05, ego, 0.0)
+    assert driving.shapes()[1][0].y < 5.0 and standing.shapes() == ([], [])

@@ -11,7 +11,7 @@ from agents.policies.expert import ExpertAgent
 from agents.policies.expert.lidar_map import LidarMap
 from autopark_env import DEFAULT_CAR
 from autopark_env.lidar import HDL32E, LidarConfig
-from autopark_env.movers import MoverSim, PedestrianSpec, _distance_to_polygon
+from autopark_env.movers import MoverSim, PedestrianSpec, distance_to_polygon
 from autopark_env.scenarios import generate_scene
 from autopark_env.scene import Cylinder
 
@@ -47,7 +47,7 @@ def test_the_expert_stops_for_a_pedestrian_crossing_in_front_and_drives_on():
         assert not info["moving_contact"] and not info["collision"]
         ego = u.collision_checker.corners(*u.vehicle.rear_axle_pose)
         for p in u.movers.shapes()[1]:
-            gaps.append(_distance_to_polygon(p.x, p.y, ego) - p.radius)
+            gaps.append(distance_to_polygon(p.x, p.y, ego) - p.radius)
         speeds.append(u.vehicle.speed)
         assert not terminated
     assert min(gaps) > 0.3, "it kept its distance"
