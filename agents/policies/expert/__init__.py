@@ -29,6 +29,12 @@ A state machine, as the paper's car (section 5), one unit per phase:
     Hold the brake. Parked with an error (to its own goal estimate) above ``final_position``
     or ``final_heading_deg``: plan a correction, up to ``corrections`` times.
 
+In every phase that drives, the way ahead is swept for obstacles in the latest scan
+(:mod:`.guard`): the desired speed falls with the free distance, so the fuzzy brake stops
+the car before a pedestrian or a car in its way; it waits while the way is blocked, and
+following a path it plans again after ``replan_blocked_s``. The map forgets what a later
+scan sees through (:meth:`~.lidar_map.LidarMap.add_scan`), so a mover leaves no trail in it.
+
 Nothing inside an episode raises: an exception is caught, written to ``last_error``,
 and the car brakes (phase ``failed``).
 
