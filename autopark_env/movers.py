@@ -15,10 +15,10 @@ tall) that steps out at one edge of the aisle at ``t_start``, walks straight acr
 walks on between the cars there, which the model leaves out). It waits while the ego
 drives (faster than :data:`PEDESTRIAN_STANDING`) with its footprint within
 :data:`PEDESTRIAN_CAUTION` of it on the side it walks toward (the ego right in front of
-it), and walks on once the ego has stopped or cleared that side; it never walks closer
-than :data:`PEDESTRIAN_CLEARANCE` to the ego (it waits for a car that stands across its
-way to leave). Its crossing lies
-ahead of the ego's start, timed for a car that drives toward it at about
+it), and walks on once the ego has stopped or cleared that side. It never walks closer
+than :data:`PEDESTRIAN_CLEARANCE` to a car that stands: it waits, and after
+:data:`PEDESTRIAN_PATIENCE` steps sideways, away from the car, until its way is clear.
+Its crossing lies ahead of the ego's start, timed for a car that drives toward it at about
 :data:`MEET_SPEED` to meet it (a 'search' start), or within a few metres of the start in
 the first seconds (a 'near' start).
 
@@ -63,8 +63,10 @@ MEET_SPEED = 1.2
 """Speed [m/s] of the car the pedestrian is timed to meet (a car searching at walking pace)."""
 PEDESTRIAN_CAUTION = 0.6
 """A pedestrian waits while the ego's footprint is this close to it [m], ahead of it."""
-PEDESTRIAN_CLEARANCE = 0.2
-"""A pedestrian never walks closer than this to the ego [m] (it waits for it to leave)."""
+PEDESTRIAN_CLEARANCE = 0.03
+"""A pedestrian never walks closer than this to a standing ego [m] ..."""
+PEDESTRIAN_PATIENCE = 1.5
+"""... it waits, and after this long [s] steps sideways, away from the car, round it."""
 PEDESTRIAN_STANDING = 0.1
 """An ego slower than this [m/s] stands: a pedestrian walks on in front of it."""
 PEDESTRIAN_INTENSITY = 0.25
@@ -235,6 +237,8 @@ class MoverSim:
         self._speed = [s.speed if isinstance(s, MovingCarSpec) else 0.0 for s in self.specs]
         self._done = [False for _ in self.specs]
         self._waited = [0.0 for _ in self.specs]
+        self._blocked = [0.0 for _ in self.specs]
+        self._sidestep = [0.0 for _ in self.specs]
 
     def step(self, dt: float, ego_polygon: np.ndarray, ego_speed: float = 0.0) -> None:
         """Advance every mover by ``dt`` [s]; ``ego_polygon`` (4, 2): the ego's footprint,
@@ -251,13 +255,29 @@ class MoverSim:
     def _walk(self, i: int, spec: PedestrianSpec, dt: float, ego: np.ndarray, speed) -> None:
         total = abs(spec.y_to - spec.y_from)
         direction = math.copysign(1.0, spec.y_to - spec.y_from)
+        x = spec.x + self._sidestep[i]
         y = spec.y_from + direction * self._progress[i]
-        # Wait while the ego drives right in front (within the caution distance, on the
-        # side walked toward); walk on in front of a car that stands, but never into it.
-        gap = distance_to_polygon(spec.x, y, ego) - spec.radius
-        wary = PEDESTRIAN_CAUTION if abs(speed) > PEDESTRIAN_STANDING else PEDESTRIAN_CLEARANCE
-        if gap <= wary and np.any((ego[:, 1] - y) * direction > 0.0):
-            return
+        step = max(spec.speed * dt, 0.05)
+        gap = distance_to_polygon(x, y, ego) - spec.radius
+        ahead = bool(np.any((ego[:, 1] - y) * direction > 0.0))
+        if abs(speed) > PEDESTRIAN_STANDING:
+            # The ego drives right in front (within the caution distance, on the side
+            # walked toward): wait.
+            if gap <= PEDESTRIAN_CAUTION and ahead:
+                self._blocked[i] = 0.0
+                return
+        else:
+            # In front of a car that stands it walks on, but never into it: where its next
+            # step comes closer than the clearance, it waits, and after a while steps
+            # sideways, away from the car, to walk round it.
+            next_gap = distance_to_polygon(x, y + direction * step, ego) - spec.radius
+            if next_gap <= PEDESTRIAN_CLEARANCE and next_gap < gap:
+                self._blocked[i] += dt
+                if self._blocked[i] > PEDESTRIAN_PATIENCE:
+                    side = 1.0 if x >= float(ego[:, 0].mean()) else -1.0
+                    self._sidestep[i] += side * spec.speed * dt
+                return
+        self._blocked[i] = 0.0
         self._progress[i] = min(total, self._progress[i] + spec.speed * dt)
         if self._progress[i] >= total:
             self._done[i] = True
@@ -314,7 +334,13 @@ class MoverSim:
                 y = spec.y_from + direction * self._progress[i]
                 people.append(
                     Cylinder(
-                        spec.x, y, spec.radius, 0.0, spec.height, "pedestrian", PEDESTRIAN_INTENSITY
+                        spec.x + self._sidestep[i],
+                        y,
+                        spec.radius,
+                        0.0,
+                        spec.height,
+                        "pedestrian",
+                        PEDESTRIAN_INTENSITY,
                     )
                 )
             else:

@@ -186,11 +186,14 @@ def test_a_pedestrian_waits_for_a_driving_car_and_never_walks_into_one():
     ego = np.array([[0.0, 5.0], [4.3, 5.0], [4.3, 6.8], [0.0, 6.8]])
     across = PedestrianSpec(2.0, 2.5, 9.0, 1.2, 0.0, 0.3, 1.7)  # its line runs under the car
     sim = MoverSim((across,))
-    for _ in range(200):
+    ys = []
+    for _ in range(300):
         sim.step(0.05, ego, 0.0)
         assert not sim.touches(ego)
-    person = sim.shapes()[1][0]
-    assert 5.0 - 0.3 - 0.25 < person.y < 5.0 - 0.3, "it waits just short of a standing car"
+        people = sim.shapes()[1]
+        ys.append(people[0].y if people else None)
+    assert 5.0 - 0.3 - 0.1 < ys[40] < 5.0 - 0.3, "it waits just short of a standing car"
+    assert ys[-1] is None, "then walks round it and leaves the aisle"
     # Beside the car's front, 0.5 m clear: it waits while the car drives, not once it stands.
     beside = PedestrianSpec(4.3 + 0.5 + 0.3, 2.5, 9.0, 1.2, 0.0, 0.3, 1.7)
     driving, standing = MoverSim((beside,)), MoverSim((beside,))

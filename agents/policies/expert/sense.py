@@ -39,7 +39,8 @@ def sense(ep: Episode, observation: Any) -> None:
     scan = observation.get("lidar") if isinstance(observation, Mapping) else None
     if ep.phase in MAPPING_PHASES:
         add_scan(ep, dec, scan)
-    if ep.phase in GUARDED_PHASES and scan is not None and dec.sensor_pose is not None:
+    # Also while planning, standing: the next step may drive off on the plan.
+    if ep.phase in (*GUARDED_PHASES, "plan") and scan is not None and dec.sensor_pose is not None:
         taken_at = np.array(dec.sensor_pose)
         last = ep.drive.guard_sensor
         if last is None or not _same_pose(taken_at, last):
