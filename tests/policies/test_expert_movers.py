@@ -4,11 +4,12 @@ import math
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 import autopark_env  # noqa: F401  (registers the envs)
 from agents.evaluation.records import EpisodeRecord, summarize
 from agents.policies.expert import ExpertAgent
-from agents.policies.expert.lidar_map import LidarMap
+from agents.policies.expert.lidar_map import LidarMap, MapConfig
 from autopark_env import DEFAULT_CAR
 from autopark_env.lidar import HDL32E, LidarConfig
 from autopark_env.movers import MoverSim, PedestrianSpec, distance_to_polygon
@@ -72,7 +73,7 @@ def test_the_map_forgets_where_a_mover_was():
     people = [Cylinder(*p, 0.3, 0.0, 1.7, "pedestrian", 0.25) for p in (first, second)]
 
     def mapped(clear: bool) -> np.ndarray:
-        lidar_map = LidarMap()
+        lidar_map = LidarMap(MapConfig(clear_every=1))
         lidar_map.add_scan(_scan(lidar, scene, pose, (people[0],), 1), pose)
         lidar_map.add_scan(
             _scan(lidar, scene, pose, (people[1],), 2), pose, config if clear else None
@@ -86,6 +87,13 @@ def test_the_map_forgets_where_a_mover_was():
     assert near(cleared, second).sum() > 10, "where it stands now is mapped"
     static = ~near(kept, first) & ~near(kept, second)
     assert len(cleared) - near(cleared, second).sum() >= 0.99 * static.sum(), "the lot stays"
+    # By default only every clear_every-th scan clears: the map's second scan does not.
+    lidar_map = LidarMap()
+    lidar_map.add_scan(_scan(lidar, scene, pose, (people[0],), 1), pose)
+    lidar_map.add_scan(_scan(lidar, scene, pose, (people[1],), 2), pose, config)
+    assert near(lidar_map.obstacle_points(), first).sum() > 10
+    with pytest.raises(ValueError, match="clear_every"):
+        MapConfig(clear_every=0)
 
 
 def test_records_count_moving_contacts_and_old_ones_load():

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from agents.policies.expert.clearance import far_from
@@ -41,19 +42,35 @@ _STEP = 0.2
 def note_scan(ep: Episode, scan: np.ndarray, sensor_pose) -> None:
     """Keep the obstacle returns of ``scan`` (the observation's rows, sensor frame) in the
     world frame, through ``sensor_pose`` (x, y, height, yaw) on the filtered pose."""
-    band = ep.setup.config
-    rows = np.asarray(scan)
-    h = rows[:, 2].astype(float) + float(sensor_pose[2])
-    keep = (rows[:, 4] == OBSTACLE) & (h > band.guard_band[0]) & (h < band.guard_band[1])
-    if not keep.any():
-        ep.drive.guard_points = np.zeros((0, 2))
-        return
-    px, py = rows[keep, 0].astype(float), rows[keep, 1].astype(float)
-    near = px * px + py * py < _REACH * _REACH
-    px, py = px[near], py[near]
-    sx, sy, _, syaw = (float(v) for v in sensor_pose)
-    c, s = math.cos(syaw), math.sin(syaw)
-    ep.drive.guard_points = np.stack([sx + c * px - s * py, sy + s * px + c * py], axis=1)
+    band = ep.setup.config.guard_band
+    sx, sy, sz, syaw = (float(v) for v in sensor_pose)
+    rows = np.ascontiguousarray(scan)
+    ep.drive.guard_points = _world_returns(
+        rows, sx, sy, sz, math.cos(syaw), math.sin(syaw), band[0], band[1], _REACH, OBSTACLE
+    )
+
+
+@numba.njit(cache=True)
+def _world_returns(rows, sx, sy, sz, c, s, lo, hi, reach, obstacle):  # pragma: no cover
+    """World (x, y) of the ``obstacle``-class rows whose height above the ground lies in
+    (lo, hi) and that lie within ``reach`` of the sensor; one pass over the scan."""
+    out = np.empty((rows.shape[0], 2))
+    k = 0
+    r2 = reach * reach
+    for i in range(rows.shape[0]):
+        if rows[i, 4] != obstacle:
+            continue
+        h = np.float64(rows[i, 2]) + sz
+        if not (lo < h < hi):
+            continue
+        px = np.float64(rows[i, 0])
+        py = np.float64(rows[i, 1])
+        if px * px + py * py >= r2:
+            continue
+        out[k, 0] = sx + c * px - s * py
+        out[k, 1] = sy + s * px + c * py
+        k += 1
+    return out[:k].copy()
 
 
 def _way(ep: Episode, gear: int, length: float) -> np.ndarray:
@@ -86,28 +103,63 @@ def _way(ep: Episode, gear: int, length: float) -> np.ndarray:
 def free_distance(ep: Episode, points: np.ndarray, gear: int, length: float) -> float:
     """Distance [m] along the way (see :func:`_way`) to the first footprint, grown by
     ``guard_margin`` across, that holds one of ``points`` (k, 2); inf if none does."""
-    if len(points) == 0:
-        return math.inf
-    vehicle, margin = ep.setup.vehicle, ep.setup.config.guard_margin
     way = _way(ep, gear, length)
+    return _first_hit(ep, way, _within_reach(ep, way, points))
+
+
+def _reach(ep: Episode) -> tuple[float, float, float]:
+    """The swept footprint ahead of and behind the rear axle and its half width [m]."""
+    vehicle = ep.setup.vehicle
     front = vehicle.wheelbase + vehicle.front_overhang
-    rear = vehicle.rear_overhang
-    half = vehicle.width / 2 + margin
-    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(way[:, :2], axis=0).T))])
-    reach = math.hypot(max(front, rear), half)
+    return front, vehicle.rear_overhang, vehicle.width / 2 + ep.setup.config.guard_margin
+
+
+def _within_reach(ep: Episode, way: np.ndarray, points: np.ndarray, grow: float = 0.0):
+    """The ``points`` inside the box around every footprint of ``way``, grown by ``grow``
+    [m]: the only ones that can lie in one."""
+    if len(points) == 0:
+        return points
+    front, rear, half = _reach(ep)
+    reach = math.hypot(max(front, rear), half) + grow
     lo, hi = way[:, :2].min(axis=0) - reach, way[:, :2].max(axis=0) + reach
-    inside_box = np.all((points >= lo) & (points <= hi), axis=1)
-    pts = points[inside_box]
+    pts = np.ascontiguousarray(points, dtype=float)
+    return pts[_in_box(pts, lo[0], lo[1], hi[0], hi[1])]
+
+
+@numba.njit(cache=True)
+def _in_box(pts, x0, y0, x1, y1):  # pragma: no cover (compiled)
+    out = np.empty(pts.shape[0], dtype=np.bool_)
+    for i in range(pts.shape[0]):
+        out[i] = x0 <= pts[i, 0] <= x1 and y0 <= pts[i, 1] <= y1
+    return out
+
+
+def _first_hit(ep: Episode, way: np.ndarray, pts: np.ndarray) -> float:
+    """Distance along ``way`` to its first footprint that holds one of ``pts``; inf if none."""
     if len(pts) == 0:
         return math.inf
-    for (x, y, yaw), s in zip(way, travelled, strict=True):
-        c, si = math.cos(yaw), math.sin(yaw)
-        dx, dy = pts[:, 0] - x, pts[:, 1] - y
-        u = c * dx + si * dy
-        v = -si * dx + c * dy
-        if np.any((u >= -rear) & (u <= front) & (np.abs(v) <= half)):
-            return float(s)
-    return math.inf
+    front, rear, half = _reach(ep)
+    i = _first_holding(np.ascontiguousarray(way, dtype=float), pts, front, rear, half)
+    if i < 0:
+        return math.inf
+    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(way[:, :2], axis=0).T))])
+    return float(travelled[i])
+
+
+@numba.njit(cache=True)
+def _first_holding(way, pts, front, rear, half):  # pragma: no cover (compiled)
+    """Index of the first pose of ``way`` whose footprint holds a point of ``pts``; -1."""
+    for w in range(way.shape[0]):
+        x, y = way[w, 0], way[w, 1]
+        c, s = math.cos(way[w, 2]), math.sin(way[w, 2])
+        for i in range(pts.shape[0]):
+            dx, dy = pts[i, 0] - x, pts[i, 1] - y
+            u = c * dx + s * dy
+            if u < -rear or u > front:
+                continue
+            if abs(-s * dx + c * dy) <= half:
+                return w
+    return -1
 
 
 def limit(ep: Episode, desired: float, gear: int) -> tuple[float, bool]:
@@ -118,14 +170,17 @@ def limit(ep: Episode, desired: float, gear: int) -> tuple[float, bool]:
     if desired == 0.0 or ep.phase not in GUARDED_PHASES or points is None or len(points) == 0:
         ep.drive.blocked_s = 0.0
         return desired, False
-    if ep.phase == "park":
-        cells = ep.map.obstacle_points()
-        if len(cells):
-            points = points[far_from(points, cells, cfg.guard_explained)]
     a, standoff = cfg.guard_deceleration, cfg.guard_standoff
     speed = max(abs(desired), abs(ep.speed))
     length = standoff + speed * speed / (2.0 * a) + 2.0
-    d = free_distance(ep, points, gear, length)
+    way = _way(ep, gear, length)
+    points = _within_reach(ep, way, points)
+    if ep.phase == "park" and len(points):
+        # Only the map's cells near the way can explain a return in it.
+        cells = _within_reach(ep, way, ep.map.obstacle_points(), cfg.guard_explained)
+        if len(cells):
+            points = points[far_from(points, cells, cfg.guard_explained)]
+    d = _first_hit(ep, way, points)
     allowed = math.sqrt(2.0 * a * max(0.0, d - standoff)) if math.isfinite(d) else math.inf
     if allowed >= abs(desired):
         ep.drive.blocked_s = 0.0

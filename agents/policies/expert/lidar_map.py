@@ -112,6 +112,9 @@ class MapConfig:
     to a return of the same scan is kept (a surface seen at a grazing angle)."""
     clear_range: float = 20.0
     """Cells farther than this from the sensor are not cleared [m]."""
+    clear_every: int = 5
+    """Every this many scans, the scan clears the map (at 10 Hz: what has moved away is
+    forgotten within half a second; clearing costs about as much as adding a scan)."""
 
     def __post_init__(self) -> None:
         if not 0.005 <= self.resolution <= 0.5:
@@ -125,6 +128,10 @@ class MapConfig:
                 raise ValueError(f"map.{name} must be > 0, got {getattr(self, name)}")
         if self.min_cluster_cells < 1:
             raise ValueError(f"map.min_cluster_cells must be >= 1, got {self.min_cluster_cells}")
+        if isinstance(self.clear_every, bool) or not (
+            isinstance(self.clear_every, int) and self.clear_every >= 1
+        ):
+            raise ValueError(f"map.clear_every must be an integer >= 1, got {self.clear_every!r}")
         self._check_inside_classes()
 
     def _check_inside_classes(self) -> None:
@@ -271,9 +278,16 @@ def _range_image(pts, classes, tan_e, n_az):  # pragma: no cover (compiled)
 
 @numba.njit(cache=True)
 def _seen_through(cells, pose, tan_e, image, params):  # pragma: no cover (compiled)
-    """Whether a ray of ``image`` passes each cell (m, 2) at a height of the band and
-    returns beyond it, none returning at it. ``pose``: ``(x, y, height, cos yaw, sin yaw)``
-    of the sensor; ``params``: band low, band high, margin, largest range."""
+    """Whether the rays about each cell (m, 2) pass it at a height of the band and return
+    beyond it. ``pose``: ``(x, y, height, cos yaw, sin yaw)`` of the sensor; ``params``:
+    band low, band high, margin, largest range.
+
+    A cell is a point, and the nearest column's rays pass up to half a column beside it:
+    at a car's edge seen at a grazing angle that ray misses the car and returns far beyond.
+    So the cell's own column and the one on either side must all see through: every one of
+    their rays in the band that came back returns more than ``margin`` beyond the cell (a
+    ray stopped short of it, or at it, keeps it), and at least one did.
+    """
     n_beams, n_az = image.shape
     step = 2.0 * math.pi / n_az
     sx, sy, sz, c, s = pose[0], pose[1], pose[2], pose[3], pose[4]
@@ -288,21 +302,26 @@ def _seen_through(cells, pose, tan_e, image, params):  # pragma: no cover (compi
         a = math.atan2(-s * dx + c * dy, c * dx + s * dy)
         if a < 0.0:
             a += 2.0 * math.pi
-        j = int(math.floor(a / step + 0.5)) % n_az
+        j0 = int(math.floor(a / step + 0.5))
         through = False
-        hit = False
-        for b in range(n_beams):
-            h = sz + d * tan_e[b]
-            if h < lo or h > hi:
-                continue
-            r = image[b, j]
-            if r < 0.0:
-                continue
-            if r > d + margin:
-                through = True
-            elif r > d - margin:
-                hit = True  # (a ray stopped short of the cell says nothing about it)
-        out[i] = through and not hit
+        kept = False
+        for dj in range(-1, 2):
+            j = (j0 + dj) % n_az
+            for b in range(n_beams):
+                h = sz + d * tan_e[b]
+                if h < lo or h > hi:
+                    continue
+                r = image[b, j]
+                if r < 0.0:
+                    continue
+                if r > d + margin:
+                    through = True
+                else:
+                    kept = True
+                    break
+            if kept:
+                break
+        out[i] = through and not kept
     return out
 
 
@@ -328,10 +347,10 @@ class LidarMap:
         """Add one scan; False (nothing added, not counted) when it holds no return.
 
         With ``sensor`` (the scan's :class:`autopark_env.lidar.LidarConfig`: its beams and
-        columns), the scan first clears the map of what it sees through: an obstacle cell
-        that a ray passes at a height of ``clear_band`` and returns ``clear_margin`` beyond
-        it, with no return of this scan within ``clear_margin`` of it, is emptied in every
-        layer. Static obstacles are solid there, so what is cleared is what has moved away
+        columns), every ``clear_every``-th scan first clears the map of what it sees
+        through: an obstacle cell that the rays of its column and of the columns either side
+        pass at a height of ``clear_band`` and return ``clear_margin`` beyond it, with no
+        return of this scan within ``clear_margin`` of it, is emptied in every layer. Static obstacles are solid there, so what is cleared is what has moved away
         (a pedestrian, a car driving by): the map keeps only where things are now.
 
         Parameters
@@ -379,7 +398,7 @@ class LidarMap:
         )
         if returns == 0:
             return False
-        if sensor is not None and self._obstacle.keys.size:
+        if sensor is not None and self._obstacle.keys.size and self.scans % cfg.clear_every == 0:
             self._clear_seen_through(pts, classes, (sx, sy, sz, syaw), sensor, xy[bits & 1 > 0])
         layers = (self._obstacle, self._faces, self._kerb, self._marking)
         for layer, bit, count in zip(layers, _LAYER_BITS, per_layer, strict=True):
