@@ -112,6 +112,10 @@ class MapConfig:
     to a return of the same scan is kept (a surface seen at a grazing angle)."""
     clear_range: float = 20.0
     """Cells farther than this from the sensor are not cleared [m]."""
+    clear_min_extent: float = 0.25
+    """Seen-through cells are cleared only in groups (cells a cell apart) at least this
+    wide [m]: a body that moved away leaves a stretch of its outline; a ray grazing a
+    static face, or passing a noisy return just outside it, sees through a cell or two."""
     clear_every: int = 5
     """Every this many scans, the scan clears the map (at 10 Hz: what has moved away is
     forgotten within half a second; clearing costs about as much as adding a scan)."""
@@ -123,7 +127,10 @@ class MapConfig:
             lo, hi = getattr(self, name)
             if not lo < hi:
                 raise ValueError(f"map.{name} must be (low, high) with low < high, got {(lo, hi)}")
-        for name in ("roi_front", "roi_back", "roi_left", "roi_right", "cluster_tolerance"):
+        for name in (
+            *("roi_front", "roi_back", "roi_left", "roi_right", "cluster_tolerance"),
+            *("clear_margin", "clear_range", "clear_min_extent"),
+        ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"map.{name} must be > 0, got {getattr(self, name)}")
         if self.min_cluster_cells < 1:
@@ -325,6 +332,24 @@ def _seen_through(cells, pose, tan_e, image, params):  # pragma: no cover (compi
     return out
 
 
+def _in_wide_groups(points: np.ndarray, link: float, min_extent: float) -> np.ndarray:
+    """Mask of the ``points`` (n, 2) in groups (chained at most ``link`` apart) whose
+    bounding box has a diagonal of at least ``min_extent`` [m]."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    n = len(points)
+    pairs = cKDTree(points).query_pairs(link, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    lo = np.full((label.max() + 1, 2), np.inf)
+    hi = np.full((label.max() + 1, 2), -np.inf)
+    np.minimum.at(lo, label, points)
+    np.maximum.at(hi, label, points)
+    return np.hypot(*(hi - lo).T)[label] >= min_extent
+
+
 class LidarMap:
     """Accumulated obstacle, kerb and marking returns in the world frame.
 
@@ -350,7 +375,9 @@ class LidarMap:
         columns), every ``clear_every``-th scan first clears the map of what it sees
         through: an obstacle cell that the rays of its column and of the columns either side
         pass at a height of ``clear_band`` and return ``clear_margin`` beyond it, with no
-        return of this scan within ``clear_margin`` of it, is emptied in every layer. Static obstacles are solid there, so what is cleared is what has moved away
+        return of this scan within ``clear_margin`` of it, in a group of such cells at
+        least ``clear_min_extent`` wide, is emptied in every layer. Static obstacles are
+        solid there, so what is cleared is what has moved away
         (a pedestrian, a car driving by): the map keeps only where things are now.
 
         Parameters
@@ -427,6 +454,8 @@ class LidarMap:
         idx = np.flatnonzero(through)
         if len(hits):
             idx = idx[far_from(cells[idx], hits, cfg.clear_margin)]
+        if len(idx):
+            idx = idx[_in_wide_groups(cells[idx], 2.0 * cfg.resolution, cfg.clear_min_extent)]
         if len(idx) == 0:
             return
         keys = self._obstacle.keys[idx].copy()
