@@ -96,6 +96,31 @@ def test_the_map_forgets_where_a_mover_was():
         MapConfig(clear_every=0)
 
 
+def test_a_static_lot_keeps_every_cell_when_the_map_clears():
+    # Driving along the aisle, every scan clearing, each scan placed through a pose 3 cm off
+    # (localisation noise): rays grazing a car's face then miss its returns of other scans
+    # and return far beyond. A static lot must keep every cell all the same.
+    scene = generate_scene("perpendicular", np.random.default_rng(1), DEFAULT_CAR, start="search")
+    config = LidarConfig()
+    lidar = HDL32E(config)
+    x0, y0, yaw = scene.start
+    maps = LidarMap(MapConfig(clear_every=1)), LidarMap()
+    grazing = LidarMap(MapConfig(clear_every=1, clear_lateral=1e-9, clear_min_extent=1e-9))
+    for k in range(30):
+        pose = lidar.sensor_pose((x0 + 0.7 * k * math.cos(yaw), y0 + 0.7 * k * math.sin(yaw), yaw))
+        rng = np.random.default_rng(k)
+        scan = lidar.scan(scene, pose, rng)
+        noisy = (pose[0] + rng.normal(0, 0.03), pose[1] + rng.normal(0, 0.03), *pose[2:])
+        maps[0].add_scan(scan, noisy, config)
+        maps[1].add_scan(scan, noisy)
+        grazing.add_scan(scan, noisy, config)
+    cleared, kept = (m.obstacle_points() for m in maps)
+    assert len(kept) > 10_000
+    np.testing.assert_array_equal(cleared, kept)
+    # Without the lateral test the same drive empties cells of the parked cars.
+    assert len(grazing.obstacle_points()) < len(kept) - 20
+
+
 def test_records_count_moving_contacts_and_old_ones_load():
     base = {
         "agent": "expert",

@@ -147,6 +147,25 @@ def _first_hit(ep: Episode, way: np.ndarray, pts: np.ndarray) -> float:
 
 
 @numba.njit(cache=True)
+def _held(way, pts, front, rear, half):  # pragma: no cover (compiled)
+    """Mask of the ``pts`` that some footprint of ``way`` holds."""
+    out = np.zeros(pts.shape[0], dtype=np.bool_)
+    for w in range(way.shape[0]):
+        x, y = way[w, 0], way[w, 1]
+        c, s = math.cos(way[w, 2]), math.sin(way[w, 2])
+        for i in range(pts.shape[0]):
+            if out[i]:
+                continue
+            dx, dy = pts[i, 0] - x, pts[i, 1] - y
+            u = c * dx + s * dy
+            if u < -rear or u > front:
+                continue
+            if abs(-s * dx + c * dy) <= half:
+                out[i] = True
+    return out
+
+
+@numba.njit(cache=True)
 def _first_holding(way, pts, front, rear, half):  # pragma: no cover (compiled)
     """Index of the first pose of ``way`` whose footprint holds a point of ``pts``; -1."""
     for w in range(way.shape[0]):
@@ -176,9 +195,12 @@ def limit(ep: Episode, desired: float, gear: int) -> tuple[float, bool]:
     way = _way(ep, gear, length)
     points = _within_reach(ep, way, points)
     if ep.phase == "park" and len(points):
-        # Only the map's cells near the way can explain a return in it.
+        # Only a return inside the swept footprints can stop the car, and only the map's
+        # cells near the way can explain one.
+        front, rear, half = _reach(ep)
+        points = points[_held(np.ascontiguousarray(way, dtype=float), points, front, rear, half)]
         cells = _within_reach(ep, way, ep.map.obstacle_points(), cfg.guard_explained)
-        if len(cells):
+        if len(points) and len(cells):
             points = points[far_from(points, cells, cfg.guard_explained)]
     d = _first_hit(ep, way, points)
     allowed = math.sqrt(2.0 * a * max(0.0, d - standoff)) if math.isfinite(d) else math.inf

@@ -112,6 +112,9 @@ class MapConfig:
     to a return of the same scan is kept (a surface seen at a grazing angle)."""
     clear_range: float = 20.0
     """Cells farther than this from the sensor are not cleared [m]."""
+    clear_lateral: float = 0.1
+    """Every ray that passes within this of a cell, across, must see through it [m]
+    (several times the localisation noise, which shifts whole scans)."""
     clear_min_extent: float = 0.25
     """Seen-through cells are cleared only in groups (cells a cell apart) at least this
     wide [m]: a body that moved away leaves a stretch of its outline; a ray grazing a
@@ -129,7 +132,7 @@ class MapConfig:
                 raise ValueError(f"map.{name} must be (low, high) with low < high, got {(lo, hi)}")
         for name in (
             *("roi_front", "roi_back", "roi_left", "roi_right", "cluster_tolerance"),
-            *("clear_margin", "clear_range", "clear_min_extent"),
+            *("clear_margin", "clear_range", "clear_lateral", "clear_min_extent"),
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"map.{name} must be > 0, got {getattr(self, name)}")
@@ -287,18 +290,19 @@ def _range_image(pts, classes, tan_e, n_az):  # pragma: no cover (compiled)
 def _seen_through(cells, pose, tan_e, image, params):  # pragma: no cover (compiled)
     """Whether the rays about each cell (m, 2) pass it at a height of the band and return
     beyond it. ``pose``: ``(x, y, height, cos yaw, sin yaw)`` of the sensor; ``params``:
-    band low, band high, margin, largest range.
+    band low, band high, margin, largest range, lateral.
 
-    A cell is a point, and the nearest column's rays pass up to half a column beside it:
-    at a car's edge seen at a grazing angle that ray misses the car and returns far beyond.
-    So the cell's own column and the one on either side must all see through: every one of
-    their rays in the band that came back returns more than ``margin`` beyond the cell (a
-    ray stopped short of it, or at it, keeps it), and at least one did.
+    A cell is a point, and the nearest column's rays pass up to half a column beside it;
+    scans placed through a noisy pose put a face's returns a few cm off, and a ray grazing
+    the face then misses them and returns far beyond. So every column whose ray passes
+    within ``lateral`` of the cell (and at least the one on either side) must see through:
+    every one of its rays in the band that came back returns more than ``margin`` beyond
+    the cell (a ray stopped short of it, or at it, keeps it), and at least one did.
     """
     n_beams, n_az = image.shape
     step = 2.0 * math.pi / n_az
     sx, sy, sz, c, s = pose[0], pose[1], pose[2], pose[3], pose[4]
-    lo, hi, margin, far = params[0], params[1], params[2], params[3]
+    lo, hi, margin, far, lateral = params[0], params[1], params[2], params[3], params[4]
     out = np.zeros(cells.shape[0], dtype=np.bool_)
     for i in range(cells.shape[0]):
         dx = cells[i, 0] - sx
@@ -310,9 +314,10 @@ def _seen_through(cells, pose, tan_e, image, params):  # pragma: no cover (compi
         if a < 0.0:
             a += 2.0 * math.pi
         j0 = int(math.floor(a / step + 0.5))
+        half = max(1, int(math.ceil(lateral / (d * step))))
         through = False
         kept = False
-        for dj in range(-1, 2):
+        for dj in range(-half, half + 1):
             j = (j0 + dj) % n_az
             for b in range(n_beams):
                 h = sz + d * tan_e[b]
@@ -332,22 +337,42 @@ def _seen_through(cells, pose, tan_e, image, params):  # pragma: no cover (compi
     return out
 
 
-def _in_wide_groups(points: np.ndarray, link: float, min_extent: float) -> np.ndarray:
+@numba.njit(cache=True)
+def _in_wide_groups(points, link, min_extent):  # pragma: no cover (compiled)
     """Mask of the ``points`` (n, 2) in groups (chained at most ``link`` apart) whose
-    bounding box has a diagonal of at least ``min_extent`` [m]."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
-
-    n = len(points)
-    pairs = cKDTree(points).query_pairs(link, output_type="ndarray")
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    _, label = connected_components(graph, directed=False)
-    lo = np.full((label.max() + 1, 2), np.inf)
-    hi = np.full((label.max() + 1, 2), -np.inf)
-    np.minimum.at(lo, label, points)
-    np.maximum.at(hi, label, points)
-    return np.hypot(*(hi - lo).T)[label] >= min_extent
+    bounding box has a diagonal of at least ``min_extent`` [m]. All pairs: the points are
+    the few cells one scan sees through."""
+    n = points.shape[0]
+    parent = np.arange(n)
+    link2 = link * link
+    for i in range(n):
+        for j in range(i + 1, n):
+            dx = points[i, 0] - points[j, 0]
+            dy = points[i, 1] - points[j, 1]
+            if dx * dx + dy * dy <= link2:
+                a, b = i, j
+                while parent[a] != a:
+                    a = parent[a]
+                while parent[b] != b:
+                    b = parent[b]
+                if a != b:
+                    parent[max(a, b)] = min(a, b)
+    root = np.empty(n, dtype=np.int64)
+    lo = np.full((n, 2), np.inf)
+    hi = np.full((n, 2), -np.inf)
+    for i in range(n):
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        root[i] = r
+        for k in range(2):
+            lo[r, k] = min(lo[r, k], points[i, k])
+            hi[r, k] = max(hi[r, k], points[i, k])
+    out = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        r = root[i]
+        out[i] = math.hypot(hi[r, 0] - lo[r, 0], hi[r, 1] - lo[r, 1]) >= min_extent
+    return out
 
 
 class LidarMap:
@@ -447,7 +472,7 @@ class LidarMap:
             np.array([sx, sy, sz, math.cos(syaw), math.sin(syaw)]),
             tan_e,
             image,
-            np.array([*cfg.clear_band, cfg.clear_margin, cfg.clear_range]),
+            np.array([*cfg.clear_band, cfg.clear_margin, cfg.clear_range, cfg.clear_lateral]),
         )
         if not through.any():
             return
@@ -455,7 +480,11 @@ class LidarMap:
         if len(hits):
             idx = idx[far_from(cells[idx], hits, cfg.clear_margin)]
         if len(idx):
-            idx = idx[_in_wide_groups(cells[idx], 2.0 * cfg.resolution, cfg.clear_min_extent)]
+            idx = idx[
+                _in_wide_groups(
+                    np.ascontiguousarray(cells[idx]), 2.0 * cfg.resolution, cfg.clear_min_extent
+                )
+            ]
         if len(idx) == 0:
             return
         keys = self._obstacle.keys[idx].copy()
