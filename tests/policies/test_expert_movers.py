@@ -105,7 +105,7 @@ def test_a_static_lot_keeps_every_cell_when_the_map_clears():
     lidar = HDL32E(config)
     x0, y0, yaw = scene.start
     maps = LidarMap(MapConfig(clear_every=1)), LidarMap()
-    grazing = LidarMap(MapConfig(clear_every=1, clear_lateral=1e-9, clear_min_extent=1e-9))
+    grazing = LidarMap(MapConfig(clear_every=1, clear_lateral=1e-9))
     for k in range(30):
         pose = lidar.sensor_pose((x0 + 0.7 * k * math.cos(yaw), y0 + 0.7 * k * math.sin(yaw), yaw))
         rng = np.random.default_rng(k)

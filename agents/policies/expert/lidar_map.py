@@ -115,10 +115,6 @@ class MapConfig:
     clear_lateral: float = 0.1
     """Every ray that passes within this of a cell, across, must see through it [m]
     (several times the localisation noise, which shifts whole scans)."""
-    clear_min_extent: float = 0.25
-    """Seen-through cells are cleared only in groups (cells a cell apart) at least this
-    wide [m]: a body that moved away leaves a stretch of its outline; a ray grazing a
-    static face, or passing a noisy return just outside it, sees through a cell or two."""
     clear_every: int = 5
     """Every this many scans, the scan clears the map (at 10 Hz: what has moved away is
     forgotten within half a second; clearing costs about as much as adding a scan)."""
@@ -132,7 +128,7 @@ class MapConfig:
                 raise ValueError(f"map.{name} must be (low, high) with low < high, got {(lo, hi)}")
         for name in (
             *("roi_front", "roi_back", "roi_left", "roi_right", "cluster_tolerance"),
-            *("clear_margin", "clear_range", "clear_lateral", "clear_min_extent"),
+            *("clear_margin", "clear_range", "clear_lateral"),
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"map.{name} must be > 0, got {getattr(self, name)}")
@@ -337,44 +333,6 @@ def _seen_through(cells, pose, tan_e, image, params):  # pragma: no cover (compi
     return out
 
 
-@numba.njit(cache=True)
-def _in_wide_groups(points, link, min_extent):  # pragma: no cover (compiled)
-    """Mask of the ``points`` (n, 2) in groups (chained at most ``link`` apart) whose
-    bounding box has a diagonal of at least ``min_extent`` [m]. All pairs: the points are
-    the few cells one scan sees through."""
-    n = points.shape[0]
-    parent = np.arange(n)
-    link2 = link * link
-    for i in range(n):
-        for j in range(i + 1, n):
-            dx = points[i, 0] - points[j, 0]
-            dy = points[i, 1] - points[j, 1]
-            if dx * dx + dy * dy <= link2:
-                a, b = i, j
-                while parent[a] != a:
-                    a = parent[a]
-                while parent[b] != b:
-                    b = parent[b]
-                if a != b:
-                    parent[max(a, b)] = min(a, b)
-    root = np.empty(n, dtype=np.int64)
-    lo = np.full((n, 2), np.inf)
-    hi = np.full((n, 2), -np.inf)
-    for i in range(n):
-        r = i
-        while parent[r] != r:
-            r = parent[r]
-        root[i] = r
-        for k in range(2):
-            lo[r, k] = min(lo[r, k], points[i, k])
-            hi[r, k] = max(hi[r, k], points[i, k])
-    out = np.empty(n, dtype=np.bool_)
-    for i in range(n):
-        r = root[i]
-        out[i] = math.hypot(hi[r, 0] - lo[r, 0], hi[r, 1] - lo[r, 1]) >= min_extent
-    return out
-
-
 class LidarMap:
     """Accumulated obstacle, kerb and marking returns in the world frame.
 
@@ -398,12 +356,11 @@ class LidarMap:
 
         With ``sensor`` (the scan's :class:`autopark_env.lidar.LidarConfig`: its beams and
         columns), every ``clear_every``-th scan first clears the map of what it sees
-        through: an obstacle cell that the rays of its column and of the columns either side
-        pass at a height of ``clear_band`` and return ``clear_margin`` beyond it, with no
-        return of this scan within ``clear_margin`` of it, in a group of such cells at
-        least ``clear_min_extent`` wide, is emptied in every layer. Static obstacles are
-        solid there, so what is cleared is what has moved away
-        (a pedestrian, a car driving by): the map keeps only where things are now.
+        through: an obstacle cell that every ray passing within ``clear_lateral`` of it
+        (across) at a height of ``clear_band`` sees through, returning ``clear_margin``
+        beyond it, with no return of this scan within ``clear_margin`` of it, is emptied in
+        every layer. Static obstacles are solid there, so what is cleared is what has moved
+        away (a pedestrian, a car driving by): the map keeps only where things are now.
 
         Parameters
         ----------
@@ -479,12 +436,6 @@ class LidarMap:
         idx = np.flatnonzero(through)
         if len(hits):
             idx = idx[far_from(cells[idx], hits, cfg.clear_margin)]
-        if len(idx):
-            idx = idx[
-                _in_wide_groups(
-                    np.ascontiguousarray(cells[idx]), 2.0 * cfg.resolution, cfg.clear_min_extent
-                )
-            ]
         if len(idx) == 0:
             return
         keys = self._obstacle.keys[idx].copy()
