@@ -29,6 +29,7 @@ __all__ = [
     "KINDS",
     "START_MODES",
     "PERCEPTIONS",
+    "GOAL_SOURCES",
     "ACTION_MODES",
     "EXPOSE_SCAN",
     "VEHICLE_PRESETS",
@@ -39,6 +40,8 @@ KINDS = ("parallel", "perpendicular", "random", "tpcap")
 case of ``case_file``)."""
 START_MODES = ("search", "near")
 PERCEPTIONS = ("ground_truth", "lidar")
+GOAL_SOURCES = ("scene", "perception")
+"""Where the observation's ``desired_goal`` comes from (``EnvConfig.goal_source``)."""
 ACTION_MODES = ("acceleration", "pedals")
 EXPOSE_SCAN = ("none", "info", "observation")
 VEHICLE_PRESETS = {"default": DEFAULT_CAR, "tpcap": TPCAP_CAR}
@@ -88,6 +91,20 @@ class EnvConfig:
     perception: str = "ground_truth"
     """'ground_truth': obstacle rectangles from the true scene (plus ``rectangle_noise_m``);
     'lidar': rectangles from the simulated HDL-32E and the perception pipeline."""
+    goal_source: str | None = None
+    """Where the observation's goal (``desired_goal``, the ego-frame goal entries, the
+    reward) comes from. 'scene': the true goal of the scene's slot, known from the reset on
+    (privileged with ``perception='lidar'``: the agent is told where the slot is before its
+    LiDAR has seen it). 'perception': the goal of the slot the LiDAR pipeline detects
+    (``info['detected_slot']``), placed by the scene's own rule
+    (:func:`~autopark_env.scenarios.slot_goal_pose`), refreshed with every scan that
+    detects a slot of the held one's kind and row direction
+    (:meth:`~autopark_env.env.ParkingEnv._perceive_goal`), a placeholder before the first (:mod:`autopark_env.reward`); needs
+    ``perception='lidar'`` (ground truth detects no slot). None (default): 'perception'
+    with ``perception='lidar'``, else 'scene' (:attr:`resolved_goal_source`); kind 'tpcap'
+    always 'scene' (a TPCAP case gives its goal and has no slot to detect). Kept as given,
+    so that ``with_(perception=...)`` moves the default along. ``info['is_success']`` and
+    the evaluation score against the true slot either way."""
     action_mode: str = "acceleration"
     """'acceleration' (Box(-1, 1, (2,))) or 'pedals' (accelerator, brake, gear, steering)."""
     vehicle: VehicleParams = DEFAULT_CAR
@@ -143,10 +160,10 @@ class EnvConfig:
     case_file: str | None = None
     """Path of a TPCAP case CSV (:mod:`autopark_env.tpcap_case`): required with kind
     'tpcap', refused with any other. ``from_dict`` takes a ``case_file`` without a ``kind``
-    as kind 'tpcap', and defaults the vehicle of kind 'tpcap' to ``TPCAP_CAR``. Kind 'tpcap'
-    has ground-truth perception only and no scans (its obstacles are outlines without
-    height, which the LiDAR does not cast against), and does not read ``start`` or
-    ``scene`` (the case fixes the start, the goal and the obstacles)."""
+    as kind 'tpcap', and defaults the vehicle of kind 'tpcap' to ``TPCAP_CAR``. With a
+    LiDAR, a case's obstacles are upright prisms over their outlines, 1.5 m tall
+    (:attr:`autopark_env.scene.PolygonObstacle.height`). Kind 'tpcap' does not read
+    ``start`` or ``scene`` (the case fixes the start, the goal and the obstacles)."""
     screen_width: int = 900
     """Rendered image width [px]."""
     screen_height: int = 500
@@ -158,6 +175,20 @@ class EnvConfig:
         check_choice("config.kind", self.kind, KINDS)
         check_choice("config.start", self.start, START_MODES)
         check_choice("config.perception", self.perception, PERCEPTIONS)
+        if self.goal_source is not None:
+            check_choice("config.goal_source", self.goal_source, GOAL_SOURCES)
+            if self.goal_source == "perception" and self.perception != "lidar":
+                raise ValueError(
+                    "config.goal_source='perception' needs perception='lidar': the goal is "
+                    "made from the slot the LiDAR pipeline detects, and ground-truth "
+                    f"perception detects none; got perception={self.perception!r} (use "
+                    "goal_source='scene', or None for the default)"
+                )
+            if self.goal_source == "perception" and self.kind == "tpcap":
+                raise ValueError(
+                    "config.goal_source='perception' does not apply to kind 'tpcap': a TPCAP "
+                    "case gives its goal pose and has no slot to detect (use 'scene' or None)"
+                )
         check_choice("config.action_mode", self.action_mode, ACTION_MODES)
         check_choice("config.expose_scan", self.expose_scan, EXPOSE_SCAN)
         if not isinstance(self.vehicle, VehicleParams):
@@ -270,11 +301,19 @@ class EnvConfig:
         return self.perception == "lidar" or self.expose_scan != "none"
 
     @property
+    def resolved_goal_source(self) -> str:
+        """``goal_source``, its default resolved: 'perception' with LiDAR perception (but
+        kind 'tpcap'), else 'scene'."""
+        if self.goal_source is not None:
+            return self.goal_source
+        return "perception" if self.perception == "lidar" and self.kind != "tpcap" else "scene"
+
+    @property
     def success_heading_rad(self) -> float:
         return math.radians(self.success_heading_deg)
 
     def _check_case(self) -> None:
-        """Kind 'tpcap': a case file named, ground-truth perception, no LiDAR."""
+        """Kind 'tpcap': a case file named."""
         if self.case_file is None:
             raise ValueError(
                 "config.case_file is required for kind 'tpcap' (autopark/TPCAP-v0): the path "
@@ -285,15 +324,6 @@ class EnvConfig:
                 f"config.case_file must be a path (str), got {type(self.case_file).__name__}"
             )
         object.__setattr__(self, "case_file", os.fspath(self.case_file))
-        if self.perception != "ground_truth" or self.expose_scan != "none":
-            raise ValueError(
-                "kind 'tpcap' (autopark/TPCAP-v0) has ground-truth perception only and no "
-                "scans: a TPCAP case gives obstacle outlines without heights, and the LiDAR "
-                "casts only against the generated scenes' boxes and cylinders; set "
-                "perception='ground_truth' and expose_scan='none' (evaluate.py "
-                f"--perception ground_truth), got perception={self.perception!r}, "
-                f"expose_scan={self.expose_scan!r}"
-            )
 
     def _check_sensor_above_ground_band(self) -> None:
         """Raise if the sensor sits so low that LiDAR perception's height filter is empty.
