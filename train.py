@@ -17,6 +17,8 @@ Examples::
     python train.py --algo dagger --env-config localization_noise_m=0.03
     python train.py --algo dagger --run-name d1 --resume  # after the last finished round
     python train.py --algo sac-her --init-from runs/<bc run>/model.zip
+    python train.py --algo sac-her-demo --init-from models/perpendicular_dagger.zip \
+        --env autopark/PerpendicularParking-v0   # SAC + HER held near the clone (BC term)
     python train.py --algo sac-her --sweep --sweep-seeds 0 1 2 --sweep-grid "gamma=0.95,0.98"
 """
 

@@ -27,11 +27,12 @@ __all__ = [
     "CONFIG_ALGOS",
     "HYPERPARAMS",
     "DEFAULT_TIMESTEPS",
+    "DEMO_KEYS",
     "get_hyperparams",
     "default_timesteps",
 ]
 
-ALGOS: tuple[str, ...] = ("sac-her", "tqc-her", "ppo", "bc", "dagger")
+ALGOS: tuple[str, ...] = ("sac-her", "tqc-her", "ppo", "bc", "dagger", "sac-her-demo")
 """Algorithm names accepted by ``train.py --algo``."""
 
 _HER = {"goal_selection_strategy": "future", "n_sampled_goal": 4}
@@ -63,6 +64,24 @@ _OFF_POLICY_BASE: dict[str, Any] = {
 HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
     "sac-her": {
         "default": copy.deepcopy(_OFF_POLICY_BASE),
+    },
+    "sac-her-demo": {
+        # SAC + HER from a clone (--init-from), BC term in the actor loss
+        # (agents.learning.sac_bc); the network is the clone's (agents.learning.finetune).
+        "default": {
+            **copy.deepcopy(_OFF_POLICY_BASE),
+            "learning_rate": 3e-4,
+            # "auto" starts at 1 and pays the clone to drive at random.
+            "ent_coef": "auto_0.01",
+            # The clone's episodes are in the buffer: update from the first step.
+            "learning_starts": 0,
+            # TD3+BC's alpha 2.5 is 0.4; 1.0 holds the clone closer (a 94 % driver).
+            "bc_weight": 1.0,
+            # agents.learning.finetune, not SB3 arguments:
+            "prefill_episodes": 20,
+            "critic_warmup_steps": 5_000,
+            "initial_action_std": 0.1,
+        },
     },
     "tqc-her": {
         "default": {
@@ -114,8 +133,12 @@ HYPERPARAMS: dict[str, dict[str, dict[str, Any]]] = {
 }
 """``HYPERPARAMS[algo][env_id or "default"]``: an env-specific entry replaces keys of the default."""
 
+DEMO_KEYS = ("prefill_episodes", "critic_warmup_steps", "initial_action_std")
+"""The entries of ``sac-her-demo`` that :mod:`agents.learning.finetune` takes (not SB3's)."""
+
 DEFAULT_TIMESTEPS: dict[str, int] = {
     "sac-her": 400_000,
+    "sac-her-demo": 100_000,
     "tqc-her": 300_000,
     "ppo": 2_000_000,
     # BC's budget is its epochs over the demonstrations, DAgger's its rounds.
@@ -153,7 +176,27 @@ def get_hyperparams(
         if algo not in CONFIG_ALGOS and key in params:
             _check_like_default(algo, key, value, params[key])
         params[key] = copy.deepcopy(value)
+    if algo == "sac-her-demo":
+        _check_demo(params)
     return params
+
+
+def _check_demo(params: dict[str, Any]) -> None:
+    """``ValueError`` naming a ``sac-her-demo`` entry out of its range."""
+    weight = params["bc_weight"]
+    if (
+        isinstance(weight, bool)
+        or not isinstance(weight, (int, float))
+        or not 0 <= weight < float("inf")
+    ):
+        raise ValueError(f"hyperparameter 'bc_weight' must be a finite number >= 0, got {weight!r}")
+    for key in ("prefill_episodes", "critic_warmup_steps"):
+        value = params[key]
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"hyperparameter {key!r} must be an integer >= 0, got {value!r}")
+    std = params["initial_action_std"]
+    if isinstance(std, bool) or not isinstance(std, (int, float)) or not 0 < std <= 1:
+        raise ValueError(f"hyperparameter 'initial_action_std' must lie in (0, 1], got {std!r}")
 
 
 def _check_like_default(algo: str, key: str, value: Any, default: Any) -> None:
@@ -174,6 +217,7 @@ def _check_like_default(algo: str, key: str, value: Any, default: Any) -> None:
 _EXTRA_KEYS: dict[str, tuple[str, ...]] = {
     "sac-her": ("ent_coef", "target_entropy", "use_sde", "target_update_interval"),
     "tqc-her": ("ent_coef", "target_entropy", "use_sde", "target_update_interval"),
+    "sac-her-demo": ("target_entropy", "target_update_interval"),
     "ppo": ("vf_coef", "max_grad_norm", "use_sde", "normalize_advantage", "target_kl"),
 }
 

@@ -1,8 +1,9 @@
-"""Reinforcement learning with Stable-Baselines3: SAC / TQC + HER and PPO.
+"""Reinforcement learning with Stable-Baselines3: SAC / TQC + HER and PPO, and SAC + HER
+from a clone with a behaviour-cloning term (``sac-her-demo``, :mod:`agents.learning.sac_bc`).
 
 :func:`train_rl` builds the model of the algorithm from its hyperparameters
 (:mod:`agents.learning.hyperparams`), optionally starts its policy from a BC clone
-(:func:`init_policy_from`), and trains it on vectorised training envs with the callbacks:
+(:func:`init_policy_from`; ``sac-her-demo``: :mod:`agents.learning.finetune`), and trains it on vectorised training envs with the callbacks:
 a progress bar, time-based checkpoints, a periodic deterministic evaluation on the
 run's validation seeds (``eval_curve.csv``, ``best_model.zip``) and a wall-clock limit. Training episodes go
 to SB3 ``Monitor`` files; :func:`plot_training_curve` draws them with the evaluation curve.
@@ -24,9 +25,12 @@ from stable_baselines3.common.callbacks import BaseCallback
 from agents.evaluation.plots import Line, Panel, plot_curves
 from agents.evaluation.records import summarize
 from agents.evaluation.runner import evaluate
-from agents.files import write_csv
+from agents.files import write_csv, write_json
 from agents.learning.curriculum import Curriculum
 from agents.learning.envs import make_vec_env
+from agents.learning.finetune import CriticWarmup, prefill_replay_buffer, start_from_clone
+from agents.learning.hyperparams import DEMO_KEYS
+from agents.learning.sac_bc import SACBC
 from agents.policies.sb3 import SB3Agent, algo_class, load_model, save_model
 from autopark_env.config import EnvConfig
 
@@ -43,7 +47,7 @@ __all__ = [
     "train_rl",
 ]
 
-RL_ALGOS = ("sac-her", "tqc-her", "ppo")
+RL_ALGOS = ("sac-her", "tqc-her", "ppo", "sac-her-demo")
 """The algorithms :func:`train_rl` trains."""
 
 
@@ -57,14 +61,15 @@ def build_model(
     verbose: int = 0,
 ):
     """Construct the SB3 model of ``algo`` on ``env`` (a VecEnv) from ``hyperparams``."""
-    params = dict(hyperparams)
+    params = {k: v for k, v in hyperparams.items() if k not in DEMO_KEYS}
     policy = params.pop("policy", "MultiInputPolicy")
     params.pop("n_envs", None)
-    if algo in ("sac-her", "tqc-her"):
+    if algo in ("sac-her", "tqc-her", "sac-her-demo"):
         from stable_baselines3 import HerReplayBuffer
 
         params["replay_buffer_class"] = HerReplayBuffer
-    return algo_class(algo)(
+    cls = SACBC if algo == "sac-her-demo" else algo_class(algo)
+    return cls(
         policy,
         env,
         seed=seed,
@@ -290,7 +295,9 @@ def train_rl(
     :param eval_seeds: the episodes of each periodic evaluation (every ``eval_freq`` steps;
         0: none), with the time limit ``eval_max_episode_steps`` (None: the registry's)
     :param n_envs: PPO's number of envs (None: its hyperparameter); the others train on one
-    :param init_from: a BC model whose policy starts this one (:func:`init_policy_from`)
+    :param init_from: a BC model whose policy starts this one (:func:`init_policy_from`);
+        ``sac-her-demo`` (required): the clone, actor and demonstrator, then prefill and
+        critic warm-up (:mod:`agents.learning.finetune`, ``prefill.json``)
     :param trust_model: ``init_from`` may be a pickle-based SB3 zip (it can run code)
     :param max_episode_steps: time limit of the training episodes (None: the registry's)
     :param max_minutes: stop after this much wall-clock time (then save as usual)
@@ -301,6 +308,8 @@ def train_rl(
     """
     if algo not in RL_ALGOS:
         raise ValueError(f"train_rl trains {RL_ALGOS}, not {algo!r}")
+    if algo == "sac-her-demo" and init_from is None:
+        raise ValueError("sac-her-demo starts from a clone: give init_from (--init-from)")
     n_envs = (n_envs or int(hyperparams.get("n_envs", 1))) if algo == "ppo" else 1
     monitor_dir = run_dir / "monitor"
     monitor_dir.mkdir(exist_ok=True)
@@ -309,9 +318,18 @@ def train_rl(
         model = build_model(
             algo, env, hyperparams, seed, tensorboard_log=str(run_dir / "tb"), device=device
         )
-        if init_from is not None:
-            init_policy_from(model, init_from, trust=trust_model)
         callbacks: list[BaseCallback] = []
+        if algo == "sac-her-demo":
+            start_from_clone(model, init_from, hyperparams["initial_action_std"], trust_model)
+            model.set_demonstrator(model.actor)  # the clone, frozen
+            steps = prefill_replay_buffer(model, hyperparams["prefill_episodes"])
+            write_json(
+                run_dir / "prefill.json",
+                {"episodes": hyperparams["prefill_episodes"], "steps": steps},
+            )
+            callbacks.append(CriticWarmup(hyperparams["critic_warmup_steps"]))
+        elif init_from is not None:
+            init_policy_from(model, init_from, trust=trust_model)
         if max_minutes is not None:
             callbacks.append(WallClockLimit(max_minutes))
         if progress:

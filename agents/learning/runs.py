@@ -43,6 +43,7 @@ from agents.learning.envs import (
     make_env_config,
     validation_seeds,
 )
+from agents.learning.finetune import clone_policy_kwargs
 from agents.learning.hyperparams import ALGOS, default_timesteps, get_hyperparams
 from agents.learning.rl import RL_ALGOS, plot_training_curve, train_rl
 from agents.policies.registry import AGENT_NAMES, LEARNED_AGENTS
@@ -115,7 +116,8 @@ class TrainConfig:
     n_envs: int | None = None
     """PPO: number of parallel envs (SubprocVecEnv when > 1); None: its hyperparameter."""
     init_from: str | None = None
-    """SAC/TQC/PPO: a behaviour-cloning model whose policy starts the training."""
+    """SAC/TQC/PPO: a behaviour-cloning model whose policy starts the training; sac-her-demo
+    (required): the clone it starts from and is held near."""
     trust_model: bool = False
     """init_from: also load a pickle-based Stable-Baselines3 zip (loading one can run code it
     holds): only for files you trust."""
@@ -186,6 +188,8 @@ class TrainConfig:
                 check_model_format(self.init_from, trust=self.trust_model)
             except ValueError as exc:
                 raise ValueError(f"init_from: {exc}") from None
+        if self.algo == "sac-her-demo" and self.init_from is None:
+            raise ValueError("init_from: sac-her-demo starts from a clone (--init-from PATH)")
         if self.demos is not None and self.algo != "bc":
             raise ValueError("demos applies to --algo bc only")
         demonstrators = [a for a in AGENT_NAMES if a not in LEARNED_AGENTS]
@@ -224,6 +228,9 @@ class TrainConfig:
     def algorithm_config(self) -> dict[str, Any] | BCConfig | DaggerConfig:
         """The algorithm's hyperparameters: SB3 keyword arguments, or BC's / DAgger's config."""
         params = get_hyperparams(self.algo, self.env, self.hyperparams)
+        if self.algo == "sac-her-demo" and "policy_kwargs" not in self.hyperparams:
+            # The clone's network and inputs, so that its actor transfers exactly.
+            params["policy_kwargs"] = clone_policy_kwargs(self.init_from, self.trust_model)
         if self.algo == "bc":
             return BCConfig.from_dict(params)
         if self.algo == "dagger":
@@ -298,6 +305,11 @@ def make_run_dir(config: TrainConfig) -> Path:
             return run_dir
         except FileExistsError:
             k += 1
+
+
+_AGENT_OF = {"sac-her-demo": "sac-her"}
+"""The agent name (:data:`~agents.policies.registry.AGENT_NAMES`) of an algorithm's model
+where the two differ: a ``sac-her-demo`` model is a SAC one."""
 
 
 def _write_json(path: Path, value: Any) -> None:
@@ -377,7 +389,7 @@ def train(config: TrainConfig) -> TrainResult:
     seeds = evaluation_seeds(config.eval_seed, config.eval_episodes)
     # By name and file, as evaluate.py builds the agent.
     records = evaluate(
-        config.algo,
+        _AGENT_OF.get(config.algo, config.algo),
         config.env,
         env_config,
         seeds,

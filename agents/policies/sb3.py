@@ -296,12 +296,14 @@ def _plain(value: Any) -> bool:
 
 
 def _algo_of(model: Any) -> str:
-    """The :data:`ALGO_CLASSES` key of ``model``'s class."""
-    cls = type(model)
-    for algo, (package, name) in ALGO_CLASSES.items():
-        if cls.__name__ == name and cls.__module__.split(".")[0] == package:
-            return algo
-    raise ValueError(f"cannot save a {cls.__name__}: model files hold {list(ALGO_CLASSES)}")
+    """The :data:`ALGO_CLASSES` key of ``model``'s class or of the first such class it derives
+    from (a subclass that changes training, ``agents.learning.sac_bc.SACBC``, keeps the
+    algorithm's policy, so its file is the algorithm's)."""
+    for cls in type(model).__mro__:
+        for algo, (package, name) in ALGO_CLASSES.items():
+            if cls.__name__ == name and cls.__module__.split(".")[0] == package:
+                return algo
+    raise ValueError(f"cannot save a {type(model).__name__}: model files hold {list(ALGO_CLASSES)}")
 
 
 def _policy_alias(model: Any) -> str:
@@ -323,7 +325,8 @@ def _hyperparams(model: Any) -> dict[str, Any]:
     that is not plain JSON is left to the algorithm's default.
     """
     out: dict[str, Any] = {}
-    for name in inspect.signature(type(model).__init__).parameters:
+    # The algorithm's arguments, not a subclass's own: the file loads as the algorithm.
+    for name in inspect.signature(algo_class(_algo_of(model)).__init__).parameters:
         if name in _NOT_STORED or not hasattr(model, name):
             continue
         value = getattr(model, name)
