@@ -404,9 +404,7 @@ class ParkingEnv(gym.Env):
         # The slot as the reward sees it: in the goal's frame, so that it moves with a
         # relabelled goal (:mod:`autopark_env.reward`). A TPCAP case has no slot.
         self._slot_in_goal = (
-            None
-            if self.case is not None
-            else slot_in_goal_frame((slot.x, slot.y, slot.yaw), *self._slot_frame[4:], self._goal)
+            None if self.case is not None else self._slot_in_frame_of(slot, self._goal)
         )
         self._static_rects = scene.obstacle_rectangles()
         self.movers = MoverSim(scene.movers) if scene.movers else None
@@ -784,12 +782,17 @@ class ParkingEnv(gym.Env):
         fused = self._slot_fusion.update(slots, reported, paint)
         if fused is None or fused is self._perceived_slot:
             return
-        tol = self.config.slot_tolerance_m
         goal = slot_goal_pose(fused, self.config.vehicle)
         self._perceived_slot = fused
         self._perceived_goal = goal
-        self._perceived_slot_in_goal = slot_in_goal_frame(
-            (fused.x, fused.y, fused.yaw), fused.length / 2.0 + tol, fused.depth / 2.0 + tol, goal
+        self._perceived_slot_in_goal = self._slot_in_frame_of(fused, goal)
+
+    def _slot_in_frame_of(self, slot: Slot, goal) -> tuple:
+        """``slot``, grown by ``slot_tolerance_m``, in the frame of ``goal``: the reward's
+        footprint test (:func:`~autopark_env.reward.slot_in_goal_frame`)."""
+        tol = self.config.slot_tolerance_m
+        return slot_in_goal_frame(
+            (slot.x, slot.y, slot.yaw), slot.length / 2.0 + tol, slot.depth / 2.0 + tol, goal
         )
 
     @property

@@ -29,7 +29,7 @@ from agents.policies.expert.clearance import far_from
 from agents.policies.expert.episode import Episode
 from autopark_env.perception.classes import OBSTACLE
 
-__all__ = ["note_scan", "limit", "free_distance", "GUARDED_PHASES"]
+__all__ = ["note_scan", "limit", "GUARDED_PHASES"]
 
 GUARDED_PHASES = ("search", "approach", "park", "nudge")
 """Phases in which the car drives and :func:`limit` watches its way."""
@@ -100,13 +100,6 @@ def _way(ep: Episode, gear: int, length: float) -> np.ndarray:
     return np.stack([xs, ys, yaw], axis=1)
 
 
-def free_distance(ep: Episode, points: np.ndarray, gear: int, length: float) -> float:
-    """Distance [m] along the way (see :func:`_way`) to the first footprint, grown by
-    ``guard_margin`` across, that holds one of ``points`` (k, 2); inf if none does."""
-    way = _way(ep, gear, length)
-    return _first_hit(ep, way, _within_reach(ep, way, points))
-
-
 def _reach(ep: Episode) -> tuple[float, float, float]:
     """The swept footprint ahead of and behind the rear axle and its half width [m]."""
     vehicle = ep.setup.vehicle
@@ -134,51 +127,29 @@ def _in_box(pts, x0, y0, x1, y1):  # pragma: no cover (compiled)
     return out
 
 
-def _first_hit(ep: Episode, way: np.ndarray, pts: np.ndarray) -> float:
-    """Distance along ``way`` to its first footprint that holds one of ``pts``; inf if none."""
-    if len(pts) == 0:
-        return math.inf
-    front, rear, half = _reach(ep)
-    i = _first_holding(np.ascontiguousarray(way, dtype=float), pts, front, rear, half)
-    if i < 0:
-        return math.inf
-    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(way[:, :2], axis=0).T))])
-    return float(travelled[i])
+def _travelled(way: np.ndarray) -> np.ndarray:
+    """Distance along ``way`` to each of its poses [m]."""
+    return np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(way[:, :2], axis=0).T))])
 
 
 @numba.njit(cache=True)
-def _held(way, pts, front, rear, half):  # pragma: no cover (compiled)
-    """Mask of the ``pts`` that some footprint of ``way`` holds."""
-    out = np.zeros(pts.shape[0], dtype=np.bool_)
+def _first_footprint(way, pts, front, rear, half):  # pragma: no cover (compiled)
+    """Per point of ``pts``, the index of the first pose of ``way`` whose footprint holds
+    it; -1 where none does."""
+    out = np.full(pts.shape[0], -1, dtype=np.int64)
     for w in range(way.shape[0]):
         x, y = way[w, 0], way[w, 1]
         c, s = math.cos(way[w, 2]), math.sin(way[w, 2])
         for i in range(pts.shape[0]):
-            if out[i]:
+            if out[i] >= 0:
                 continue
             dx, dy = pts[i, 0] - x, pts[i, 1] - y
             u = c * dx + s * dy
             if u < -rear or u > front:
                 continue
             if abs(-s * dx + c * dy) <= half:
-                out[i] = True
+                out[i] = w
     return out
-
-
-@numba.njit(cache=True)
-def _first_holding(way, pts, front, rear, half):  # pragma: no cover (compiled)
-    """Index of the first pose of ``way`` whose footprint holds a point of ``pts``; -1."""
-    for w in range(way.shape[0]):
-        x, y = way[w, 0], way[w, 1]
-        c, s = math.cos(way[w, 2]), math.sin(way[w, 2])
-        for i in range(pts.shape[0]):
-            dx, dy = pts[i, 0] - x, pts[i, 1] - y
-            u = c * dx + s * dy
-            if u < -rear or u > front:
-                continue
-            if abs(-s * dx + c * dy) <= half:
-                return w
-    return -1
 
 
 def limit(ep: Episode, desired: float, gear: int) -> tuple[float, bool]:
@@ -192,17 +163,16 @@ def limit(ep: Episode, desired: float, gear: int) -> tuple[float, bool]:
     a, standoff = cfg.guard_deceleration, cfg.guard_standoff
     speed = max(abs(desired), abs(ep.speed))
     length = standoff + speed * speed / (2.0 * a) + 2.0
-    way = _way(ep, gear, length)
+    way = np.ascontiguousarray(_way(ep, gear, length), dtype=float)
     points = _within_reach(ep, way, points)
-    if ep.phase == "park" and len(points):
-        # Only a return inside the swept footprints can stop the car, and only the map's
-        # cells near the way can explain one.
-        front, rear, half = _reach(ep)
-        points = points[_held(np.ascontiguousarray(way, dtype=float), points, front, rear, half)]
+    first = _first_footprint(way, points, *_reach(ep))
+    held = first >= 0
+    if ep.phase == "park" and held.any():
+        # Only the map's cells near the way can explain a return in it.
         cells = _within_reach(ep, way, ep.map.obstacle_points(), cfg.guard_explained)
-        if len(points) and len(cells):
-            points = points[far_from(points, cells, cfg.guard_explained)]
-    d = _first_hit(ep, way, points)
+        if len(cells):
+            held[held] = far_from(points[held], cells, cfg.guard_explained)
+    d = float(_travelled(way)[first[held].min()]) if held.any() else math.inf
     allowed = math.sqrt(2.0 * a * max(0.0, d - standoff)) if math.isfinite(d) else math.inf
     if allowed >= abs(desired):
         ep.drive.blocked_s = 0.0
