@@ -599,6 +599,7 @@ def _finish(
         row_depth=row_depth,
         aisle_width=aisle_width,
         movers=movers,
+        near_start=(float(near_nominal[0]), float(near_nominal[1]), 0.0),
     )
 
 

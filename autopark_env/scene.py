@@ -203,6 +203,11 @@ class Scene:
     """Moving obstacles (:mod:`autopark_env.movers` specs: a pedestrian, a car), drawn with
     the scene; not part of the static outlines and rectangles below (the env moves them
     and tests them apart)."""
+    near_start: tuple[float, float, float] | None = None
+    """The nominal ``start="near"`` pose (rear axle, heading along the aisle), the centre of
+    the near starts' draws whatever the start mode; None where the scene has no aisle (a
+    TPCAP case). A teacher driving from a search start hands over to its planner there
+    (:class:`agents.policies.teacher.ReplanningLabeller`)."""
     _polygons: list = field(default=None, repr=False, compare=False)
 
     def obstacle_polygons(self, max_height: float = 1.5) -> list[np.ndarray]:

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from autopark_env.config_utils import check_range, dataclass_from_dict
+from autopark_env.dynamics import GEAR_CHANGE_SPEED
 from autopark_env.geometry import wrap_angle
 
 __all__ = ["ReplanningConfig", "ReplanningLabeller", "first_move"]
@@ -108,6 +109,17 @@ class ReplanningConfig:
     """Hybrid A* time limit per plan [s]."""
     planner_margin: float = 0.1
     """Clearance the plans keep from the obstacles [m]."""
+    approach_margin_m: float = 0.75
+    """Approach (a search start): along the aisle until this far short of the scene's
+    nominal near start, then plan (:meth:`ReplanningLabeller._approach`) [m]. Above the
+    near starts' draw behind the nominal (0.5 m) by 8 sigma of 3 cm pose noise, so a near
+    start is planned from at once, as without the approach."""
+    approach_lateral_m: float = 1.0
+    """... while the car is at most this far across the aisle line of the near start [m] ..."""
+    approach_heading_deg: float = 30.0
+    """... this far off its heading [deg] and not reversing."""
+    approach_settle_m: float = 3.0
+    """Length scale of the approach steering's return to the aisle line [m]."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -123,6 +135,7 @@ class ReplanningConfig:
             "steer_rate_margin",
             "dock_settle_m",
             "dock_speed",
+            "approach_settle_m",
         ):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"ReplanningConfig.{name} must be > 0, got {getattr(self, name)}")
@@ -219,6 +232,10 @@ class ReplanningLabeller:
         if dock is not None:
             self._forget()
             return dock
+        approach = self._approach(pose, speed, steer)
+        if approach is not None:
+            self._forget()
+            return approach
         standing = abs(speed) < 0.05
         kept = self._kept_plan(pose)
         if kept is None:
@@ -367,12 +384,46 @@ class ReplanningLabeller:
         v = max(v, cfg.creep_speed) if remaining > cfg.stop_tolerance_m else 0.0
         return self._action(d * v, speed, target_steer, steer)
 
-    def _steer_onto(self, gear: int, kappa: float, lateral: float, heading: float) -> float:
+    def _approach(self, pose, speed: float, steer: float) -> np.ndarray | None:
+        """From a search start: along the aisle towards the scene's nominal near start, or
+        None once there (or off the aisle line, or reversing, or in a scene without one).
+
+        Hybrid A* asked from far behind the slot plans whatever reaches it first, through
+        the row if a gap allows, and the clone, which sees no goal before its LiDAR has
+        detected the slot, could not tell one such plan from another. Along the aisle the
+        answer depends on the state alone: the car keeps to the aisle line of the near
+        start and slows to a stop at it; ``approach_margin_m`` short of it the planner
+        takes over, from the states a near start begins in.
+        """
+        cfg = self.config
+        near = self.env.unwrapped.scene.near_start
+        if near is None or speed < -GEAR_CHANGE_SPEED:
+            return None
+        c, s = math.cos(near[2]), math.sin(near[2])
+        dx, dy = pose[0] - near[0], pose[1] - near[1]
+        along = c * dx + s * dy  # < 0: short of the near start
+        lateral = -s * dx + c * dy
+        heading = math.remainder(pose[2] - near[2], 2 * math.pi)
+        if (
+            along >= -cfg.approach_margin_m
+            or abs(lateral) > cfg.approach_lateral_m
+            or abs(heading) > math.radians(cfg.approach_heading_deg)
+        ):
+            return None
+        target_steer = self._steer_onto(1, 0.0, lateral, heading, cfg.approach_settle_m)
+        gap = -along - abs(speed) * cfg.stop_delay_s
+        v = min(cfg.forward_speed, math.sqrt(2.0 * cfg.deceleration * max(gap, 0.0)))
+        return self._action(max(v, cfg.creep_speed), speed, target_steer, steer)
+
+    def _steer_onto(
+        self, gear: int, kappa: float, lateral: float, heading: float, settle_m: float = 0.0
+    ) -> float:
         """Road-wheel angle [rad] for the curvature ``kappa`` (tan(steer) / L) of a line,
         plus the return onto it from ``lateral`` [m] and ``heading`` [rad] off it
-        (the law of :meth:`_dock`), clipped to the car's curvature."""
+        (the law of :meth:`_dock`, length scale ``settle_m``; 0: ``dock_settle_m``),
+        clipped to the car's curvature."""
         car = self.env.unwrapped.config.vehicle
-        b = 1.0 / self.config.dock_settle_m**2
+        b = 1.0 / (settle_m or self.config.dock_settle_m) ** 2
         k = kappa - gear * 2.0 * math.sqrt(b) * heading - b * lateral
         k = max(-car.max_curvature, min(car.max_curvature, k))
         return math.atan(car.wheelbase * k)

@@ -147,3 +147,46 @@ def test_standing_with_the_wheels_off_it_waits_or_creeps_off_as_configured():
     assert abs(goes[0]) > 0.05  # creeps off while they turn
     np.testing.assert_allclose(waits[1], goes[1], atol=1e-6)  # towards the same angle
     env.close()
+
+
+@pytest.mark.parametrize("kind", ["Perpendicular", "Parallel"])
+def test_from_a_search_start_it_keeps_to_the_aisle_then_plans_and_parks(kind):
+    env = _env(kind, start="search")
+    labeller = ReplanningLabeller(env)
+    obs, _ = env.reset(seed=3)
+    labeller.reset()
+    base = env.unwrapped
+    near = np.asarray(base.scene.near_start)
+    margin = labeller.config.approach_margin_m
+    assert base.scene.start[0] < near[0] - 5.0  # a search start: far behind the near start
+    first_plan_x, lateral = None, []
+    for _ in range(900):
+        x, y, _ = base.layout.decode(obs).ego_pose  # the observed rear axle, as labelled
+        action = labeller.label(obs)
+        if labeller.plans and first_plan_x is None:
+            first_plan_x = x
+        if first_plan_x is None:
+            lateral.append(y - near[1])
+        obs, _, terminated, truncated, info = env.step(action)
+        if terminated or truncated:
+            break
+    assert info["is_success"] and not info["collision"]
+    # No plan until the car stood ``margin`` short of the near start: it drove the aisle
+    # line there (within a few cm of it once settled) ...
+    assert near[0] - margin - 0.15 < first_plan_x < near[0] - margin + 0.15
+    assert abs(lateral[-1]) < 0.1
+    env.close()
+
+
+@pytest.mark.parametrize("kind", ["Perpendicular", "Parallel"])
+def test_a_near_start_is_planned_from_at_once(kind):
+    # The approach must leave the near starts' labels as they were: none of them lies
+    # behind the hand-over line, whatever the pose noise.
+    env = _env(kind)
+    labeller = ReplanningLabeller(env)
+    for seed in range(20):
+        obs, _ = env.reset(seed=seed)
+        labeller.reset()
+        pose = np.asarray(env.unwrapped.layout.decode(obs).ego_pose)
+        assert labeller._approach(pose, 0.0, 0.0) is None
+    env.close()
