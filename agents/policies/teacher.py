@@ -32,6 +32,9 @@ The answer is an ``action_mode="acceleration"`` action, ``(acceleration, steerin
   for, it waits; the acceleration is ``speed_gain * (v_target - v)``, clipped to the car's
   limits.
 * within ``goal_position_m`` / ``goal_heading_deg`` of the goal: brake to a stand.
+* from a search start, behind the scene's nominal near start (``Scene.near_start``) on the
+  aisle: along the aisle line to it, no plan (:meth:`ReplanningLabeller._approach`); the
+  planner takes over ``approach_margin_m`` short of it.
 * no plan (the car closer than ``planner_margin`` to something: a plan without the margin;
   the time limit): brake, steering held.
 """
