@@ -203,4 +203,8 @@ def test_bad_polygon_obstacles_raise_naming_them(vertices, kwargs, match):
 def test_scenes_without_polygons_pack_as_before():
     wall = Box(10.15, 0.0, 0.0, 0.3, 40.0, 3.0, "wall", INTENSITY["wall"])
     prims = scene_primitives(_scene(boxes=[wall]))
-    assert prims.shape == (1, 10)
+    # One box row, its columns as the caster reads them (lidar.py's layout): kind, centre,
+    # (cos, sin) of the yaw, half length and width, z range, intensity. No polygon rows.
+    expected = [0.0, 10.15, 0.0, 1.0, 0.0, 0.15, 20.0, 0.0, 3.0, INTENSITY["wall"]]
+    np.testing.assert_allclose(prims, [expected])
+    assert not np.any(prims[:, 0] == POLYGON_KIND)
