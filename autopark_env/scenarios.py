@@ -40,12 +40,19 @@ __all__ = [
     "generate_scene",
     "check_vehicle_fits",
     "slot_goal_pose",
+    "angled_entry",
     "KINDS",
     "START_MODES",
+    "ENTRIES",
 ]
 
 KINDS = ("parallel", "perpendicular")
 START_MODES = ("search", "near")
+ENTRIES = ("forward", "reverse")
+"""How an angled bay is entered: nose first or rear first (:attr:`SceneConfig.angled_entry`)."""
+BAY_ANGLE_RANGE_DEG = (30.0, 75.0)
+"""The angles an angled row may have [deg]: the perception tells such a row from a
+parallel or a perpendicular one (:func:`autopark_env.perception.slots.row_posture`)."""
 
 KERB_WIDTH = 0.3  # [m]
 KERB_HEIGHT = 0.15  # [m]
@@ -62,6 +69,8 @@ _FLOAT_RANGES = (
     ("near_longitudinal_offset", -5.0, 5.0),
     ("near_lateral_offset", -2.0, 2.0),
     ("search_start_distance", 0.5, 30.0),
+    ("angled_slot_width", 0.8, 4.0),
+    ("angled_aisle_width", 2.5, 20.0),
 )
 """The (min, max) fields of :class:`SceneConfig` and the limits of their values."""
 _FLOAT_RANGES += (
@@ -130,6 +139,14 @@ FAMILIES: dict[str, SceneFamily] = {
         "(parallel, 1.08-1.26x eq 3 between the lines) or 1.45-1.65 car widths "
         "(perpendicular, 1.13-1.29x eq 6)",
     ),
+    "angled": SceneFamily(
+        {"angled": True},
+        "a row of angled (echelon) bays at 45 or 60 deg to the aisle, the free bay 1.4-1.75 "
+        "car widths across (1.14-1.43x eq 6's width, the angled minimum of "
+        ":func:`planners.slot_geometry.min_angled_slot`), between parked cars, slanted for "
+        "the entry drawn (reverse: bays leaning back, the car backs in; forward: leaning "
+        "forward, it drives in nose first), aisles of 5-6.5 m",
+    ),
     "moving": SceneFamily(
         {"movers": ("pedestrian", "car"), "parallel_aisle_width": (6.0, 7.0)},
         "a pedestrian crossing the aisle ahead of the car and a car driving along the aisle "
@@ -150,6 +167,7 @@ _FAMILY_DEFAULTS: dict[str, Any] = {
     "exact_slot": False,
     "decoys": (0, 0),
     "painted": False,
+    "angled": False,
     "movers": (),
     "parallel_aisle_width": (5.0, 7.0),
 }
@@ -241,6 +259,28 @@ class SceneConfig:
     empty_bays_after: tuple[int, int] = (0, 2)
     """Painted row: empty bays just after the free bay (inclusive range; at least 1 where no
     narrow bay is drawn)."""
+    angled: bool | None = None
+    """Whether the row is a row of angled (echelon) bays, whatever the env's ``kind``
+    (the scene's kind is then 'angled'); default False. The cars stand at the bay angle to
+    the row, their bays marked by painted lines along them in the middle of every gap and
+    just outside the free bay, which lies between the facing sides of its two parked
+    neighbours (``scene.slot``: the rectangle of the bay aligned with it, see
+    :class:`~autopark_env.scene.Slot`). Bays lean back (the axis out of the bay points
+    ahead along the search direction) for a reverse entry and forward for a forward entry,
+    so that a car driving along the aisle turns into them by the bay angle."""
+    bay_angle_deg: tuple[float, ...] = (45.0, 60.0)
+    """Angled row: the bay angles to the row direction [deg], one drawn per scene (uniformly
+    among them), each within :data:`BAY_ANGLE_RANGE_DEG`."""
+    angled_entry: tuple[str, ...] = ("reverse",)
+    """Angled row: the entries, each one of :data:`ENTRIES`, one drawn per scene; the goal
+    follows it (reverse: rear in, the nose toward the aisle; forward: nose in)."""
+    angled_slot_width: tuple[float, float] = (1.4, 1.75)
+    """Angled row: the free bay's width across the car (between its neighbours' facing
+    sides), in multiples of the ego car's width (eq 6's minimum, the angled bay's too,
+    is 1.223)."""
+    angled_aisle_width: tuple[float, float] = (5.0, 6.5)
+    """Angled row: clear width of the aisle between the row's aisle edge and the opposite
+    row [m]."""
     near_longitudinal_offset: tuple[float, float] = (-0.5, 1.5)
     """'near' start: offset of the rear axle along the aisle from the nominal start point [m]."""
     near_lateral_offset: tuple[float, float] = (-0.3, 0.3)
@@ -286,7 +326,7 @@ class SceneConfig:
                 f"between two cars before the slot), got decoys {self.decoys} with "
                 f"cars_before_slot {self.cars_before_slot}"
             )
-        for name in ("exact_slot", "painted"):
+        for name in ("exact_slot", "painted", "angled"):
             value = getattr(self, name)
             if not isinstance(value, (bool, np.bool_)):
                 raise ValueError(f"scene.{name} must be True or False, got {value!r}")
@@ -298,8 +338,40 @@ class SceneConfig:
                 f"scene.decoys must be (0, 0) with scene.painted (narrow_bays are its too-small "
                 f"slots), got {self.decoys}"
             )
+        self._check_angled()
         yaw = check_range("scene.near_yaw_offset_deg", self.near_yaw_offset_deg, 0.0, 45.0)
         object.__setattr__(self, "near_yaw_offset_deg", yaw)
+
+    def _check_angled(self) -> None:
+        """Validate (and store as tuples) the angled row's angles and entries."""
+        angles = self.bay_angle_deg
+        if isinstance(angles, (int, float)) and not isinstance(angles, bool):
+            angles = (angles,)
+        if isinstance(angles, str) or not isinstance(angles, (tuple, list)) or not angles:
+            raise ValueError(
+                f"scene.bay_angle_deg must be a non-empty list of angles [deg], got {angles!r}"
+            )
+        lo, hi = BAY_ANGLE_RANGE_DEG
+        angles = tuple(check_range("scene.bay_angle_deg", a, lo, hi) for a in angles)
+        object.__setattr__(self, "bay_angle_deg", angles)
+        entries = self.angled_entry
+        if isinstance(entries, str) or not isinstance(entries, (tuple, list)) or not entries:
+            raise ValueError(
+                f"scene.angled_entry must be a non-empty list of {list(ENTRIES)}, got {entries!r}"
+            )
+        for entry in entries:
+            check_choice("scene.angled_entry", entry, ENTRIES)
+        if len(set(entries)) != len(entries):
+            raise ValueError(f"scene.angled_entry may name each entry once, got {list(entries)}")
+        object.__setattr__(self, "angled_entry", tuple(str(e) for e in entries))
+        if self.angled:
+            for name in ("painted", "exact_slot"):
+                if getattr(self, name):
+                    raise ValueError(f"scene.{name} cannot be set with scene.angled")
+            if self.decoys != (0, 0):
+                raise ValueError(
+                    f"scene.decoys must be (0, 0) with scene.angled, got {self.decoys}"
+                )
 
 
 def _draw_parked_car(
@@ -338,10 +410,13 @@ def generate_scene(
     config: SceneConfig | None = None,
     start: str = "near",
 ) -> Scene:
-    """Draw one scene of ``kind`` ('parallel' or 'perpendicular') from ``rng``."""
+    """Draw one scene of ``kind`` ('parallel' or 'perpendicular') from ``rng``; with
+    ``config.angled`` a row of angled bays (scene kind 'angled') instead."""
     check_choice("kind", kind, KINDS)
     check_choice("start", start, START_MODES)
     config = config or SceneConfig()
+    if config.angled:
+        return _angled(rng, vehicle, config, start)
     if config.painted:
         if kind == "parallel":
             return _painted_parallel(rng, vehicle, config, start)
@@ -521,19 +596,34 @@ def slot_goal_pose(slot: Slot, vehicle: VehicleParams) -> tuple[float, float, fl
     aisle is driven). Perpendicular: reversed in, the nose out of the slot toward the
     aisle, heading ``slot.yaw + pi / 2``: of the axis's two directions, the one to the left
     of the row direction, which has the row on its right (the scenes' convention and the
-    perception's, :func:`autopark_env.perception.slots.detect_slots`). The one rule for the
+    perception's, :func:`autopark_env.perception.slots.detect_slots`). Angled: along the
+    bay's axis, rear in (heading out of the bay, ``slot.yaw + pi / 2``) for a bay leaning
+    back, nose in (``slot.yaw - pi / 2``) for one leaning forward (:func:`angled_entry`).
+    The one rule for the
     scene's true goal and the env's perceived goal (``goal_source="perception"``).
     """
     if slot.kind == "parallel":
         yaw = slot.yaw
     elif slot.kind == "perpendicular":
         yaw = slot.yaw + math.pi / 2
+    elif slot.kind == "angled":
+        yaw = slot.yaw + math.pi / 2 if angled_entry(slot) == "reverse" else slot.yaw - math.pi / 2
     else:
         raise ValueError(
-            f"slot.kind must be 'parallel' or 'perpendicular' for a goal in the slot, got "
-            f"{slot.kind!r}"
+            f"slot.kind must be 'parallel', 'perpendicular' or 'angled' for a goal in the "
+            f"slot, got {slot.kind!r}"
         )
     return tuple(float(v) for v in pose_from_body_center((slot.x, slot.y, yaw), vehicle))
+
+
+def angled_entry(slot: Slot) -> str:
+    """How an angled bay is entered, from its slant: 'reverse' when its axis out of the bay
+    points ahead along the row (``slot.angle < pi / 2``: a car driving along the row passes
+    it and backs in, turning by the angle), else 'forward' (it turns in nose first). The
+    scenes lean their bays so (:attr:`SceneConfig.angled`); the perception reads the slant."""
+    if slot.angle is None:
+        raise ValueError(f"slot.angle must be set for an angled bay, got kind {slot.kind!r}")
+    return "reverse" if slot.angle < math.pi / 2 else "forward"
 
 
 def _finish(
@@ -948,6 +1038,114 @@ def _painted_perpendicular(rng, vehicle, config, start) -> Scene:
     near = (slot.x + vehicle.min_turning_radius + 0.5, row_depth + 1.2 + vehicle.width / 2)
     return _finish(
         "perpendicular",
+        rng,
+        vehicle,
+        config,
+        start,
+        cars,
+        boxes,
+        cylinders,
+        slot,
+        row_depth,
+        aisle,
+        x_lo,
+        x_hi,
+        near,
+    )
+
+
+def _angled(rng, vehicle, config, start) -> Scene:
+    """A row of angled bays along +x (the kerb face at y = 0), one free bay between two
+    parked cars; the opposite row across the aisle.
+
+    Bay frame: ``a`` the bay's axis out of the bay, at ``phi`` from the row (``phi`` the bay
+    angle for a reverse entry, pi less it for a forward one), ``c`` across it (with +x in
+    it). A point ``c e_c + t a`` lies at ``y = t sin phi - c cos phi``: the kerb face is at
+    ``t = c cot phi`` and the aisle edge ``y = row_depth`` at ``t = (row_depth + c cos phi)
+    / sin phi``. Cars are laid side by side along ``c`` (gaps of 0.5-0.9 m, the free bay's
+    width drawn), each 0.15-0.4 m out from the kerb at its nearer corner.
+    """
+    theta = math.radians(config.bay_angle_deg[int(rng.integers(len(config.bay_angle_deg)))])
+    entry = config.angled_entry[int(rng.integers(len(config.angled_entry)))]
+    phi = theta if entry == "reverse" else math.pi - theta
+    sp, cp = math.sin(phi), math.cos(phi)
+    cot = cp / sp
+    e_c, e_a = np.array([sp, -cp]), np.array([cp, sp])
+    slot_width = rng.uniform(*config.angled_slot_width) * vehicle.width
+    n_before = _integers(rng, config.cars_before_slot)
+    n_after = _integers(rng, config.cars_after_slot)
+    slot_length = rng.uniform(5.0, 5.5)  # the free bay's length along its axis [m]
+
+    # Along c: each car's extent (tilted outline), the free gap at n_before.
+    placed = []  # (c0, c1, length, width, yaw, back gap)
+    c = 0.0
+    free = None
+    for i in range(n_before + n_after):
+        if i == n_before:
+            free = (c, c + slot_width)
+            c += slot_width
+        elif i > 0:
+            c += rng.uniform(0.5, 0.9)
+        length, width = _draw_sizes(rng)
+        tilt = math.radians(rng.uniform(-1.5, 1.5))
+        yaw = phi + (0.0 if rng.uniform() < 0.5 else math.pi) + tilt
+        across = width * abs(math.cos(tilt)) + length * abs(math.sin(tilt))
+        along = length * abs(math.cos(tilt)) + width * abs(math.sin(tilt))
+        placed.append((c, c + across, along, length, width, yaw, rng.uniform(0.15, 0.4)))
+        c += across
+    cars = []
+    need = []
+    for c0, c1, along, length, width, yaw, gap in placed:
+        t0 = max(c0, c1) * cot if cot > 0 else min(c0, c1) * cot  # the kerb at the nearer corner
+        t_mid = t0 + gap + along / 2
+        centre = ((c0 + c1) / 2) * e_c + t_mid * e_a
+        cars.append(_draw_parked_car(rng, float(centre[0]), float(centre[1]), yaw, length, width))
+        need.append(float(cars[-1].polygon()[:, 1].max()))
+    s0, s1 = free
+    # The free bay: its rectangle slot_length long along a, where it spans the whole width.
+    row_depth = max(max(need), (slot_length + (s1 - s0) * abs(cot)) * sp)
+    depth = row_depth / sp - (s1 - s0) * abs(cot)
+    t_lo = max(s0 * cot, s1 * cot)  # the rectangle's back: the kerb at its nearer corner
+    centre = ((s0 + s1) / 2) * e_c + (t_lo + depth / 2) * e_a
+    slot = Slot(
+        float(centre[0]), float(centre[1]), phi - math.pi / 2, s1 - s0, depth, "angled", phi
+    )
+
+    x_lo = min(float(car.polygon()[:, 0].min()) for car in cars)
+    x_hi = max(float(car.polygon()[:, 0].max()) for car in cars)
+    aisle = rng.uniform(*config.angled_aisle_width)
+    top = row_depth + aisle
+    boxes = [_kerb(x_lo - 25.0, x_hi + 15.0)]
+    # Bay lines along the bays from the kerb to the aisle edge: in the middle of every gap
+    # between cars, and just outside the free bay.
+    edges = [s0 - 0.05, s1 + 0.05]
+    for (_, a1, *_), (b0, *_) in zip(placed[:-1], placed[1:], strict=True):
+        if a1 != s0:
+            edges.append((a1 + b0) / 2)
+    line_length = row_depth / sp
+    for ce in edges:
+        mid = ce * e_c + (ce * cot + line_length / 2) * e_a
+        boxes.append(
+            Box(
+                float(mid[0]),
+                float(mid[1]),
+                phi,
+                line_length,
+                MARKING_WIDTH,
+                0.0,
+                "marking",
+                INTENSITY["marking"],
+            )
+        )
+    _opposite_row(rng, config, top, 5.25, x_lo, x_hi, cars, boxes)
+    cylinders = _sidewalk(rng, config, x_lo - 20.0, x_hi + 10.0)
+    # Nominal 'near' start: in the aisle, heading along it, past the bay (reverse) or
+    # before it (forward) by about a turning radius.
+    ahead = vehicle.min_turning_radius + 0.5
+    near_x = slot.x + (ahead if entry == "reverse" else -ahead - vehicle.length)
+    near = (near_x, row_depth + 1.2 + vehicle.width / 2)
+    return _finish(
+        "angled",
         rng,
         vehicle,
         config,

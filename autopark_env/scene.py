@@ -148,33 +148,65 @@ class PolygonObstacle:
 
 @dataclass(frozen=True)
 class Slot:
-    """A free parking space.
+    """A free parking space: a rectangle ``length`` x ``depth`` centred at ``(x, y)``.
 
-    ``length`` runs along the row (the kerb); ``depth`` across it. For a parallel slot
-    that is the paper's W_p (eq 2) and L_p (eq 1); for a perpendicular slot the paper's
-    W_p1 (eq 6) is our ``length`` and L_p1 (eq 5) our ``depth``.
+    ``length`` runs along ``yaw``, ``depth`` across it. For a parallel slot that is the
+    paper's W_p (eq 2) and L_p (eq 1); for a perpendicular slot the paper's W_p1 (eq 6) is
+    our ``length`` and L_p1 (eq 5) our ``depth``. For both, ``yaw`` is the row direction.
+
+    An angled (echelon) bay, kind 'angled', is the rectangle of the bay's free space
+    aligned with the bay: ``yaw`` runs across the bay (perpendicular to its lines),
+    ``length`` is the bay's width across the car, ``depth`` its length along the car, and
+    ``angle`` the direction of the bay's axis, out of the bay toward the aisle, measured
+    from the row direction (in (0, pi); pi / 2 would be a perpendicular bay): the row
+    direction is ``yaw + pi / 2 - angle`` (:attr:`row_yaw`). The bay itself, between its
+    lines, the kerb and the aisle edge, is a parallelogram; the rectangle is the part of
+    it that spans the bay's whole width, so a car inside the rectangle is inside the bay.
     """
 
     x: float
     y: float
     yaw: float
-    """Direction of the row (the aisle's driving direction) [rad]."""
+    """Direction of ``length``: the row (the aisle's driving direction) [rad], or across an
+    angled bay."""
     length: float
     depth: float
     kind: str
-    """'parallel' or 'perpendicular'; 'tpcap': a case has no slot, this is the car's
-    footprint at the case's goal."""
+    """'parallel', 'perpendicular' or 'angled'; 'tpcap': a case has no slot, this is the
+    car's footprint at the case's goal."""
+    angle: float | None = None
+    """Angled bays only: the bay axis (out of the bay) from the row direction [rad], in
+    (0, pi); None for the other kinds."""
+
+    @property
+    def row_yaw(self) -> float:
+        """The row direction [rad]: ``yaw``, or for an angled bay ``yaw + pi/2 - angle``."""
+        if self.angle is None:
+            return self.yaw
+        return self.yaw + math.pi / 2 - self.angle
+
+    @property
+    def row_depth(self) -> float:
+        """The slot's extent across the row [m]: ``depth``, or for an angled bay the depth of
+        its parallelogram, kerb to aisle edge, ``(depth + length |cot angle|) sin angle``."""
+        if self.angle is None:
+            return self.depth
+        s, c = math.sin(self.angle), math.cos(self.angle)
+        return (self.depth + self.length * abs(c / s)) * s
 
     def polygon(self) -> np.ndarray:
         return rectangle_polygon(self.x, self.y, self.yaw, self.length, self.depth)
 
     def as_dict(self) -> dict:
-        return {
+        out = {
             "center": (self.x, self.y, self.yaw),
             "length": self.length,
             "depth": self.depth,
             "kind": self.kind,
         }
+        if self.angle is not None:
+            out["angle"] = self.angle
+        return out
 
 
 @dataclass(frozen=True)

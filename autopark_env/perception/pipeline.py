@@ -35,7 +35,33 @@ from autopark_env.perception.slots import detect_slots
 from autopark_env.scene import Slot
 from autopark_env.vehicle_params import DEFAULT_CAR
 
-__all__ = ["PerceptionConfig", "PerceptionResult", "perceive"]
+__all__ = ["PerceptionConfig", "PerceptionResult", "perceive", "kerb_direction"]
+
+
+KERB_DIRECTION_MIN_LENGTH = 4.0
+"""Least length [m] of a kerb piece whose direction is taken for the row's
+(:func:`kerb_direction`)."""
+
+
+def kerb_direction(kerbs: np.ndarray, sensor_pose) -> float | None:
+    """The direction [rad] of the longest kerb piece on the right of ``sensor_pose``, at
+    least :data:`KERB_DIRECTION_MIN_LENGTH` long and within 30 deg of the heading, pointing
+    along it; None when there is none. The row's direction, which tells an angled row
+    (:func:`~autopark_env.perception.slots.row_posture`); the car's own heading cannot, as
+    it turns."""
+    kerbs = np.asarray(kerbs, dtype=float).reshape(-1, 5)
+    x, y, yaw = (float(v) for v in sensor_pose[:3])
+    c, s = math.cos(yaw), math.sin(yaw)
+    lateral = -s * (kerbs[:, 0] - x) + c * (kerbs[:, 1] - y)
+    off = np.abs(np.remainder(kerbs[:, 2] - yaw + math.pi / 2, math.pi) - math.pi / 2)
+    keep = (kerbs[:, 3] >= KERB_DIRECTION_MIN_LENGTH) & (lateral < 0) & (off < math.radians(30))
+    if not np.any(keep):
+        return None
+    best = kerbs[np.flatnonzero(keep)[int(np.argmax(kerbs[keep, 3]))]]
+    direction = float(best[2])
+    if math.cos(direction - yaw) < 0:
+        direction += math.pi
+    return math.remainder(direction, 2 * math.pi)
 
 
 @dataclass(frozen=True)
@@ -284,7 +310,13 @@ def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> Per
     if config.detect_kerbs:
         kerb_rects, kerb_members = kerb_pieces(low_xy, xy)
         kerbs = _rectangles_to_world(kerb_rects, sx, sy, syaw)
-    slots = detect_slots(rectangles, (sx, sy, syaw), config.slot_min_length, kerbs=kerbs)
+    slots = detect_slots(
+        rectangles,
+        (sx, sy, syaw),
+        config.slot_min_length,
+        kerbs=kerbs,
+        row_direction=kerb_direction(kerbs, (sx, sy, syaw)),
+    )
     slot = None
     if slots:
         slot = min(slots, key=lambda q: math.hypot(q.x - sx, q.y - sy))

@@ -36,9 +36,13 @@ import numpy as np
 
 from autopark_env.scene import Slot
 
-__all__ = ["SLOT_KINDS", "row_posture", "detect_slots"]
+__all__ = ["SLOT_KINDS", "ANGLED_RANGE", "row_posture", "bay_angle", "detect_slots"]
 
-SLOT_KINDS = ("parallel", "perpendicular")
+SLOT_KINDS = ("parallel", "perpendicular", "angled")
+ANGLED_RANGE = (math.radians(25.0), math.radians(78.0))
+"""A row whose cars stand at an angle to the row direction within this range (either side)
+is angled (:func:`row_posture` with a ``row_direction``). The scenes' angled rows are 30-75
+deg; their parallel and perpendicular rows' cars stand within 2 deg of 0 or 90 deg."""
 
 
 def _check_rectangles(rectangles) -> np.ndarray:
@@ -54,12 +58,16 @@ def _check_rectangles(rectangles) -> np.ndarray:
 
 
 def _min_for(kind: str, value, where: str) -> float | None:
+    """The minimum of ``kind`` from ``value`` (a number, or a dict by kind; an angled bay
+    without its own entry takes the perpendicular one: both are widths across the car)."""
     if value is None:
         return None
     if isinstance(value, dict):
         unknown = sorted(set(value) - set(SLOT_KINDS))
         if unknown:
             raise ValueError(f"{where} has unknown kind(s) {unknown}; kinds: {list(SLOT_KINDS)}")
+        if kind == "angled" and kind not in value and "perpendicular" in value:
+            kind = "perpendicular"
         if kind not in value:
             raise ValueError(f"{where} has no entry for kind {kind!r}")
         value = value[kind]
@@ -70,8 +78,17 @@ def _min_for(kind: str, value, where: str) -> float | None:
     return float(value)
 
 
-def _corners_uv(rects: np.ndarray, origin, u, v) -> tuple[np.ndarray, np.ndarray]:
-    """Extents (K, 2) of each rectangle along unit vectors u (along row) and v (across)."""
+def _corners_uv(
+    rects: np.ndarray, origin, u, v, shear: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Extents (K, 2) of each rectangle along unit vectors u (along row) and v (across).
+
+    With ``shear`` the first extents are those of ``p . u - shear (p . v)``: along the row,
+    measured parallel to a direction at ``atan(1 / shear)`` to it (an angled row's bay
+    axis, ``shear = cot(angle)``), so that cars side by side in angled bays do not overlap.
+    """
+    if shear:
+        u = np.asarray(u, dtype=float) - shear * np.asarray(v, dtype=float)
     c, s = np.cos(rects[:, 2]), np.sin(rects[:, 2])
     hl, hw = rects[:, 3] / 2, rects[:, 4] / 2
 
@@ -85,17 +102,28 @@ def _corners_uv(rects: np.ndarray, origin, u, v) -> tuple[np.ndarray, np.ndarray
     return np.stack([cu - hu, cu + hu], 1), np.stack([cv - hv, cv + hv], 1)
 
 
-def row_posture(yaws, heading: float) -> tuple[str, float]:
+def row_posture(yaws, heading: float, row_direction: float | None = None) -> tuple[str, float]:
     """Kind of row and row direction [rad] from the long-side yaws of its cars.
 
     Mean on doubled angles (a rectangle's yaw is defined mod pi); 'parallel' when the mean
     long side is within 45 deg of ``heading``; the returned direction points along
-    ``heading`` (within 90 deg of it).
+    ``heading`` (within 90 deg of it). With ``row_direction`` (the kerb's direction, when
+    seen) a row whose mean long side lies within :data:`ANGLED_RANGE` of it (either side)
+    is 'angled', its direction ``row_direction`` turned to point along ``heading``; the
+    other rows get the answer they get without it.
     """
     yaws = np.asarray(yaws, dtype=float)
     if yaws.size == 0:
         raise ValueError("row_posture needs at least one yaw")
     mean = 0.5 * math.atan2(np.sin(2 * yaws).mean(), np.cos(2 * yaws).mean())
+    if row_direction is not None:
+        if not (isinstance(row_direction, (int, float)) and math.isfinite(row_direction)):
+            raise ValueError(f"row_direction must be a finite angle [rad], got {row_direction!r}")
+        if _is_angled(bay_angle(mean, row_direction)):
+            direction = row_direction
+            if math.cos(direction - heading) < 0:
+                direction += math.pi
+            return "angled", math.pi - (math.pi - direction) % (2 * math.pi)
     diff = (mean - heading + math.pi / 2) % math.pi - math.pi / 2  # in [-pi/2, pi/2)
     if abs(diff) <= math.pi / 4:
         kind, direction = "parallel", heading + diff
@@ -105,6 +133,19 @@ def row_posture(yaws, heading: float) -> tuple[str, float]:
         direction = heading + d
     direction = math.pi - (math.pi - direction) % (2 * math.pi)
     return kind, direction
+
+
+def bay_angle(long_side_yaw: float, row_direction: float) -> float:
+    """The angle in [0, pi) [rad] from ``row_direction`` to the long side ``long_side_yaw``
+    (defined mod pi): for cars on the right of a row driven along ``row_direction``, the
+    direction of their bays' axis out of the bay, toward the aisle (:attr:`Slot.angle
+    <autopark_env.scene.Slot.angle>`)."""
+    return (long_side_yaw - row_direction) % math.pi
+
+
+def _is_angled(angle: float) -> bool:
+    lo, hi = ANGLED_RANGE
+    return lo <= angle <= hi or lo <= math.pi - angle <= hi
 
 
 def detect_slots(
@@ -121,6 +162,7 @@ def detect_slots(
     max_obstacle_length: float = 8.0,
     kerbs=None,
     kerb_reach: float = 1.0,
+    row_direction: float | None = None,
 ) -> list[Slot]:
     """Free slots between the rectangles of the row on the right of ``ego_pose``.
 
@@ -129,9 +171,18 @@ def detect_slots(
     (or its sensor) in the same frame; ``min_length`` [m]: minimum length along the row, a
     number or a dict by kind (``{'parallel': ..., 'perpendicular': ...}``); ``min_depth``:
     likewise, or None to ignore depth; ``kerbs`` (m, 5): kerb pieces, which only deepen a
-    slot (see step 4). Returns the slots (``Slot.yaw`` = row direction,
-    ``length`` along the row, ``depth`` across it), ordered along the row. No car-sized
-    rectangle on the right: no slot.
+    slot (see step 4); ``row_direction`` [rad]: the row's direction when known (the kerb
+    line's), which lets the row be angled (:func:`row_posture`). Returns the slots
+    (``Slot.yaw`` = row direction, ``length`` along the row, ``depth`` across it), ordered
+    along the row. No car-sized rectangle on the right: no slot.
+
+    An angled row is read as a perpendicular one in sheared coordinates: along the row,
+    extents are measured parallel to the bays' axis (:func:`_corners_uv`'s ``shear``), so a
+    gap is the free space between two cars' facing sides; its slot is the rectangle of that
+    bay aligned with the bay (:class:`~autopark_env.scene.Slot`, kind 'angled'): ``length``
+    the gap across the car (its sheared length times ``sin angle``), ``depth`` the bay's
+    length along the car where it spans its whole width; the minimum sizes of kind
+    'angled' (else the perpendicular ones) apply to those.
     """
     pose = np.asarray(ego_pose, dtype=float)
     if pose.shape != (3,) or not np.all(np.isfinite(pose)):
@@ -170,10 +221,16 @@ def detect_slots(
     # The nearest car-sized rectangle on the right seeds the row.
     seed = np.flatnonzero(carlike)[int(np.argmax(lateral[carlike]))]
     near = carlike & (np.abs(lateral - lateral[seed]) <= row_tolerance)
-    kind, direction = row_posture(rects[near, 2], heading)
+    kind, direction = row_posture(rects[near, 2], heading, row_direction)
+    shear = 0.0
+    if kind == "angled":
+        yaws = rects[near, 2]
+        mean = 0.5 * math.atan2(np.sin(2 * yaws).mean(), np.cos(2 * yaws).mean())
+        angle = bay_angle(mean, direction)
+        shear = math.cos(angle) / math.sin(angle)
     u = np.array([math.cos(direction), math.sin(direction)])
     v = np.array([-u[1], u[0]])
-    along, across = _corners_uv(rects, (x0, y0), u, v)
+    along, across = _corners_uv(rects, (x0, y0), u, v, shear)
     centre_v = across.mean(axis=1)
     members = carlike & (np.abs(centre_v - centre_v[seed]) <= row_tolerance)
     band = (across[members, 0].min(), across[members, 1].max())
@@ -181,7 +238,7 @@ def detect_slots(
     obstacle = (overlap >= min_band_overlap) & (rects[:, 3] <= max_obstacle_length)
     idx = np.flatnonzero(obstacle)
     kerb_rects = np.zeros((0, 5)) if kerbs is None else _check_rectangles(kerbs)
-    kerb_along, kerb_across = _corners_uv(kerb_rects, (x0, y0), u, v)
+    kerb_along, kerb_across = _corners_uv(kerb_rects, (x0, y0), u, v, shear)
     idx = idx[np.argsort(along[idx, 0], kind="stable")]
     min_len = _min_for(kind, min_length, "min_length")
     min_dep = _min_for(kind, min_depth, "min_depth")
@@ -216,12 +273,29 @@ def detect_slots(
         if behind.any():
             v0 = float(kerb_across[behind, 1].max())
         depth = v1 - v0
+        am, vm = (a0 + a1) / 2, (v0 + v1) / 2
+        if kind == "angled":
+            slot = _angled_slot(x0, y0, direction, angle, am, vm, length, depth)
+            length, depth = slot.length, slot.depth
         if length < min_len or (min_dep is not None and depth < min_dep):
             continue
-        am, vm = (a0 + a1) / 2, (v0 + v1) / 2
-        cx = x0 + am * u[0] + vm * v[0]
-        cy = y0 + am * u[1] + vm * v[1]
-        slots.append(
-            Slot(float(cx), float(cy), float(direction), float(length), float(depth), kind)
-        )
+        if kind != "angled":
+            cx = x0 + am * u[0] + vm * v[0]
+            cy = y0 + am * u[1] + vm * v[1]
+            slot = Slot(float(cx), float(cy), float(direction), float(length), float(depth), kind)
+        slots.append(slot)
     return slots
+
+
+def _angled_slot(x0, y0, direction, angle, am, vm, length, depth) -> Slot:
+    """The angled bay whose parallelogram is centred at sheared row coordinates ``(am, vm)``
+    from ``(x0, y0)``, ``length`` long along the row (sheared) and ``depth`` deep across it:
+    its rectangle aligned with the bay (see :class:`~autopark_env.scene.Slot`)."""
+    sa, ca = math.sin(angle), math.cos(angle)
+    width = length * sa  # across the car
+    along_car = depth / sa - width * abs(ca / sa)
+    u_mid = am + vm * ca / sa  # back from sheared to plain row coordinates
+    c, s = math.cos(direction), math.sin(direction)
+    cx, cy = x0 + u_mid * c - vm * s, y0 + u_mid * s + vm * c
+    yaw = math.remainder(direction + angle - math.pi / 2, 2 * math.pi)
+    return Slot(float(cx), float(cy), float(yaw), float(width), float(along_car), "angled", angle)
