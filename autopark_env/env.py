@@ -400,6 +400,7 @@ class ParkingEnv(gym.Env):
             math.sin(slot.yaw),
             slot.length / 2.0 + cfg.slot_tolerance_m,
             slot.depth / 2.0 + cfg.slot_tolerance_m,
+            slot.shear,
         )
         # The slot as the reward sees it: in the goal's frame, so that it moves with a
         # relabelled goal (:mod:`autopark_env.reward`). A TPCAP case has no slot.
@@ -792,7 +793,11 @@ class ParkingEnv(gym.Env):
         footprint test (:func:`~autopark_env.reward.slot_in_goal_frame`)."""
         tol = self.config.slot_tolerance_m
         return slot_in_goal_frame(
-            (slot.x, slot.y, slot.yaw), slot.length / 2.0 + tol, slot.depth / 2.0 + tol, goal
+            (slot.x, slot.y, slot.yaw),
+            slot.length / 2.0 + tol,
+            slot.depth / 2.0 + tol,
+            goal,
+            slot.shear,
         )
 
     @property
@@ -830,11 +835,13 @@ class ParkingEnv(gym.Env):
         )
 
     def _in_slot(self) -> bool:
-        """Whether every footprint corner lies in the slot rectangle (within the tolerance)."""
-        sx, sy, sc, ss, hl, hw = self._slot_frame
+        """Whether every footprint corner lies in the slot (within the tolerance): its
+        rectangle, or an angled bay's parallelogram (``shear``, :attr:`Slot.shear`)."""
+        sx, sy, sc, ss, hl, hw, shear = self._slot_frame
         for px, py in self.collision_checker.corners(*self.vehicle.rear_axle_pose).tolist():
             dx, dy = px - sx, py - sy
-            if abs(sc * dx + ss * dy) > hl or abs(sc * dy - ss * dx) > hw:
+            across = sc * dy - ss * dx
+            if abs(sc * dx + ss * dy - shear * across) > hl or abs(across) > hw:
                 return False
         return True
 

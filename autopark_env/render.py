@@ -21,6 +21,7 @@ import numpy as np
 
 from autopark_env.config import EnvConfig
 from autopark_env.geometry import rectangle_polygon
+from autopark_env.scene import Slot
 
 if TYPE_CHECKING:
     from autopark_env.ego_vehicle import EgoVehicle
@@ -313,7 +314,8 @@ class Renderer:
         if snap.detected_slot is not None:
             d = snap.detected_slot
             cx, cy, yaw = d["center"]
-            self._poly(surf, PERCEIVED, rectangle_polygon(cx, cy, yaw, d["length"], d["depth"]), 1)
+            slot = Slot(cx, cy, yaw, d["length"], d["depth"], d["kind"], d.get("angle"))
+            self._poly(surf, PERCEIVED, slot.polygon(), 1)
         self._draw_movers(*snap.movers)
         veh = snap.vehicle
         v = veh.params

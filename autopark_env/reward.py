@@ -116,19 +116,24 @@ def is_placeholder_goal(desired) -> bool | np.ndarray:
     return bool(placeholder) if placeholder.ndim == 0 else placeholder
 
 
-def slot_in_goal_frame(slot_pose, half_length: float, half_depth: float, goal) -> tuple:
-    """The slot rectangle in the frame of the goal pose: ``(u, v, cos, sin, hl, hd)``.
+def slot_in_goal_frame(
+    slot_pose, half_length: float, half_depth: float, goal, shear: float = 0.0
+) -> tuple:
+    """The slot rectangle in the frame of the goal pose: ``(u, v, cos, sin, hl, hd)``, and
+    for an angled bay's parallelogram its ``shear`` too (a 7-tuple).
 
     ``slot_pose`` ``(x, y, yaw)`` is the slot's centre and axis in the world, ``goal`` the
     rear-axle goal pose; ``hl`` / ``hd`` are the half length and half depth the footprint
-    must stay within (tolerance included).
+    must stay within (tolerance included). ``shear`` (:attr:`autopark_env.scene.Slot.shear`,
+    0 for a rectangle): a point at ``(p, q)`` along and across the slot's axis from its
+    centre is inside when ``|p - shear q| <= hl`` and ``|q| <= hd``.
     """
     sx, sy, syaw = (float(v) for v in slot_pose)
     gx, gy, gyaw = (float(v) for v in goal)
     c, s = math.cos(gyaw), math.sin(gyaw)
     dx, dy = sx - gx, sy - gy
     rel = syaw - gyaw
-    return (
+    frame = (
         c * dx + s * dy,
         c * dy - s * dx,
         math.cos(rel),
@@ -136,6 +141,7 @@ def slot_in_goal_frame(slot_pose, half_length: float, half_depth: float, goal) -
         float(half_length),
         float(half_depth),
     )
+    return frame if shear == 0.0 else (*frame, float(shear))
 
 
 def _corners(spec: RewardSpec) -> tuple[tuple[float, float], ...]:
@@ -174,11 +180,13 @@ def reward_one(spec: RewardSpec, achieved, desired, info: dict[str, Any]) -> flo
         return reward
     slot = info.get("slot_in_goal_frame")
     if slot is not None:
-        su, sv, sc, ss, hl, hd = slot
+        su, sv, sc, ss, hl, hd = slot[:6]
+        shear = slot[6] if len(slot) > 6 else 0.0
         for px, py in _corners(spec):
             qx = u + cr * px - sr * py - su
             qy = v + sr * px + cr * py - sv
-            if abs(sc * qx + ss * qy) > hl or abs(sc * qy - ss * qx) > hd:
+            across = sc * qy - ss * qx
+            if abs(sc * qx + ss * qy - shear * across) > hl or abs(across) > hd:
                 return reward
     return reward + spec.success_reward
 
@@ -195,14 +203,14 @@ def reward_batch(spec: RewardSpec, achieved: np.ndarray, desired: np.ndarray, in
     crash = np.zeros(n, dtype=bool)
     speed = np.full(n, np.inf)
     has_slot = np.zeros(n, dtype=bool)
-    slots = np.zeros((n, 6))
+    slots = np.zeros((n, 7))  # the 7th, the shear, is 0 for a rectangle's 6-tuple
     for i, info in enumerate(infos):
         crash[i] = _crashed(info)
         speed[i] = abs(float(info.get("speed", math.inf)))
         slot = info.get("slot_in_goal_frame")
         if slot is not None:
             has_slot[i] = True
-            slots[i] = slot
+            slots[i, : len(slot)] = slot
     nd2 = d[:, 2] * d[:, 2] + d[:, 3] * d[:, 3]
     placeholder = nd2 < PLACEHOLDER_NORM2
     na = np.sqrt(a[:, 2] * a[:, 2] + a[:, 3] * a[:, 3])
@@ -220,12 +228,13 @@ def reward_batch(spec: RewardSpec, achieved: np.ndarray, desired: np.ndarray, in
         & (u * u + v * v <= spec.position_m * spec.position_m)
         & (cr >= math.cos(spec.heading_rad))
     )
-    su, sv, sc, ss, hl, hd = slots.T
+    su, sv, sc, ss, hl, hd, shear = slots.T
     inside = np.ones(n, dtype=bool)
     for px, py in _corners(spec):
         qx = u + cr * px - sr * py - su
         qy = v + sr * px + cr * py - sv
-        inside &= (np.abs(sc * qx + ss * qy) <= hl) & (np.abs(sc * qy - ss * qx) <= hd)
+        across = sc * qy - ss * qx
+        inside &= (np.abs(sc * qx + ss * qy - shear * across) <= hl) & (np.abs(across) <= hd)
     success &= (inside | ~has_slot) & ~placeholder
     reward = np.where(placeholder, spec.placeholder_reward, reward)
     return reward - spec.collision_penalty * crash + spec.success_reward * success

@@ -271,7 +271,7 @@ class SceneConfig:
     bay_angle_deg: tuple[float, ...] = (45.0, 60.0)
     """Angled row: the bay angles to the row direction [deg], one drawn per scene (uniformly
     among them), each within :data:`BAY_ANGLE_RANGE_DEG`."""
-    angled_entry: tuple[str, ...] = ("reverse",)
+    angled_entry: tuple[str, ...] = ("forward", "reverse")
     """Angled row: the entries, each one of :data:`ENTRIES`, one drawn per scene; the goal
     follows it (reverse: rear in, the nose toward the aisle; forward: nose in)."""
     angled_slot_width: tuple[float, float] = (1.4, 1.75)
@@ -596,9 +596,10 @@ def slot_goal_pose(slot: Slot, vehicle: VehicleParams) -> tuple[float, float, fl
     aisle is driven). Perpendicular: reversed in, the nose out of the slot toward the
     aisle, heading ``slot.yaw + pi / 2``: of the axis's two directions, the one to the left
     of the row direction, which has the row on its right (the scenes' convention and the
-    perception's, :func:`autopark_env.perception.slots.detect_slots`). Angled: along the
-    bay's axis, rear in (heading out of the bay, ``slot.yaw + pi / 2``) for a bay leaning
-    back, nose in (``slot.yaw - pi / 2``) for one leaning forward (:func:`angled_entry`).
+    perception's, :func:`autopark_env.perception.slots.detect_slots`). Angled: the body
+    centred in the bay's parallelogram, along the bay's axis, rear in (heading out of the
+    bay, ``slot.yaw + slot.angle``) for a bay leaning back, nose in (``slot.yaw +
+    slot.angle - pi``) for one leaning forward (:func:`angled_entry`).
     The one rule for the
     scene's true goal and the env's perceived goal (``goal_source="perception"``).
     """
@@ -607,7 +608,7 @@ def slot_goal_pose(slot: Slot, vehicle: VehicleParams) -> tuple[float, float, fl
     elif slot.kind == "perpendicular":
         yaw = slot.yaw + math.pi / 2
     elif slot.kind == "angled":
-        yaw = slot.yaw + math.pi / 2 if angled_entry(slot) == "reverse" else slot.yaw - math.pi / 2
+        yaw = slot.yaw + slot.angle - (0.0 if angled_entry(slot) == "reverse" else math.pi)
     else:
         raise ValueError(
             f"slot.kind must be 'parallel', 'perpendicular' or 'angled' for a goal in the "
@@ -623,7 +624,7 @@ def angled_entry(slot: Slot) -> str:
     scenes lean their bays so (:attr:`SceneConfig.angled`); the perception reads the slant."""
     if slot.angle is None:
         raise ValueError(f"slot.angle must be set for an angled bay, got kind {slot.kind!r}")
-    return "reverse" if slot.angle < math.pi / 2 else "forward"
+    return "reverse" if slot.angle <= math.pi / 2 else "forward"
 
 
 def _finish(
@@ -1054,6 +1055,11 @@ def _painted_perpendicular(rng, vehicle, config, start) -> Scene:
     )
 
 
+ANGLED_END_MARGIN = 0.25
+"""Least room [m] along the bay's axis an angled row leaves at each end of the ego car
+parked in the middle of the free bay (the row is made that deep at least)."""
+
+
 def _angled(rng, vehicle, config, start) -> Scene:
     """A row of angled bays along +x (the kerb face at y = 0), one free bay between two
     parked cars; the opposite row across the aisle.
@@ -1061,9 +1067,10 @@ def _angled(rng, vehicle, config, start) -> Scene:
     Bay frame: ``a`` the bay's axis out of the bay, at ``phi`` from the row (``phi`` the bay
     angle for a reverse entry, pi less it for a forward one), ``c`` across it (with +x in
     it). A point ``c e_c + t a`` lies at ``y = t sin phi - c cos phi``: the kerb face is at
-    ``t = c cot phi`` and the aisle edge ``y = row_depth`` at ``t = (row_depth + c cos phi)
-    / sin phi``. Cars are laid side by side along ``c`` (gaps of 0.5-0.9 m, the free bay's
-    width drawn), each 0.15-0.4 m out from the kerb at its nearer corner.
+    ``t = c cot phi``. Cars are laid side by side along ``c`` (gaps of 0.5-0.9 m, the free
+    bay's width drawn), each 0.15-0.4 m out from the kerb at its nearer corner; the row is
+    as deep as its farthest car reaches, or as the ego car centred in the free bay needs
+    with ``ANGLED_END_MARGIN`` at both ends, whichever is deeper.
     """
     theta = math.radians(config.bay_angle_deg[int(rng.integers(len(config.bay_angle_deg)))])
     entry = config.angled_entry[int(rng.integers(len(config.angled_entry)))]
@@ -1074,10 +1081,9 @@ def _angled(rng, vehicle, config, start) -> Scene:
     slot_width = rng.uniform(*config.angled_slot_width) * vehicle.width
     n_before = _integers(rng, config.cars_before_slot)
     n_after = _integers(rng, config.cars_after_slot)
-    slot_length = rng.uniform(5.0, 5.5)  # the free bay's length along its axis [m]
 
-    # Along c: each car's extent (tilted outline), the free gap at n_before.
-    placed = []  # (c0, c1, length, width, yaw, back gap)
+    cars = []
+    sides = []  # each car's extent along c (tilted outline)
     c = 0.0
     free = None
     for i in range(n_before + n_after):
@@ -1091,25 +1097,22 @@ def _angled(rng, vehicle, config, start) -> Scene:
         yaw = phi + (0.0 if rng.uniform() < 0.5 else math.pi) + tilt
         across = width * abs(math.cos(tilt)) + length * abs(math.sin(tilt))
         along = length * abs(math.cos(tilt)) + width * abs(math.sin(tilt))
-        placed.append((c, c + across, along, length, width, yaw, rng.uniform(0.15, 0.4)))
-        c += across
-    cars = []
-    need = []
-    for c0, c1, along, length, width, yaw, gap in placed:
-        t0 = max(c0, c1) * cot if cot > 0 else min(c0, c1) * cot  # the kerb at the nearer corner
-        t_mid = t0 + gap + along / 2
-        centre = ((c0 + c1) / 2) * e_c + t_mid * e_a
+        t_back = max(c * cot, (c + across) * cot) + rng.uniform(0.15, 0.4)
+        centre = (c + across / 2) * e_c + (t_back + along / 2) * e_a
         cars.append(_draw_parked_car(rng, float(centre[0]), float(centre[1]), yaw, length, width))
-        need.append(float(cars[-1].polygon()[:, 1].max()))
+        sides.append((c, c + across))
+        c += across
     s0, s1 = free
-    # The free bay: its rectangle slot_length long along a, where it spans the whole width.
-    row_depth = max(max(need), (slot_length + (s1 - s0) * abs(cot)) * sp)
-    depth = row_depth / sp - (s1 - s0) * abs(cot)
-    t_lo = max(s0 * cot, s1 * cot)  # the rectangle's back: the kerb at its nearer corner
-    centre = ((s0 + s1) / 2) * e_c + (t_lo + depth / 2) * e_a
-    slot = Slot(
-        float(centre[0]), float(centre[1]), phi - math.pi / 2, s1 - s0, depth, "angled", phi
-    )
+    # The ego car centred in the free bay (its strip's length along a is depth / sin phi
+    # less its width times |cot phi|) keeps ANGLED_END_MARGIN at both ends.
+    need = (vehicle.length + 2 * ANGLED_END_MARGIN + vehicle.width * abs(cot)) * sp
+    row_depth = max(need, max(float(car.polygon()[:, 1].max()) for car in cars))
+    # The free bay's parallelogram: along the row between the neighbours' facing sides.
+    # Its centre: on the line across the bay's middle, c = (s0 + s1) / 2, at mid-depth.
+    c_mid = (s0 + s1) / 2
+    t_mid = (row_depth / 2 + c_mid * cp) / sp
+    u_mid = c_mid * sp + t_mid * cp
+    slot = Slot(u_mid, row_depth / 2, 0.0, (s1 - s0) / sp, row_depth, "angled", phi)
 
     x_lo = min(float(car.polygon()[:, 0].min()) for car in cars)
     x_hi = max(float(car.polygon()[:, 0].max()) for car in cars)
@@ -1119,7 +1122,7 @@ def _angled(rng, vehicle, config, start) -> Scene:
     # Bay lines along the bays from the kerb to the aisle edge: in the middle of every gap
     # between cars, and just outside the free bay.
     edges = [s0 - 0.05, s1 + 0.05]
-    for (_, a1, *_), (b0, *_) in zip(placed[:-1], placed[1:], strict=True):
+    for (_, a1), (b0, _) in zip(sides[:-1], sides[1:], strict=True):
         if a1 != s0:
             edges.append((a1 + b0) / 2)
     line_length = row_depth / sp

@@ -148,54 +148,58 @@ class PolygonObstacle:
 
 @dataclass(frozen=True)
 class Slot:
-    """A free parking space: a rectangle ``length`` x ``depth`` centred at ``(x, y)``.
+    """A free parking space, centred at ``(x, y)``, ``length`` along the row (``yaw``) and
+    ``depth`` across it.
 
-    ``length`` runs along ``yaw``, ``depth`` across it. For a parallel slot that is the
-    paper's W_p (eq 2) and L_p (eq 1); for a perpendicular slot the paper's W_p1 (eq 6) is
-    our ``length`` and L_p1 (eq 5) our ``depth``. For both, ``yaw`` is the row direction.
+    For a parallel slot that is the paper's W_p (eq 2) and L_p (eq 1); for a perpendicular
+    slot the paper's W_p1 (eq 6) is our ``length`` and L_p1 (eq 5) our ``depth``. Both are
+    rectangles.
 
-    An angled (echelon) bay, kind 'angled', is the rectangle of the bay's free space
-    aligned with the bay: ``yaw`` runs across the bay (perpendicular to its lines),
-    ``length`` is the bay's width across the car, ``depth`` its length along the car, and
-    ``angle`` the direction of the bay's axis, out of the bay toward the aisle, measured
-    from the row direction (in (0, pi); pi / 2 would be a perpendicular bay): the row
-    direction is ``yaw + pi / 2 - angle`` (:attr:`row_yaw`). The bay itself, between its
-    lines, the kerb and the aisle edge, is a parallelogram; the rectangle is the part of
-    it that spans the bay's whole width, so a car inside the rectangle is inside the bay.
+    An angled (echelon) bay, kind 'angled', is the parallelogram between its two sides
+    (lines, or the facing sides of its neighbours), which run at ``angle`` to the row, the
+    kerb and the row's aisle edge: ``length`` is measured along the row (between the sides),
+    ``depth`` across it (kerb to aisle edge), and ``angle`` is the direction of the bay's
+    axis out of the bay, toward the aisle, from the row direction, in (0, pi) (pi / 2 would
+    be a perpendicular bay). Across the car the bay is ``length * sin(angle)`` wide
+    (:attr:`width`). A point at ``(u, v)`` from the centre (along, across the row) lies in
+    it when ``|u - v cot(angle)| <= length / 2`` and ``|v| <= depth / 2``.
     """
 
     x: float
     y: float
     yaw: float
-    """Direction of ``length``: the row (the aisle's driving direction) [rad], or across an
-    angled bay."""
+    """Direction of the row (the aisle's driving direction) [rad]."""
     length: float
     depth: float
     kind: str
     """'parallel', 'perpendicular' or 'angled'; 'tpcap': a case has no slot, this is the
     car's footprint at the case's goal."""
     angle: float | None = None
-    """Angled bays only: the bay axis (out of the bay) from the row direction [rad], in
+    """Angled bays only: the bay's axis (out of the bay) from the row direction [rad], in
     (0, pi); None for the other kinds."""
 
     @property
-    def row_yaw(self) -> float:
-        """The row direction [rad]: ``yaw``, or for an angled bay ``yaw + pi/2 - angle``."""
-        if self.angle is None:
-            return self.yaw
-        return self.yaw + math.pi / 2 - self.angle
+    def shear(self) -> float:
+        """``cot(angle)`` for an angled bay (how far its sides run along the row per metre
+        across it), else 0."""
+        return 0.0 if self.angle is None else math.cos(self.angle) / math.sin(self.angle)
 
     @property
-    def row_depth(self) -> float:
-        """The slot's extent across the row [m]: ``depth``, or for an angled bay the depth of
-        its parallelogram, kerb to aisle edge, ``(depth + length |cot angle|) sin angle``."""
-        if self.angle is None:
-            return self.depth
-        s, c = math.sin(self.angle), math.cos(self.angle)
-        return (self.depth + self.length * abs(c / s)) * s
+    def width(self) -> float:
+        """The slot's size across the parked car's sides [m]: ``length`` (parallel: along
+        the car), for an angled bay ``length * sin(angle)``."""
+        return self.length if self.angle is None else self.length * math.sin(self.angle)
 
     def polygon(self) -> np.ndarray:
-        return rectangle_polygon(self.x, self.y, self.yaw, self.length, self.depth)
+        """Outline, shape (4, 2) [m]: a rectangle, or an angled bay's parallelogram."""
+        if self.angle is None:
+            return rectangle_polygon(self.x, self.y, self.yaw, self.length, self.depth)
+        h, d, k = self.length / 2, self.depth / 2, self.shear
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        uv = np.array([(-h - k * d, -d), (h - k * d, -d), (h + k * d, d), (-h + k * d, d)])
+        return np.column_stack(
+            [self.x + c * uv[:, 0] - s * uv[:, 1], self.y + s * uv[:, 0] + c * uv[:, 1]]
+        )
 
     def as_dict(self) -> dict:
         out = {

@@ -25,6 +25,12 @@ direction), ``v`` to the left of it, toward the aisle. The kerb (parallel) or th
 arrives driving ``+u``, passes the slot and reverses in. The paper plans the drive-out
 (parking is reversible) and drives it backwards; the functions here build that drive-out.
 
+Angled (echelon) bays (:func:`min_angled_slot`, :func:`angled_exit`) are measured in the
+bay's own frame: ``u`` across the bay (``slot.yaw``), ``v`` along its axis toward the aisle,
+the bay at the angle ``slot.angle`` to the row (:class:`autopark_env.scene.Slot`). The
+paper has no angled bays; their exit is the perpendicular one (eq 14-18) turned by the
+bay angle instead of 90 deg, its straight found by sweeping the footprint (below).
+
 Every minimum below is a *graze*: with it, the exit manoeuvre touches an obstacle corner
 and does not cross it; ``tests/planners/test_slot_geometry.py`` sweeps the footprint along the
 exit (exact polygons, shapely) and shows that each minimum is free and 2 cm less is not.
@@ -50,6 +56,9 @@ __all__ = [
     "perpendicular_exit",
     "parallel_parking_poses",
     "perpendicular_parking_poses",
+    "min_angled_slot",
+    "angled_exit",
+    "angled_parking_poses",
     "drive_segments",
 ]
 
@@ -456,3 +465,185 @@ def perpendicular_parking_poses(
     """Start point (E plus L, eq 16-17) and parking point S (eq 14-15), world poses (3,)."""
     m = perpendicular_exit(slot, vehicle, safety, aisle_width)
     return m.start, m.park
+
+
+# --------------------------------------------------------------------------- angled
+ANGLED_ROW_REACH = 8.0
+"""How far either side of an angled bay the worst-case row reaches across the bay [m]
+(:func:`_angled_row`): beyond the exit's sweep."""
+
+
+def _check_angle(angle) -> float:
+    if not is_number(angle) or not 0.0 < float(angle) < math.pi:
+        raise ValueError(f"slot.angle must be a bay angle in (0, pi) [rad], got {angle!r}")
+    return float(angle)
+
+
+def _entry(angle: float) -> str:
+    """Rear in for a bay leaning back (its axis out of the bay ahead along the row), else
+    nose in (:func:`autopark_env.scenarios.angled_entry`, the same rule)."""
+    return "reverse" if angle <= math.pi / 2 else "forward"
+
+
+def _aisle_edge(x: float, depth: float, angle: float, side: float) -> float:
+    """Bay-frame ``y`` at across-bay ``x`` of the row's aisle edge (``side`` +1) or of the
+    kerb (-1), the row ``depth`` deep: a bay-frame point lies at ``y sin(angle) - x
+    cos(angle)`` across the row from the bay's centre."""
+    return (side * depth / 2 + x * math.cos(angle)) / math.sin(angle)
+
+
+def _angled_row(width: float, depth: float, angle: float) -> list[np.ndarray]:
+    """The worst case of the row beside an angled bay, in the bay frame (origin at the bay's
+    centre, ``x`` across it, ``y`` along its axis toward the aisle): everything between the
+    kerb and the aisle edge beyond the bay's sides ``x = +-width / 2`` is taken (each
+    neighbour fills its bay up to the aisle edge). Two polygons (4, 2) [m]."""
+    polys = []
+    for a, b in (
+        (-width / 2 - ANGLED_ROW_REACH, -width / 2),
+        (width / 2, width / 2 + ANGLED_ROW_REACH),
+    ):
+        low_a, low_b = (_aisle_edge(x, depth, angle, -1.0) - 1.0 for x in (a, b))
+        top_a, top_b = (_aisle_edge(x, depth, angle, 1.0) for x in (a, b))
+        polys.append(np.array([(a, low_a), (b, low_b), (b, top_b), (a, top_a)]))
+    return polys
+
+
+def _angled_segments(v: VehicleParams, angle: float, l_z: float):
+    """The drive-out of an angled bay: straight ``l_z`` along the bay, then a full-lock turn
+    to the row direction, ending at E. Rear in (nose toward the aisle): forward, turning
+    right by ``angle``; nose in: in reverse, the tail turning back along the row by
+    ``pi - angle``. Without the paper's straight run of one car length after E (eq 12-13,
+    16-18): at 45 deg E lies some 9 m along the row from the bay already, and L more would
+    take the car beyond the expert's planning area (12 m either side of the bay)."""
+    r = v.min_turning_radius
+    if _entry(angle) == "reverse":
+        return ((0.0, l_z), (-1.0 / r, r * angle))
+    return ((0.0, -l_z), (-1.0 / r, -r * (math.pi - angle)))
+
+
+def _angled_park(v: VehicleParams, depth: float, angle: float, safety: float) -> np.ndarray:
+    """S in the bay frame: centred across the bay, its end toward the kerb ``l_s`` along the
+    axis from the kerb at the car's nearer corner (eq 15's ``L_ro + l_s`` for the rear
+    axle of a car parked rear in)."""
+    kerb = _aisle_edge(math.copysign(v.width / 2, math.cos(angle)), depth, angle, -1.0)
+    if _entry(angle) == "reverse":
+        return np.array([0.0, kerb + safety + v.rear_overhang, math.pi / 2])
+    return np.array([0.0, kerb + safety + v.wheelbase + v.front_overhang, -math.pi / 2])
+
+
+def _angled_straight(
+    v: VehicleParams, angle: float, park: np.ndarray, obstacles, resolution: float
+) -> float:
+    """The shortest straight ``l_z`` [m] out of the bay (within ``resolution``) after which
+    the exit's turn keeps the footprint off ``obstacles`` (bay frame), by bisection on the
+    footprint swept at 1 cm steps; ``ValueError`` when none up to 10 m does."""
+    from planners.collision import CollisionChecker
+
+    checker = CollisionChecker(obstacles, v)
+
+    def hits(l_z: float) -> bool:
+        poses, _ = drive_segments(park, _angled_segments(v, angle, l_z), step=0.01)
+        return bool(checker.path_collides(poses))
+
+    if checker.collides(park):
+        raise ValueError("the car at the parking pose S touches the angled bay's neighbours")
+    if not hits(0.0):
+        return 0.0
+    lo, hi = 0.0, 10.0
+    if hits(hi):
+        raise ValueError("no straight up to 10 m lets the car turn out of the angled bay")
+    while hi - lo > resolution:
+        mid = (lo + hi) / 2
+        if hits(mid):
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def angled_exit(
+    slot, vehicle: VehicleParams, safety: float = 0.2, obstacles=None, resolution: float = 1e-3
+) -> ExitManoeuvre:
+    """The drive-out of an angled bay (the perpendicular exit of Fig 7, eq 14-18, turned by
+    the bay angle), world coordinates. ``slot``: an angled bay (:class:`Slot
+    <autopark_env.scene.Slot>`: its parallelogram along the row, ``angle``).
+
+    S: centred across the bay, its end toward the kerb ``l_s`` from it along the bay's axis
+    (rear in: the rear axle ``L_ro + l_s`` from the kerb, eq 15). A bay leaning back
+    (``angle <= pi / 2``, entered in reverse) is left forward: straight ``L_z``, full lock
+    right by the bay angle to the row direction (E, the start). A bay leaning forward
+    (entered nose first) is left in reverse: straight back ``L_z``, full lock by ``pi -
+    angle``; the start then lies before the bay. No straight run of L after E
+    (:func:`_angled_segments`).
+
+    ``L_z`` is the shortest straight (within ``resolution`` [m]) that keeps the footprint
+    swept along the turn (1 cm steps) off ``obstacles`` (world polygons, e.g. the measured
+    neighbours), by default off the worst-case row: all between the kerb and the aisle edge
+    beyond the bay's sides taken (:func:`_angled_row`). At a right angle that is the
+    perpendicular bay's neighbours up to its front, and ``L_z`` is eq 18's (corrected, to
+    0.1 mm). Raises ``ValueError`` when the car does not fit the bay or no straight up to
+    10 m clears the row.
+    """
+    safety = _check(vehicle, safety)
+    _slot_frame(slot)
+    angle = _check_angle(getattr(slot, "angle", None))
+    v = vehicle
+    width = slot.length * math.sin(angle)
+    strip = slot.depth / math.sin(angle) - v.width * abs(math.cos(angle) / math.sin(angle))
+    if width < v.width or strip < v.length + safety:
+        raise ValueError(
+            f"angled bay {width:.2f} m wide, {strip:.2f} m long along the car cannot hold it "
+            f"({v.width:.2f} x {v.length:.2f} m with l_s = {safety} m)"
+        )
+    frame = (float(slot.x), float(slot.y), float(slot.yaw) + angle - math.pi / 2)
+    park_local = _angled_park(v, slot.depth, angle, safety)
+    if obstacles is None:
+        local = _angled_row(width, slot.depth, angle)
+    else:
+        c, s_ = math.cos(frame[2]), math.sin(frame[2])
+        local = []
+        for poly in obstacles:
+            d = np.asarray(poly, dtype=float) - np.array(frame[:2])
+            local.append(np.column_stack([c * d[:, 0] + s_ * d[:, 1], c * d[:, 1] - s_ * d[:, 0]]))
+    l_z = _angled_straight(v, angle, park_local, local, resolution)
+    park = _to_world(frame, float(park_local[0]), float(park_local[1]), float(park_local[2]))
+    segments = _angled_segments(v, angle, l_z)
+    poses, _ = drive_segments(park, segments, step=1.0)
+    return ExitManoeuvre(park=park, start=poses[-1].copy(), segments=segments)
+
+
+def angled_parking_poses(slot, vehicle: VehicleParams, safety: float = 0.2, obstacles=None):
+    """Start point (the end of :func:`angled_exit`) and parking point S, world poses (3,)."""
+    m = angled_exit(slot, vehicle, safety, obstacles)
+    return m.start, m.park
+
+
+def min_angled_slot(vehicle: VehicleParams, angle: float, safety: float = 0.2) -> SlotSize:
+    """Smallest angled bay the car leaves (and so enters) in one manoeuvre, at bay angle
+    ``angle`` [rad] in (0, pi) (:attr:`autopark_env.scene.Slot.angle`: up to pi / 2 a bay
+    entered in reverse, above it one entered nose first).
+
+    Across the car ``W + 2 l_s`` (eq 6), along it ``L + l_s`` (eq 5), as a perpendicular
+    bay: beside the worst-case row (:func:`_angled_row`) any bay that holds the car with
+    those margins has a one-manoeuvre exit once its straight ``L_z`` is long enough
+    (:func:`angled_exit`); what the angle changes is that straight and the aisle it takes.
+    Returned in the row's terms (:class:`~autopark_env.scene.Slot`): ``length`` along the
+    row ``(W + 2 l_s) / sin(angle)``, ``depth`` across it ``(L + l_s + W |cot angle|)
+    sin(angle)`` (the car's strip ``L + l_s`` long between kerb and aisle edge), and
+    ``aisle_width``, how far beyond the row's aisle edge the exit sweeps up to the end of
+    its turn. At ``angle = pi / 2`` this is :func:`min_perpendicular_slot` (2.19 x 4.48 m and
+    4.56 m of aisle for DEFAULT_CAR, ``tests/planners/test_slot_geometry.py``).
+    """
+    from autopark_env.scene import Slot
+
+    safety = _check(vehicle, safety)
+    angle = _check_angle(angle)
+    sa, cot = math.sin(angle), math.cos(angle) / math.sin(angle)
+    length = (vehicle.width + 2 * safety) / sa
+    depth = (vehicle.length + safety + vehicle.width * abs(cot)) * sa
+    slot = Slot(0.0, 0.0, 0.0, length, depth, "angled", angle)
+    m = angled_exit(slot, vehicle, safety, resolution=1e-4)
+    poses, _ = drive_segments(m.park, m.segments, step=0.01)
+    # The slot's frame is the world's here: the row along +x, its aisle edge at y = depth / 2.
+    reach = float(footprint_polygons(poses, vehicle)[:, :, 1].max()) - depth / 2
+    return SlotSize(length=float(length), depth=float(depth), aisle_width=reach)

@@ -17,9 +17,8 @@ the aisle) and reports the slot from robust statistics of each edge:
   last ring on it reaches);
 - the row direction: the median of the detections' offsets from the frame's.
 
-An angled bay (kind 'angled') is fused in its own frame, ``u`` across the bay and ``v``
-along it (its rectangle's, :class:`~autopark_env.scene.Slot`), its angle the first
-detection's; the heading that freezes the fusion is measured from the row's direction.
+An angled bay (kind 'angled', :class:`~autopark_env.scene.Slot`) is fused as the others,
+its length along the row between its sides, its angle the first detection's.
 
 Only detections of the first one's kind and row direction (within ``same_row_rad``) are
 taken: once the car has turned more than 45 deg from the row, the pipeline, which reads
@@ -137,7 +136,6 @@ class SlotFusion:
         """Forget every measurement (a new episode)."""
         self._kind: str | None = None
         self._angle: float | None = None
-        self._row_yaw = 0.0
         self._frame: tuple[float, float, float] | None = None
         self._tracks: list[_Track] = []
         self._active: _Track | None = None
@@ -174,12 +172,10 @@ class SlotFusion:
             first = min(slots, key=lambda q: math.hypot(q.x - sx, q.y - sy))
             self._kind = first.kind
             self._angle = first.angle
-            self._row_yaw = first.row_yaw
             self._frame = (first.x, first.y, first.yaw)
         ox, oy, oyaw = self._frame
         # The first detection is taken at any heading: a goal as soon as a slot is seen.
-        # The frame of an angled bay lies across the bay: the heading is held to the row's.
-        turned = abs(math.remainder(syaw - self._row_yaw, _TWO_PI)) > self.freeze_rad
+        turned = abs(math.remainder(syaw - oyaw, _TWO_PI)) > self.freeze_rad
         if turned and self._active is not None:
             return self._slot
         agree = [

@@ -178,11 +178,10 @@ def detect_slots(
 
     An angled row is read as a perpendicular one in sheared coordinates: along the row,
     extents are measured parallel to the bays' axis (:func:`_corners_uv`'s ``shear``), so a
-    gap is the free space between two cars' facing sides; its slot is the rectangle of that
-    bay aligned with the bay (:class:`~autopark_env.scene.Slot`, kind 'angled'): ``length``
-    the gap across the car (its sheared length times ``sin angle``), ``depth`` the bay's
-    length along the car where it spans its whole width; the minimum sizes of kind
-    'angled' (else the perpendicular ones) apply to those.
+    gap is the free space between two cars' facing sides; its slot is that parallelogram
+    (:class:`~autopark_env.scene.Slot`, kind 'angled', with its ``angle``). The minimum
+    length of kind 'angled' (else the perpendicular one) applies to its width across the
+    car, ``length * sin(angle)``.
     """
     pose = np.asarray(ego_pose, dtype=float)
     if pose.shape != (3,) or not np.all(np.isfinite(pose)):
@@ -274,28 +273,28 @@ def detect_slots(
             v0 = float(kerb_across[behind, 1].max())
         depth = v1 - v0
         am, vm = (a0 + a1) / 2, (v0 + v1) / 2
-        if kind == "angled":
-            slot = _angled_slot(x0, y0, direction, angle, am, vm, length, depth)
-            length, depth = slot.length, slot.depth
-        if length < min_len or (min_dep is not None and depth < min_dep):
+        # An angled bay's minimum length is its width across the car.
+        across_car = length * math.sin(angle) if kind == "angled" else length
+        if across_car < min_len or (min_dep is not None and depth < min_dep):
             continue
-        if kind != "angled":
-            cx = x0 + am * u[0] + vm * v[0]
-            cy = y0 + am * u[1] + vm * v[1]
-            slot = Slot(float(cx), float(cy), float(direction), float(length), float(depth), kind)
-        slots.append(slot)
+        if kind == "angled":
+            slots.append(_angled_slot(x0, y0, direction, angle, am, vm, length, depth))
+            continue
+        cx = x0 + am * u[0] + vm * v[0]
+        cy = y0 + am * u[1] + vm * v[1]
+        slots.append(
+            Slot(float(cx), float(cy), float(direction), float(length), float(depth), kind)
+        )
     return slots
 
 
 def _angled_slot(x0, y0, direction, angle, am, vm, length, depth) -> Slot:
     """The angled bay whose parallelogram is centred at sheared row coordinates ``(am, vm)``
-    from ``(x0, y0)``, ``length`` long along the row (sheared) and ``depth`` deep across it:
-    its rectangle aligned with the bay (see :class:`~autopark_env.scene.Slot`)."""
-    sa, ca = math.sin(angle), math.cos(angle)
-    width = length * sa  # across the car
-    along_car = depth / sa - width * abs(ca / sa)
-    u_mid = am + vm * ca / sa  # back from sheared to plain row coordinates
+    from ``(x0, y0)`` (``am`` along the row parallel to the bays' sides), ``length`` long
+    along the row and ``depth`` deep across it (:class:`~autopark_env.scene.Slot`)."""
+    u_mid = am + vm * math.cos(angle) / math.sin(angle)  # back to plain row coordinates
     c, s = math.cos(direction), math.sin(direction)
     cx, cy = x0 + u_mid * c - vm * s, y0 + u_mid * s + vm * c
-    yaw = math.remainder(direction + angle - math.pi / 2, 2 * math.pi)
-    return Slot(float(cx), float(cy), float(yaw), float(width), float(along_car), "angled", angle)
+    return Slot(
+        float(cx), float(cy), float(direction), float(length), float(depth), "angled", angle
+    )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import traceback
 from typing import Any
 
@@ -198,7 +199,7 @@ def _make_setup(env_cfg: EnvConfig, planner: str, seed: int, config: ExpertConfi
     """What stays fixed over the episodes, read off the env's configuration."""
     from autopark_env.lidar import LidarConfig
     from autopark_env.observation import ObservationLayout
-    from planners.slot_geometry import min_parallel_slot, min_perpendicular_slot
+    from planners.slot_geometry import min_angled_slot, min_parallel_slot, min_perpendicular_slot
 
     vehicle = env_cfg.vehicle
     lidar = LidarConfig(**env_cfg.lidar)
@@ -213,6 +214,9 @@ def _make_setup(env_cfg: EnvConfig, planner: str, seed: int, config: ExpertConfi
         min_slot_length={
             "parallel": min_parallel_slot(vehicle, config.safety).length,
             "perpendicular": min_perpendicular_slot(vehicle, config.safety).length,
+            # Across the car (W + 2 l_s at every bay angle; the angle sets the exit's straight).
+            "angled": min_angled_slot(vehicle, math.pi / 4, config.safety).length
+            * math.sin(math.pi / 4),
         },
         # Without localisation noise there is nothing to filter: gain 1 passes the fix.
         pose_gains=(

@@ -92,8 +92,12 @@ def implausible(setup: Setup, estimate: SlotEstimate) -> str:
             else ""
         )
         return f"{slot.length:.2f} m long, under the minimum {least:.2f} m{where}"
-    need = v.length + 0.2 if slot.kind == "perpendicular" else v.width + 0.2
-    if slot.depth < need:
+    need = v.width + 0.2 if slot.kind == "parallel" else v.length + 0.2
+    # An angled bay holds the car along its axis where the car's strip spans the row.
+    along = slot.depth
+    if slot.kind == "angled":
+        along = slot.depth / math.sin(slot.angle) - v.width * abs(slot.shear)
+    if along < need:
         return f"{slot.depth:.2f} m deep, too shallow for the car"
     return ""
 
@@ -123,7 +127,10 @@ def unseen_lines(ep: Episode, estimate: SlotEstimate, lines: np.ndarray) -> str:
     bounded = any(
         np.array_equal(line, side) for line in lines for side in (estimate.before, estimate.after)
     )
-    if not bounded and slot.length <= LONG_SLOT * ep.setup.min_slot_length[slot.kind]:
+    if not bounded and (
+        slot.kind == "angled"  # its lines run along its sides: none may lie inside it
+        or slot.length <= LONG_SLOT * ep.setup.min_slot_length[slot.kind]
+    ):
         return ""
     lc, (x, y, yaw) = ep.setup.lidar, ep.pose
     sensor = np.array(
@@ -189,6 +196,8 @@ def _first_part(setup: Setup, estimate: SlotEstimate, lines: np.ndarray) -> Slot
     its first part along the row at least the minimum less ``slot_tolerance`` long, or its
     longest part (the slot itself when no line lies inside)."""
     row, slot = estimate.row, estimate.slot
+    if slot.kind == "angled":
+        return slot  # its lines run along the bays: bay_lines reads lines across the row only
     u_mid, v_mid = (float(c) for c in row.to_row(np.array([slot.x, slot.y])))
     s0, s1 = u_mid - slot.length / 2, u_mid + slot.length / 2
     u = row.to_row(lines[:, :2])[:, 0] if len(lines) else np.zeros(0)
@@ -231,7 +240,9 @@ def _nearest_ahead(ep: Episode, rects: np.ndarray, row: RowFrame) -> Slot | None
 
     tolerance = ep.setup.config.slot_tolerance
     least = {kind: length - tolerance for kind, length in ep.setup.min_slot_length.items()}
-    slots = detect_slots(rects, ep.pose, least)
+    # The kerb line's direction, once fitted, tells an angled row (its cars at 25-78 deg).
+    row_direction = None if ep.search.row is None else row.yaw
+    slots = detect_slots(rects, ep.pose, least, row_direction=row_direction)
     ego_u = row.to_row(ep.pose[None, :2])[0, 0]
     given_up = ep.search.given_up
     ahead = [

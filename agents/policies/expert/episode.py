@@ -41,7 +41,8 @@ class Setup:
     layout: Any
     """The env's :class:`autopark_env.observation.ObservationLayout` (decodes observations)."""
     min_slot_length: dict[str, float]
-    """Shortest slot the planners can park in, per kind ('parallel', 'perpendicular') [m]."""
+    """Shortest slot the planners can park in, per kind ('parallel', 'perpendicular',
+    'angled': across the car) [m]."""
     pose_gains: tuple[float, float]
     """Gains of the :class:`PoseFilter` for position and heading."""
     known_map: Any = None

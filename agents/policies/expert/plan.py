@@ -114,10 +114,10 @@ def planner_target(
     already count as parked, centimetres short). Perpendicular, off an aisle too narrow
     to turn out of the bay's centre (Fig 3b): the goal moved along the row to the S of
     :func:`~.start_point.perpendicular_manoeuvre`, as far off centre as the one manoeuvre
-    needs. Otherwise (and for a correction) the goal itself.
+    needs. Otherwise (an angled bay, a correction) the goal itself.
     """
     goal = estimate.goal
-    if corrections > 0:
+    if corrections > 0 or estimate.slot.kind == "angled":
         return goal, None
     if estimate.slot.kind == "perpendicular":
         park = perpendicular_manoeuvre(setup, estimate).park

@@ -183,11 +183,17 @@ class SlotEstimate:
     is seen across."""
 
 
-def _uv_extents(rects: np.ndarray, row: RowFrame) -> tuple[np.ndarray, np.ndarray]:
-    """(k, 2) extents along u and along v of each rectangle's corners in the row frame."""
+def _uv_extents(
+    rects: np.ndarray, row: RowFrame, shear: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """(k, 2) extents along u and along v of each rectangle's corners in the row frame;
+    with ``shear`` (an angled row's ``cot(angle)``, :attr:`Slot.shear`) the first are
+    those of ``u - shear v``: along the row, parallel to the bays' sides."""
     corners = np.array([rectangle_polygon(*r) for r in rects]).reshape(-1, 4, 2)
     uv = row.to_row(corners)
     u, v = uv[..., 0], uv[..., 1]
+    if shear:
+        u = u - shear * v
     return np.stack([u.min(axis=1), u.max(axis=1)], 1), np.stack([v.min(axis=1), v.max(axis=1)], 1)
 
 
@@ -358,8 +364,10 @@ def intruders(rects: np.ndarray, estimate: SlotEstimate, inset: float = 0.15) ->
     if len(rects) == 0:
         return np.zeros(0, dtype=int)
     row, slot = estimate.row, estimate.slot
-    u_mid = float(row.to_row(np.array([slot.x, slot.y]))[0])
-    ue, ve = _uv_extents(rects, row)
+    u_mid, v_mid = (float(c) for c in row.to_row(np.array([slot.x, slot.y])))
+    if slot.kind == "angled":
+        u_mid -= slot.shear * v_mid  # along the row parallel to the bay's sides
+    ue, ve = _uv_extents(rects, row, slot.shear)
     along = np.minimum(ue[:, 1], u_mid + slot.length / 2 - inset) - np.maximum(
         ue[:, 0], u_mid - slot.length / 2 + inset
     )
@@ -410,7 +418,9 @@ def estimate_slot(
     row, kerb_seen = _row_frame(lidar_map, detected, rng)
     u_slot = float(row.to_row(np.array([detected.x, detected.y]))[0])
     ue, ve = _uv_extents(bounds, row)
-    in_row, b, a = _neighbours(bounds, ue, ve, u_slot, detected)
+    if detected.kind == "angled":
+        return _estimate_angled(rects, bounds, row, kerb_seen, detected, vehicle, aisle_reach)
+    in_row, b, a = _neighbours(bounds, ue, ve, u_slot, detected.length, detected.depth)
     s0, s1 = float(ue[b, 1]), float(ue[a, 0])
     bay = None
     if detected.kind == "parallel":
@@ -458,15 +468,16 @@ def _row_frame(
 
 
 def _neighbours(
-    rects: np.ndarray, ue: np.ndarray, ve: np.ndarray, u_slot: float, detected: Slot
+    rects: np.ndarray, ue: np.ndarray, ve: np.ndarray, u_slot: float, length: float, depth: float
 ) -> tuple[np.ndarray, int, int]:
     """Which rectangles are car-sized and stand in the row (k,) bool, and the indices of
-    the slot's neighbours behind and ahead: the row's obstacles nearest the slot on either
-    side, overlapping its ends by at most 0.5 m."""
-    s0, s1 = u_slot - detected.length / 2, u_slot + detected.length / 2
+    the slot's neighbours behind and ahead: the row's obstacles nearest the slot (``length``
+    long along the row, ``depth`` deep: the row's depth where no car of it is seen) on
+    either side, overlapping its ends by at most 0.5 m."""
+    s0, s1 = u_slot - length / 2, u_slot + length / 2
     carlike = (rects[:, 3] > 3.0) & (rects[:, 3] < 6.5) & (rects[:, 4] > 1.3) & (rects[:, 4] < 2.6)
     in_row = carlike & (ve[:, 0] > -0.5) & (ve[:, 0] < 2.0) & (ve[:, 1] < 7.5)
-    top = float(ve[in_row, 1].max()) if np.any(in_row) else detected.depth
+    top = float(ve[in_row, 1].max()) if np.any(in_row) else depth
     overlap = np.minimum(ve[:, 1], top - 0.2) - np.maximum(ve[:, 0], 0.2)
     row_obstacle = (overlap > 0.2) & (rects[:, 3] < 8.0)
     centre_u = ue.mean(axis=1)
@@ -509,3 +520,59 @@ def _bay_depth(
     if bay is not None:
         depth = max(depth, bay)
     return depth, bay
+
+
+def _estimate_angled(
+    rects: np.ndarray,
+    bounds: np.ndarray,
+    row: RowFrame,
+    kerb_seen: bool,
+    detected: Slot,
+    vehicle: VehicleParams,
+    aisle_reach: float,
+) -> SlotEstimate:
+    """An angled bay measured in the row frame ``row``: the bay angle from the row's cars
+    near it (their mean long side, on doubled angles), the neighbours' facing sides in
+    sheared coordinates ``u - v cot(angle)`` (along the row, parallel to the bays' sides),
+    the row's depth from its cars within 20 m. ``rects`` (k, 5) are the map's, ``bounds``
+    (k + m, 5) those and the lines that bound slots. The goal follows the bay's slant
+    (:func:`autopark_env.scenarios.slot_goal_pose`)."""
+    from autopark_env.perception.slots import ANGLED_RANGE, bay_angle
+    from autopark_env.scenarios import slot_goal_pose
+
+    u_slot, v_slot = (float(c) for c in row.to_row(np.array([detected.x, detected.y])))
+    ue, ve = _uv_extents(bounds, row)
+    carlike = (
+        (bounds[:, 3] > 3.0) & (bounds[:, 3] < 6.5) & (bounds[:, 4] > 1.3) & (bounds[:, 4] < 2.6)
+    )
+    near = carlike & (np.abs(ue.mean(axis=1) - u_slot) < 12.0) & (ve[:, 0] < 2.0)
+    angle = float(detected.angle) + float(wrap_angle(detected.yaw - row.yaw))
+    if np.any(near):
+        yaws = bounds[near, 2]
+        mean = 0.5 * math.atan2(np.sin(2 * yaws).mean(), np.cos(2 * yaws).mean())
+        measured = bay_angle(mean, row.yaw)
+        if ANGLED_RANGE[0] <= min(measured, math.pi - measured) <= ANGLED_RANGE[1]:
+            angle = measured
+    shear = math.cos(angle) / math.sin(angle)
+    se, ve = _uv_extents(bounds, row, shear)
+    s_slot = u_slot - shear * v_slot
+    in_row, b, a = _neighbours(bounds, se, ve, s_slot, detected.length, detected.depth)
+    s0, s1 = float(se[b, 1]), float(se[a, 0])
+    n = len(rects)
+    row_cars = in_row[:n] & (np.abs(se[:n].mean(axis=1) - s_slot) < 20.0)
+    depth = float(ve[:n][row_cars, 1].max()) if np.any(row_cars) else float(ve[[b, a], 1].max())
+    u_mid = (s0 + s1) / 2 + shear * depth / 2
+    centre = row.to_world(np.array([u_mid, depth / 2]))
+    slot = Slot(float(centre[0]), float(centre[1]), float(row.yaw), s1 - s0, depth, "angled", angle)
+    goal = np.array(slot_goal_pose(slot, vehicle))
+    far = aisle_far_side(rects, row, u_mid, depth, aisle_reach)
+    return SlotEstimate(
+        slot=slot,
+        goal=goal,
+        row=row,
+        kerb_seen=kerb_seen,
+        bay_depth=None,
+        before=bounds[b].copy(),
+        after=bounds[a].copy(),
+        aisle_width=None if far is None else far - depth,
+    )

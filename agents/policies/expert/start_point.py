@@ -27,6 +27,7 @@ from autopark_env.scene import Slot
 __all__ = [
     "parallel_park",
     "perpendicular_manoeuvre",
+    "angled_manoeuvre",
     "one_manoeuvre_minimum",
     "start_pose",
     "begin_approach",
@@ -100,16 +101,27 @@ def perpendicular_manoeuvre(setup: Setup, estimate: SlotEstimate):
         return fitted
 
 
+def angled_manoeuvre(setup: Setup, estimate: SlotEstimate):
+    """The drive-out of the estimated angled bay (:func:`planners.slot_geometry.angled_exit`:
+    the straight out of the bay as long as the worst-case row beside it needs)."""
+    from planners.slot_geometry import angled_exit
+
+    return angled_exit(estimate.slot, setup.vehicle, setup.config.safety)
+
+
 def one_manoeuvre_minimum(setup: Setup, estimate: SlotEstimate) -> float:
     """The shortest slot of the estimate's kind that the car parks in with one manoeuvre [m].
 
-    Parallel: eq 3; perpendicular: eq 6, or eq 8 where the aisle measured in front of the
+    Parallel: eq 3; angled: eq 6's width across the car (:func:`~planners.slot_geometry.min_angled_slot`),
+    along the row; perpendicular: eq 6, or eq 8 where the aisle measured in front of the
     bay (less the planners' clearance) is narrower than eq 6's exit sweeps; infinite when
     that aisle is too narrow for any one-manoeuvre exit.
     """
     from planners.slot_geometry import min_perpendicular_slot
 
     kind = estimate.slot.kind
+    if kind == "angled":  # W + 2 l_s across the car, measured along the row
+        return setup.min_slot_length[kind] / math.sin(estimate.slot.angle)
     aisle = _usable_aisle(setup, estimate) if kind == "perpendicular" else None
     if aisle is None:
         return setup.min_slot_length[kind]
@@ -123,11 +135,14 @@ def start_pose(setup: Setup, estimate: SlotEstimate) -> np.ndarray:
     """The paper's start point (E plus its run of L) for the estimated slot, (3,).
 
     Parallel: see :func:`parallel_park`. Perpendicular: :func:`perpendicular_manoeuvre`.
+    Angled: :func:`angled_manoeuvre`.
     """
     slot = estimate.slot
     ux, uy = math.cos(slot.yaw), math.sin(slot.yaw)
     if slot.kind == "parallel":
         start, _, _ = parallel_park(setup, estimate)
+    elif slot.kind == "angled":
+        start = angled_manoeuvre(setup, estimate).start
     else:
         start = perpendicular_manoeuvre(setup, estimate).start
     extra = setup.config.start_lateral_extra
