@@ -531,18 +531,26 @@ def _angled_park(v: VehicleParams, depth: float, angle: float, safety: float) ->
     return np.array([0.0, kerb + safety + v.wheelbase + v.front_overhang, -math.pi / 2])
 
 
+_SWEEP_STEP = 0.002
+"""[m] Sampling of the angled exit's sweep in :func:`_angled_straight` (and the growth of
+the footprint that makes the samples cover it)."""
+
+
 def _angled_straight(
     v: VehicleParams, angle: float, park: np.ndarray, obstacles, resolution: float
 ) -> float:
     """The shortest straight ``l_z`` [m] out of the bay (within ``resolution``) after which
     the exit's turn keeps the footprint off ``obstacles`` (bay frame), by bisection on the
-    footprint swept at 1 cm steps; ``ValueError`` when none up to 10 m does."""
+    footprint swept at ``_SWEEP_STEP``; ``ValueError`` when none up to 10 m does."""
     from planners.collision import CollisionChecker
 
-    checker = CollisionChecker(obstacles, v)
+    # Between two samples no body point moves more than the step times r / R_min (r up to
+    # the outer front corner's radius, under twice R_min for cars), so a footprint grown by
+    # the step covers the sweep between them.
+    checker = CollisionChecker(obstacles, v, margin=_SWEEP_STEP)
 
     def hits(l_z: float) -> bool:
-        poses, _ = drive_segments(park, _angled_segments(v, angle, l_z), step=0.01)
+        poses, _ = drive_segments(park, _angled_segments(v, angle, l_z), step=_SWEEP_STEP)
         return bool(checker.path_collides(poses))
 
     if checker.collides(park):
@@ -577,11 +585,11 @@ def angled_exit(
     (:func:`_angled_segments`).
 
     ``L_z`` is the shortest straight (within ``resolution`` [m]) that keeps the footprint
-    swept along the turn (1 cm steps) off ``obstacles`` (world polygons, e.g. the measured
+    swept along the turn (2 mm steps, the footprint grown by 2 mm) off ``obstacles`` (world polygons, e.g. the measured
     neighbours), by default off the worst-case row: all between the kerb and the aisle edge
     beyond the bay's sides taken (:func:`_angled_row`). At a right angle that is the
-    perpendicular bay's neighbours up to its front, and ``L_z`` is eq 18's (corrected, to
-    0.1 mm). Raises ``ValueError`` when the car does not fit the bay or no straight up to
+    perpendicular bay's neighbours up to its front, and ``L_z`` is eq 18's (corrected; 2-3 mm
+    longer, the sweep's growth). Raises ``ValueError`` when the car does not fit the bay or no straight up to
     10 m clears the row.
     """
     safety = _check(vehicle, safety)
@@ -632,7 +640,7 @@ def min_angled_slot(vehicle: VehicleParams, angle: float, safety: float = 0.2) -
     sin(angle)`` (the car's strip ``L + l_s`` long between kerb and aisle edge), and
     ``aisle_width``, how far beyond the row's aisle edge the exit sweeps up to the end of
     its turn. At ``angle = pi / 2`` this is :func:`min_perpendicular_slot` (2.19 x 4.48 m and
-    4.56 m of aisle for DEFAULT_CAR, ``tests/planners/test_slot_geometry.py``).
+    4.56 m of aisle for DEFAULT_CAR, to 1 cm: the sweep's 2 mm growth; ``tests/planners/test_slot_geometry.py``).
     """
     from autopark_env.scene import Slot
 

@@ -318,3 +318,81 @@ def test_parallel_numeric_fallback_agrees_with_eq3(vehicle):
     segs = _parallel_segments(vehicle, _parallel_lateral_offset(vehicle, L_S, size.depth))
     poses = drive_segments(park, segs, step=5e-4)[0]
     assert _max_reach_below(poses, vehicle, size.depth) == pytest.approx(size.length, abs=1e-3)
+
+
+# ------------------------------------------------------------------------------ angled
+def _angled_row(slot) -> list:
+    """The worst-case row beside an angled bay, built here from the bay's parallelogram
+    (world frame): its neighbours' bays, each the bay shifted one bay along the row, every
+    point of them up to the aisle edge taken (shapely)."""
+    bay = shapely.Polygon(slot.polygon())
+    c, s = math.cos(slot.yaw), math.sin(slot.yaw)
+    out = []
+    for k in (-3, -2, -1, 1, 2, 3):
+        shift = k * slot.length
+        out.append(shapely.affinity.translate(bay, shift * c, shift * s))
+    return out
+
+
+def test_angled_minimum_at_a_right_angle_is_the_perpendicular_one():
+    from planners.slot_geometry import angled_exit, min_angled_slot
+
+    for vehicle in VEHICLES:
+        perp = min_perpendicular_slot(vehicle, L_S)
+        angled = min_angled_slot(vehicle, math.pi / 2, L_S)
+        assert angled.length == pytest.approx(perp.length, abs=1e-9) or perp.length > (
+            vehicle.width + 2 * L_S
+        )
+        assert angled.depth == pytest.approx(perp.depth, abs=1e-9)
+        slot = Slot(0.0, 0.0, 0.0, perp.length, perp.depth, "angled", math.pi / 2)
+        straight = angled_exit(slot, vehicle, L_S, resolution=1e-5).segments[0][1]
+        eq18 = perpendicular_exit(
+            Slot(0.0, 0.0, 0.0, perp.length, perp.depth, "perpendicular"), vehicle, L_S
+        ).segments[0][1]
+        # Eq 18's graze, under 1 cm longer: the sweep's footprint grows by 2 mm.
+        assert eq18 <= straight <= eq18 + 0.01
+    perp = min_perpendicular_slot(DEFAULT_CAR, L_S)
+    angled = min_angled_slot(DEFAULT_CAR, math.pi / 2, L_S)
+    assert (angled.length, angled.depth) == pytest.approx((2.19, 4.48))
+    assert angled.aisle_width == pytest.approx(perp.aisle_width, abs=0.01)
+
+
+@pytest.mark.parametrize("degrees", [45.0, 60.0, 120.0, 135.0])
+def test_angled_exit_clears_the_row_and_its_straight_is_the_least(degrees):
+    from planners.slot_geometry import angled_exit, min_angled_slot
+
+    angle = math.radians(degrees)
+    size = min_angled_slot(DEFAULT_CAR, angle, L_S)
+    # The minimum's sizes: W + 2 l_s across the car, the car's strip L + l_s long.
+    assert size.length * math.sin(angle) == pytest.approx(DEFAULT_CAR.width + 2 * L_S)
+    strip = size.depth / math.sin(angle) - DEFAULT_CAR.width / abs(math.tan(angle))
+    assert strip == pytest.approx(DEFAULT_CAR.length + L_S)
+    slot = Slot(3.0, 1.0, 0.2, size.length, size.depth, "angled", angle)
+    row = _angled_row(slot)
+    exit_ = angled_exit(slot, DEFAULT_CAR, L_S, resolution=1e-4)
+    poses, _ = exit_.sample(0.005)
+    assert not _hits(poses, DEFAULT_CAR, row)
+    # The car ends heading along the row (forward out of a bay entered in reverse, in
+    # reverse out of one entered nose first), and parks inside the bay (its front on the
+    # aisle edge: the minimum's strip is L + l_s, S l_s from the kerb).
+    assert wrap_angle(poses[-1, 2] - slot.yaw) == pytest.approx(0.0, abs=1e-9)
+    gears = set(np.unique(exit_.sample(0.05)[1]))
+    assert gears == ({1} if degrees < 90 else {-1})
+    bay = shapely.Polygon(slot.polygon()).buffer(1e-9)
+    assert bay.contains(shapely.Polygon(footprint_polygons(exit_.park[None], DEFAULT_CAR)[0]))
+    # 2 cm less straight and the turn cuts into the row.
+    kappa, straight = exit_.segments[0]
+    shorter = ((kappa, straight - math.copysign(0.02, straight)), *exit_.segments[1:])
+    poses, _ = drive_segments(exit_.park, shorter, 0.005)
+    assert _hits(poses, DEFAULT_CAR, row)
+
+
+def test_angled_geometry_rejects_bad_input():
+    from planners.slot_geometry import angled_exit, min_angled_slot
+
+    with pytest.raises(ValueError, match="slot.angle"):
+        min_angled_slot(DEFAULT_CAR, 0.0)
+    with pytest.raises(ValueError, match="slot.angle"):
+        angled_exit(Slot(0.0, 0.0, 0.0, 3.0, 5.0, "perpendicular"), DEFAULT_CAR)
+    with pytest.raises(ValueError, match="cannot hold"):
+        angled_exit(Slot(0.0, 0.0, 0.0, 2.0, 5.0, "angled", math.pi / 4), DEFAULT_CAR)

@@ -1,0 +1,166 @@
+"""The 'angled' scene family: echelon bays at 45 and 60 deg, entered forward or in reverse,
+and their detection by the perception library."""
+
+import math
+
+import numpy as np
+import pytest
+import shapely
+
+from autopark_env import DEFAULT_CAR
+from autopark_env.geometry import footprint_polygon, pose_from_body_center
+from autopark_env.perception.slots import detect_slots, row_posture
+from autopark_env.reward import slot_in_goal_frame
+from autopark_env.scenarios import SceneConfig, angled_entry, generate_scene
+from autopark_env.scene import Slot
+
+ANGLED = SceneConfig(family="angled")
+LEAST = {"parallel": 6.0, "perpendicular": 2.0}
+
+
+def _scene(seed, config=ANGLED, start="search"):
+    return generate_scene("parallel", np.random.default_rng(seed), DEFAULT_CAR, config, start)
+
+
+def _row_cars(scene):
+    return [c for c in scene.cars if c.y < scene.row_depth]
+
+
+def _mbr(cars):
+    """The cars as the perception's rectangles: long-side yaw in (-pi/2, pi/2]."""
+    rects = np.array([(c.x, c.y, c.yaw, c.length, c.width) for c in cars], dtype=float)
+    rects[:, 2] = math.pi / 2 - np.remainder(math.pi / 2 - rects[:, 2], math.pi)
+    return rects
+
+
+def test_angled_scenes_draw_both_angles_and_entries_and_park_along_the_bay():
+    drawn = set()
+    for seed in range(24):
+        scene = _scene(seed)
+        slot = scene.slot
+        assert scene.kind == slot.kind == "angled"
+        entry = angled_entry(slot)
+        theta = slot.angle if entry == "reverse" else math.pi - slot.angle
+        drawn.add((round(math.degrees(theta)), entry))
+        # The goal: the body centred in the bay, along its axis, nose out (reverse) or in.
+        heading = slot.angle if entry == "reverse" else slot.angle - math.pi
+        assert scene.goal[2] == pytest.approx(math.remainder(heading, 2 * math.pi))
+        body = pose_from_body_center((slot.x, slot.y, scene.goal[2]), DEFAULT_CAR)
+        assert np.allclose(body[:2], scene.goal[:2])
+        # The car parked at the goal lies inside the bay, and the bay holds no parked car.
+        bay = shapely.Polygon(slot.polygon())
+        assert bay.contains(shapely.Polygon(footprint_polygon(scene.goal, DEFAULT_CAR)))
+        cars = [shapely.Polygon(c.polygon()) for c in _row_cars(scene)]
+        assert all(bay.intersection(car).area < 1e-9 for car in cars)
+        # Its two sides are its neighbours' facing sides: each touches a car.
+        assert sum(bay.distance(car) < 1e-6 for car in cars) == 2
+        # The row's cars stand at the bay angle, behind the aisle edge, clear of the kerb.
+        for car in _row_cars(scene):
+            assert math.remainder(car.yaw - slot.angle, math.pi) == pytest.approx(0.0, abs=0.03)
+            ys = car.polygon()[:, 1]
+            assert ys.min() > 0.1 and ys.max() <= scene.row_depth + 1e-9
+        assert slot.depth == pytest.approx(scene.row_depth)
+    assert drawn == {(45, "forward"), (45, "reverse"), (60, "forward"), (60, "reverse")}
+
+
+def test_angled_scene_fields_choose_the_angle_and_entry_and_each_seed_draws_one_scene():
+    config = SceneConfig(family="angled", bay_angle_deg=(60,), angled_entry=("reverse",))
+    for seed in range(5):
+        slot = _scene(seed, config).slot
+        assert slot.angle == pytest.approx(math.radians(60.0))
+    a, b = _scene(7), _scene(7)
+    assert a == b
+    assert _scene(7, ANGLED, "near").slot == a.slot  # the start is drawn after the row
+    # The other families' scenes do not see the angled fields.
+    plain = generate_scene("perpendicular", np.random.default_rng(3), DEFAULT_CAR)
+    other = SceneConfig(bay_angle_deg=(30.0,), angled_entry=("forward",))
+    assert generate_scene("perpendicular", np.random.default_rng(3), DEFAULT_CAR, other) == plain
+
+
+@pytest.mark.parametrize(
+    ("values", "fragment"),
+    [
+        ({"bay_angle_deg": (20.0,)}, "scene.bay_angle_deg"),
+        ({"bay_angle_deg": ()}, "scene.bay_angle_deg"),
+        ({"angled_entry": ("sideways",)}, "scene.angled_entry"),
+        ({"angled_entry": ("reverse", "reverse")}, "scene.angled_entry"),
+        ({"angled": "yes"}, "scene.angled"),
+        ({"angled_slot_width": (0.5, 1.0)}, "scene.angled_slot_width"),
+        ({"family": "angled", "painted": True}, "scene.painted"),
+        ({"family": "angled", "decoys": (1, 1)}, "scene.decoys"),
+    ],
+)
+def test_bad_angled_config_names_the_field(values, fragment):
+    with pytest.raises(ValueError, match=fragment.replace(".", r"\.")):
+        SceneConfig(**values)
+
+
+def test_angled_reaches_the_registered_envs_and_the_env_scores_its_parallelogram():
+    import gymnasium as gym
+
+    import autopark_env  # noqa: F401  (registers the envs)
+
+    env = gym.make("autopark/Parking-v0", config={"scene": {"family": "angled"}})
+    _, info = env.reset(seed=1)
+    assert info["slot"]["kind"] == "angled" and info["kind"] == "angled"
+    scene = env.unwrapped.scene
+    assert info["slot"]["angle"] == scene.slot.angle
+    # The reward's footprint test is the parallelogram's: 7 numbers, the shear last.
+    assert len(info["slot_in_goal_frame"]) == 7
+    assert info["slot_in_goal_frame"][6] == pytest.approx(scene.slot.shear)
+    env.close()
+
+
+def test_the_footprint_test_follows_the_bays_sides_not_a_rectangle():
+    from autopark_env.reward import reward_batch, reward_one
+
+    slot = Slot(0.0, 0.0, 0.0, 2.6 / math.sin(math.pi / 4), 5.0, "angled", math.pi / 4)
+    goal = pose_from_body_center((0.0, 0.0, math.pi / 4), DEFAULT_CAR)
+    from autopark_env.config import EnvConfig
+    from autopark_env.env import _reward_spec
+
+    spec = _reward_spec(EnvConfig())
+    g = np.array([goal[0], goal[1], math.cos(goal[2]), math.sin(goal[2])])
+    inside = {
+        "speed": 0.0,
+        "slot_in_goal_frame": slot_in_goal_frame(
+            (slot.x, slot.y, slot.yaw), slot.length / 2, slot.depth / 2, goal, slot.shear
+        ),
+    }
+    # The same numbers read as a rectangle (no shear): the slanted car leaves it.
+    as_rectangle = {**inside, "slot_in_goal_frame": inside["slot_in_goal_frame"][:6]}
+    won = reward_one(spec, g.tolist(), g.tolist(), inside)
+    lost = reward_one(spec, g.tolist(), g.tolist(), as_rectangle)
+    assert won > lost
+    batch = reward_batch(spec, np.stack([g, g]), np.stack([g, g]), [inside, as_rectangle])
+    assert batch.tolist() == [won, lost]
+
+
+def test_detect_slots_reads_an_angled_row_and_its_free_bay():
+    for seed in range(12):
+        scene = _scene(seed)
+        rects = _mbr(_row_cars(scene))
+        slots = detect_slots(rects, scene.start, LEAST, row_direction=0.0)
+        true = scene.slot
+        match = [s for s in slots if math.hypot(s.x - true.x, s.y - true.y) < 1.5]
+        assert len(match) == 1, seed
+        (found,) = match
+        assert found.kind == "angled"
+        assert found.angle == pytest.approx(true.angle, abs=math.radians(2.0))
+        # The angle read off cars tilted by up to 1.5 deg shears the gap by a few cm.
+        assert found.length == pytest.approx(true.length, abs=0.15)
+        assert math.hypot(found.x - true.x, found.y - true.y) < 0.3
+        # Without the row's direction the row is read as before (never angled).
+        assert all(s.kind != "angled" for s in detect_slots(rects, scene.start, LEAST))
+
+
+def test_row_posture_reads_angled_rows_and_leaves_the_others_as_they_were():
+    # Rows within a few degrees of parallel or perpendicular: the answer without it.
+    for yaws, heading in (([0.01, -0.02], 0.02), ([1.55, -1.56], 0.3), ([0.2, -0.1], -0.2)):
+        assert row_posture(yaws, heading, 0.0) == row_posture(yaws, heading)
+    assert row_posture([math.radians(45.0)] * 3, 0.0, 0.0) == ("angled", 0.0)
+    assert row_posture([math.radians(-60.0)] * 3, 0.1, 0.0) == ("angled", 0.0)
+    assert row_posture([math.radians(88.0)] * 3, 0.0, 0.0)[0] == "perpendicular"
+    assert row_posture([math.radians(3.0)] * 3, 0.0, 0.0)[0] == "parallel"
+    with pytest.raises(ValueError, match="row_direction"):
+        row_posture([0.0], 0.0, math.nan)
