@@ -145,7 +145,7 @@ FAMILIES: dict[str, SceneFamily] = {
         "car widths across (1.14-1.43x eq 6's width, the angled minimum of "
         ":func:`planners.slot_geometry.min_angled_slot`), between parked cars, slanted for "
         "the entry drawn (reverse: bays leaning back, the car backs in; forward: leaning "
-        "forward, it drives in nose first), aisles of 5-6.5 m",
+        "forward, it drives in nose first), aisles of 5.5-7 m",
     ),
     "moving": SceneFamily(
         {"movers": ("pedestrian", "car"), "parallel_aisle_width": (6.0, 7.0)},
@@ -278,7 +278,7 @@ class SceneConfig:
     """Angled row: the free bay's width across the car (between its neighbours' facing
     sides), in multiples of the ego car's width (eq 6's minimum, the angled bay's too,
     is 1.223)."""
-    angled_aisle_width: tuple[float, float] = (5.0, 6.5)
+    angled_aisle_width: tuple[float, float] = (5.5, 7.0)
     """Angled row: clear width of the aisle between the row's aisle edge and the opposite
     row [m]."""
     near_longitudinal_offset: tuple[float, float] = (-0.5, 1.5)

@@ -146,7 +146,30 @@ def start_pose(setup: Setup, estimate: SlotEstimate) -> np.ndarray:
     else:
         start = perpendicular_manoeuvre(setup, estimate).start
     extra = setup.config.start_lateral_extra
+    if slot.kind == "angled":
+        extra -= _beyond_the_aisle(setup, estimate, start, extra)
     return np.array([start[0] - uy * extra, start[1] + ux * extra, wrap_angle(start[2])])
+
+
+ANGLED_FAR_CLEARANCE = 1.2
+"""Least room [m] an angled bay's start point leaves between the car's flank and the far
+side of the aisle measured: the lane change to it swings the car's front some 0.6 m further
+out, and the drivable area may end 0.1-0.4 m before the faces seen across (the scenes'
+``perpendicular_opposite_gap``)."""
+
+
+def _beyond_the_aisle(setup: Setup, estimate: SlotEstimate, start, extra: float) -> float:
+    """How far [m] the start ``start`` (3,), moved ``extra`` from the row, lies beyond the
+    line ``ANGLED_FAR_CLEARANCE`` plus half the car's width short of the aisle's far side
+    (0 when inside it, or nothing is seen across). The exit of a bay entered nose first
+    ends 4-5 m out from the row (:func:`planners.slot_geometry.min_angled_slot`), more
+    than some aisles leave: the planners then start nearer the row, and find more moves."""
+    if estimate.aisle_width is None:
+        return 0.0
+    far = estimate.slot.depth + estimate.aisle_width
+    most = far - setup.vehicle.width / 2 - ANGLED_FAR_CLEARANCE
+    v = float(estimate.row.to_row(np.asarray(start[:2], dtype=float))[1]) + extra
+    return max(0.0, v - most)
 
 
 def begin_approach(ep: Episode) -> None:
