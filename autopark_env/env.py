@@ -169,7 +169,8 @@ class ParkingEnv(gym.Env):
     ``collision_penalty`` if ``info["collision"]`` or ``info["out_of_bounds"]``, plus
     ``success_reward`` when the achieved goal is parked at the desired one: within
     ``success_position_m`` and ``success_heading_deg`` of it, the footprint inside the slot
-    carried to the desired goal (``info["slot_in_goal_frame"]``; no slot test in a TPCAP
+    carried to the desired goal (``info["slot_in_goal_frame"]``, six numbers, seven for an
+    angled bay's parallelogram, whose shear is the seventh; no slot test in a TPCAP
     case), standing (``|info["speed"]| <= success_speed_mps``), not crashed. The step reward
     equals ``compute_reward(obs["achieved_goal"], obs["desired_goal"], info)``.
 
@@ -211,7 +212,7 @@ class ParkingEnv(gym.Env):
     ## Episode End
 
     Terminated on success (``|speed| <= success_speed_mps``, the footprint inside the slot
-    polygon within ``slot_tolerance_m``, rear-axle distance to the goal
+    polygon (an angled bay's parallelogram, ``scene={"family": "angled"}``) within ``slot_tolerance_m``, rear-axle distance to the goal
     ``<= success_position_m`` (0.20 m) and heading error ``<= success_heading_deg``
     (3 deg): far stricter than highway-env parking's, which accepts about 1.4 m and 34 deg;
     a TPCAP case has no slot, so there the footprint test is left out),

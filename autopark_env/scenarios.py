@@ -11,7 +11,8 @@ row of cars (parallel) or the opposite perpendicular row.
 Scene families (:data:`FAMILIES`) are named presets of :class:`SceneConfig` for the cases
 beyond the paper's two scenes: narrow aisles that need the paper's Fig 3b manoeuvre, slots
 down to the one-manoeuvre minimum, rows with gaps too small to park in before the slot, and
-rows of bays marked by painted lines whose free bay has no parked car on one side or both.
+rows of bays marked by painted lines whose free bay has no parked car on one side or both,
+and rows of angled (echelon) bays, entered forward or in reverse (:func:`_angled`).
 
 Painted lines (``Box`` of kind 'marking', height 0) are :data:`MARKING_WIDTH` (0.12 m)
 wide, the middle of the 0.10-0.15 m of road-marking standards, with the reflectivity of
@@ -264,8 +265,8 @@ class SceneConfig:
     (the scene's kind is then 'angled'); default False. The cars stand at the bay angle to
     the row, their bays marked by painted lines along them in the middle of every gap and
     just outside the free bay, which lies between the facing sides of its two parked
-    neighbours (``scene.slot``: the rectangle of the bay aligned with it, see
-    :class:`~autopark_env.scene.Slot`). Bays lean back (the axis out of the bay points
+    neighbours (``scene.slot``: the bay's parallelogram between those sides, the kerb and
+    the row's aisle edge, see :class:`~autopark_env.scene.Slot`). Bays lean back (the axis out of the bay points
     ahead along the search direction) for a reverse entry and forward for a forward entry,
     so that a car driving along the aisle turns into them by the bay angle."""
     bay_angle_deg: tuple[float, ...] = (45.0, 60.0)

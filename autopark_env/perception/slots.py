@@ -23,6 +23,10 @@ the car. Steps:
    ``kerbs`` (rectangles, as :mod:`autopark_env.perception.kerbs` finds them; not
    obstacles of the row) lies at most ``kerb_reach`` behind the gap.
 
+An angled row (step 1 with the row's direction given, the kerb's: cars at
+:data:`ANGLED_RANGE` to it) is read in sheared coordinates, along the row parallel to its
+cars' sides (:func:`detect_slots`), and its slots are parallelograms (``Slot.angle``).
+
 Slot centre and depth are those of that space. Without a kerb in view, a parallel slot's
 depth is the neighbours' width, without the gap between them and the kerb, and a
 perpendicular one's is as much of the neighbours' length as the scan shows.

@@ -44,7 +44,8 @@ instead, as the competition hands it to the planner: the case file's polygons an
 for no scans. Its pose, speed and steering are sensed as on any scene.
 
 The goal is the env's: the rear-axle pose of the car body centred in the slot (parallel:
-heading along the row; perpendicular: reversed in, heading row + pi / 2), estimated from the
+heading along the row; perpendicular: reversed in, heading row + pi / 2; angled: along the
+bay, rear in or nose in as its slant says), estimated from the
 detections. The car's pose is the localisation fused with odometry (:class:`PoseFilter`).
 The phase units share one :class:`~.episode.Episode` (:mod:`.episode`).
 """
