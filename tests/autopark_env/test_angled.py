@@ -164,3 +164,21 @@ def test_row_posture_reads_angled_rows_and_leaves_the_others_as_they_were():
     assert row_posture([math.radians(3.0)] * 3, 0.0, 0.0)[0] == "parallel"
     with pytest.raises(ValueError, match="row_direction"):
         row_posture([0.0], 0.0, math.nan)
+
+
+def test_the_fusion_keeps_an_angled_bays_angle_and_the_pipeline_reads_the_kerbs_direction():
+    from autopark_env.perception.pipeline import kerb_direction
+    from autopark_env.perception.slot_fusion import SlotFusion
+
+    slot = Slot(10.0, 2.5, 0.0, 3.7, 5.0, "angled", math.pi / 4)
+    fusion = SlotFusion()
+    for dx in (0.0, 0.02, -0.01):
+        shifted = Slot(slot.x + dx, slot.y, 0.0, slot.length, slot.depth, "angled", slot.angle)
+        fused = fusion.update([shifted], (0.0, 7.0, 0.0))
+    assert fused.kind == "angled" and fused.angle == slot.angle
+    assert fused.x == pytest.approx(10.0, abs=0.02)
+    # The longest kerb piece on the right, within 30 deg of the heading, pointed along it.
+    kerbs = np.array([[5.0, -0.1, math.pi + 0.02, 9.0, 0.3], [5.0, -0.1, 0.6, 12.0, 0.3]])
+    assert kerb_direction(kerbs, (0.0, 7.0, 0.0)) == pytest.approx(0.02)
+    assert kerb_direction(kerbs[:1], (0.0, -7.0, 0.0)) is None  # on the left
+    assert kerb_direction(kerbs, (0.0, 7.0, 1.2)) is None  # none within 30 deg
