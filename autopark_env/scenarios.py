@@ -575,9 +575,12 @@ def check_vehicle_fits(vehicle: VehicleParams, config: SceneConfig, kinds=KINDS)
 
     A start pose lies in the aisle with ``START_CLEARANCE`` on both sides (its heading and
     lateral offset are limited to what fits), so every aisle the config can draw must be
-    wider than the car by twice that; then every draw has a free start.
+    wider than the car by twice that; then every draw has a free start. An angled row
+    (``config.angled``) has its own aisle, whatever the kinds.
     """
     need = vehicle.width + 2.0 * START_CLEARANCE
+    if config.angled:
+        kinds = ("angled",)
     for kind in kinds:
         name = f"{kind}_aisle_width"
         narrowest = getattr(config, name)[0]

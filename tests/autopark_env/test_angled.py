@@ -95,6 +95,19 @@ def test_bad_angled_config_names_the_field(values, fragment):
         SceneConfig(**values)
 
 
+def test_an_angled_aisle_too_narrow_for_the_car_is_named():
+    from dataclasses import replace
+
+    from autopark_env.scenarios import check_vehicle_fits
+
+    wide = replace(DEFAULT_CAR, width=2.5)  # needs 2.9 m: its width and 0.2 m each side
+    narrow = SceneConfig(family="angled", angled_aisle_width=(2.6, 3.0))
+    with pytest.raises(ValueError, match=r"scene\.angled_aisle_width"):
+        check_vehicle_fits(wide, narrow)
+    check_vehicle_fits(wide, ANGLED)
+    check_vehicle_fits(wide, SceneConfig(angled_aisle_width=(2.6, 3.0)))  # not angled
+
+
 def test_angled_reaches_the_registered_envs_and_the_env_scores_its_parallelogram():
     import gymnasium as gym
 
