@@ -160,8 +160,7 @@ class Slot:
     kerb and the row's aisle edge: ``length`` is measured along the row (between the sides),
     ``depth`` across it (kerb to aisle edge), and ``angle`` is the direction of the bay's
     axis out of the bay, toward the aisle, from the row direction, in (0, pi) (pi / 2 would
-    be a perpendicular bay). Across the car the bay is ``length * sin(angle)`` wide
-    (:attr:`width`). A point at ``(u, v)`` from the centre (along, across the row) lies in
+    be a perpendicular bay). Across the car the bay is ``length * sin(angle)`` wide. A point at ``(u, v)`` from the centre (along, across the row) lies in
     it when ``|u - v cot(angle)| <= length / 2`` and ``|v| <= depth / 2``.
     """
 
@@ -183,12 +182,6 @@ class Slot:
         """``cot(angle)`` for an angled bay (how far its sides run along the row per metre
         across it), else 0."""
         return 0.0 if self.angle is None else math.cos(self.angle) / math.sin(self.angle)
-
-    @property
-    def width(self) -> float:
-        """The slot's size across the parked car's sides [m]: ``length`` (parallel: along
-        the car), for an angled bay ``length * sin(angle)``."""
-        return self.length if self.angle is None else self.length * math.sin(self.angle)
 
     def polygon(self) -> np.ndarray:
         """Outline, shape (4, 2) [m]: a rectangle, or an angled bay's parallelogram."""
