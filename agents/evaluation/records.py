@@ -10,6 +10,7 @@ become ``null``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
@@ -163,13 +164,15 @@ class EpisodeRecord:
 # ----------------------------------------------------------------------------------------
 
 
-def minimum_slot_length(kind: str, vehicle) -> float:
-    """Smallest slot length along the row [m] for ``kind`` and ``vehicle``; NaN for another kind.
+def minimum_slot_length(kind: str, vehicle, angle: float | None = None) -> float:
+    """Smallest slot length along the row [m] for ``kind`` and ``vehicle``; NaN for another
+    kind (or an angled bay without its ``angle``).
 
     :func:`planners.slot_geometry.min_parallel_slot` / ``min_perpendicular_slot`` with
     their default safety margin (l_s = 0.2 m) and, for perpendicular bays, an aisle wide
     enough (eq 6): the paper's one-manoeuvre minimum, so tightness 1 is the tightest slot
-    the paper's method parks in.
+    the paper's method parks in. An angled bay at ``angle`` [rad] (``Slot.angle``):
+    ``min_angled_slot``'s length along the row, eq 6's width across the car.
     """
     from planners.slot_geometry import min_parallel_slot, min_perpendicular_slot
 
@@ -177,7 +180,18 @@ def minimum_slot_length(kind: str, vehicle) -> float:
         return float(min_parallel_slot(vehicle).length)
     if kind == "perpendicular":
         return float(min_perpendicular_slot(vehicle).length)
+    if kind == "angled" and angle is not None:
+        return _min_angled_length(vehicle, float(angle))
     return math.nan
+
+
+@functools.lru_cache(maxsize=64)
+def _min_angled_length(vehicle, angle: float) -> float:
+    """:func:`planners.slot_geometry.min_angled_slot`'s length, once per car and angle (it
+    sweeps the exit, some 0.1-0.5 s, for the aisle it also returns)."""
+    from planners.slot_geometry import min_angled_slot
+
+    return float(min_angled_slot(vehicle, angle).length)
 
 
 SLOT_SHARE = 0.8

@@ -149,7 +149,7 @@ class EpisodeLog:
         kind = str(info.get("kind", slot.get("kind", "")))
         vehicle = self.env.unwrapped.config.vehicle
         slot_length = float(slot.get("length", math.nan))
-        slot_min = minimum_slot_length(kind, vehicle)
+        slot_min = minimum_slot_length(kind, vehicle, slot.get("angle"))
         centre = tuple(float(v) for v in slot.get("center", (math.nan,) * 3))
         depth = float(slot.get("depth", math.nan))
         goal = np.asarray(info.get("goal", (math.nan,) * 3), dtype=float).reshape(-1)[:3]

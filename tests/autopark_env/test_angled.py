@@ -149,6 +149,16 @@ def test_the_footprint_test_follows_the_bays_sides_not_a_rectangle():
     assert batch.tolist() == [won, lost]
 
 
+def test_the_free_bay_is_wider_than_the_minimum_the_records_divide_by():
+    from agents.evaluation.records import minimum_slot_length
+
+    for seed in range(8):
+        slot = _scene(seed).slot
+        least = minimum_slot_length("angled", DEFAULT_CAR, slot.angle)
+        assert 1.13 < slot.length / least < 1.44  # angled_slot_width: 1.4-1.75 car widths
+    assert math.isnan(minimum_slot_length("angled", DEFAULT_CAR))
+
+
 def test_detect_slots_reads_an_angled_row_and_its_free_bay():
     for seed in range(12):
         scene = _scene(seed)
