@@ -169,7 +169,8 @@ class ParkingEnv(gym.Env):
     ``collision_penalty`` if ``info["collision"]`` or ``info["out_of_bounds"]``, plus
     ``success_reward`` when the achieved goal is parked at the desired one: within
     ``success_position_m`` and ``success_heading_deg`` of it, the footprint inside the slot
-    carried to the desired goal (``info["slot_in_goal_frame"]``; no slot test in a TPCAP
+    carried to the desired goal (``info["slot_in_goal_frame"]``, six numbers, seven for an
+    angled bay's parallelogram, whose shear is the seventh; no slot test in a TPCAP
     case), standing (``|info["speed"]| <= success_speed_mps``), not crashed. The step reward
     equals ``compute_reward(obs["achieved_goal"], obs["desired_goal"], info)``.
 
@@ -211,7 +212,7 @@ class ParkingEnv(gym.Env):
     ## Episode End
 
     Terminated on success (``|speed| <= success_speed_mps``, the footprint inside the slot
-    polygon within ``slot_tolerance_m``, rear-axle distance to the goal
+    polygon (an angled bay's parallelogram, ``scene={"family": "angled"}``) within ``slot_tolerance_m``, rear-axle distance to the goal
     ``<= success_position_m`` (0.20 m) and heading error ``<= success_heading_deg``
     (3 deg): far stricter than highway-env parking's, which accepts about 1.4 m and 34 deg;
     a TPCAP case has no slot, so there the footprint test is left out),
@@ -400,6 +401,7 @@ class ParkingEnv(gym.Env):
             math.sin(slot.yaw),
             slot.length / 2.0 + cfg.slot_tolerance_m,
             slot.depth / 2.0 + cfg.slot_tolerance_m,
+            slot.shear,
         )
         # The slot as the reward sees it: in the goal's frame, so that it moves with a
         # relabelled goal (:mod:`autopark_env.reward`). A TPCAP case has no slot.
@@ -792,7 +794,11 @@ class ParkingEnv(gym.Env):
         footprint test (:func:`~autopark_env.reward.slot_in_goal_frame`)."""
         tol = self.config.slot_tolerance_m
         return slot_in_goal_frame(
-            (slot.x, slot.y, slot.yaw), slot.length / 2.0 + tol, slot.depth / 2.0 + tol, goal
+            (slot.x, slot.y, slot.yaw),
+            slot.length / 2.0 + tol,
+            slot.depth / 2.0 + tol,
+            goal,
+            slot.shear,
         )
 
     @property
@@ -830,11 +836,13 @@ class ParkingEnv(gym.Env):
         )
 
     def _in_slot(self) -> bool:
-        """Whether every footprint corner lies in the slot rectangle (within the tolerance)."""
-        sx, sy, sc, ss, hl, hw = self._slot_frame
+        """Whether every footprint corner lies in the slot (within the tolerance): its
+        rectangle, or an angled bay's parallelogram (``shear``, :attr:`Slot.shear`)."""
+        sx, sy, sc, ss, hl, hw, shear = self._slot_frame
         for px, py in self.collision_checker.corners(*self.vehicle.rear_axle_pose).tolist():
             dx, dy = px - sx, py - sy
-            if abs(sc * dx + ss * dy) > hl or abs(sc * dy - ss * dx) > hw:
+            across = sc * dy - ss * dx
+            if abs(sc * dx + ss * dy - shear * across) > hl or abs(across) > hw:
                 return False
         return True
 

@@ -148,11 +148,20 @@ class PolygonObstacle:
 
 @dataclass(frozen=True)
 class Slot:
-    """A free parking space.
+    """A free parking space, centred at ``(x, y)``, ``length`` along the row (``yaw``) and
+    ``depth`` across it.
 
-    ``length`` runs along the row (the kerb); ``depth`` across it. For a parallel slot
-    that is the paper's W_p (eq 2) and L_p (eq 1); for a perpendicular slot the paper's
-    W_p1 (eq 6) is our ``length`` and L_p1 (eq 5) our ``depth``.
+    For a parallel slot that is the paper's W_p (eq 2) and L_p (eq 1); for a perpendicular
+    slot the paper's W_p1 (eq 6) is our ``length`` and L_p1 (eq 5) our ``depth``. Both are
+    rectangles.
+
+    An angled (echelon) bay, kind 'angled', is the parallelogram between its two sides
+    (lines, or the facing sides of its neighbours), which run at ``angle`` to the row, the
+    kerb and the row's aisle edge: ``length`` is measured along the row (between the sides),
+    ``depth`` across it (kerb to aisle edge), and ``angle`` is the direction of the bay's
+    axis out of the bay, toward the aisle, from the row direction, in (0, pi) (pi / 2 would
+    be a perpendicular bay). Across the car the bay is ``length * sin(angle)`` wide. A point at ``(u, v)`` from the centre (along, across the row) lies in
+    it when ``|u - v cot(angle)| <= length / 2`` and ``|v| <= depth / 2``.
     """
 
     x: float
@@ -162,19 +171,39 @@ class Slot:
     length: float
     depth: float
     kind: str
-    """'parallel' or 'perpendicular'; 'tpcap': a case has no slot, this is the car's
-    footprint at the case's goal."""
+    """'parallel', 'perpendicular' or 'angled'; 'tpcap': a case has no slot, this is the
+    car's footprint at the case's goal."""
+    angle: float | None = None
+    """Angled bays only: the bay's axis (out of the bay) from the row direction [rad], in
+    (0, pi); None for the other kinds."""
+
+    @property
+    def shear(self) -> float:
+        """``cot(angle)`` for an angled bay (how far its sides run along the row per metre
+        across it), else 0."""
+        return 0.0 if self.angle is None else math.cos(self.angle) / math.sin(self.angle)
 
     def polygon(self) -> np.ndarray:
-        return rectangle_polygon(self.x, self.y, self.yaw, self.length, self.depth)
+        """Outline, shape (4, 2) [m]: a rectangle, or an angled bay's parallelogram."""
+        if self.angle is None:
+            return rectangle_polygon(self.x, self.y, self.yaw, self.length, self.depth)
+        h, d, k = self.length / 2, self.depth / 2, self.shear
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        uv = np.array([(-h - k * d, -d), (h - k * d, -d), (h + k * d, d), (-h + k * d, d)])
+        return np.column_stack(
+            [self.x + c * uv[:, 0] - s * uv[:, 1], self.y + s * uv[:, 0] + c * uv[:, 1]]
+        )
 
     def as_dict(self) -> dict:
-        return {
+        out = {
             "center": (self.x, self.y, self.yaw),
             "length": self.length,
             "depth": self.depth,
             "kind": self.kind,
         }
+        if self.angle is not None:
+            out["angle"] = self.angle
+        return out
 
 
 @dataclass(frozen=True)

@@ -27,6 +27,7 @@ from autopark_env.scene import Slot
 __all__ = [
     "parallel_park",
     "perpendicular_manoeuvre",
+    "angled_manoeuvre",
     "one_manoeuvre_minimum",
     "start_pose",
     "begin_approach",
@@ -100,16 +101,27 @@ def perpendicular_manoeuvre(setup: Setup, estimate: SlotEstimate):
         return fitted
 
 
+def angled_manoeuvre(setup: Setup, estimate: SlotEstimate):
+    """The drive-out of the estimated angled bay (:func:`planners.slot_geometry.angled_exit`:
+    the straight out of the bay as long as the worst-case row beside it needs)."""
+    from planners.slot_geometry import angled_exit
+
+    return angled_exit(estimate.slot, setup.vehicle, setup.config.safety)
+
+
 def one_manoeuvre_minimum(setup: Setup, estimate: SlotEstimate) -> float:
     """The shortest slot of the estimate's kind that the car parks in with one manoeuvre [m].
 
-    Parallel: eq 3; perpendicular: eq 6, or eq 8 where the aisle measured in front of the
+    Parallel: eq 3; angled: eq 6's width across the car (:func:`~planners.slot_geometry.min_angled_slot`),
+    along the row; perpendicular: eq 6, or eq 8 where the aisle measured in front of the
     bay (less the planners' clearance) is narrower than eq 6's exit sweeps; infinite when
     that aisle is too narrow for any one-manoeuvre exit.
     """
     from planners.slot_geometry import min_perpendicular_slot
 
     kind = estimate.slot.kind
+    if kind == "angled":  # W + 2 l_s across the car, measured along the row
+        return setup.min_slot_length[kind] / math.sin(estimate.slot.angle)
     aisle = _usable_aisle(setup, estimate) if kind == "perpendicular" else None
     if aisle is None:
         return setup.min_slot_length[kind]
@@ -123,15 +135,41 @@ def start_pose(setup: Setup, estimate: SlotEstimate) -> np.ndarray:
     """The paper's start point (E plus its run of L) for the estimated slot, (3,).
 
     Parallel: see :func:`parallel_park`. Perpendicular: :func:`perpendicular_manoeuvre`.
+    Angled: :func:`angled_manoeuvre`.
     """
     slot = estimate.slot
     ux, uy = math.cos(slot.yaw), math.sin(slot.yaw)
     if slot.kind == "parallel":
         start, _, _ = parallel_park(setup, estimate)
+    elif slot.kind == "angled":
+        start = angled_manoeuvre(setup, estimate).start
     else:
         start = perpendicular_manoeuvre(setup, estimate).start
     extra = setup.config.start_lateral_extra
+    if slot.kind == "angled":
+        extra -= _beyond_the_aisle(setup, estimate, start, extra)
     return np.array([start[0] - uy * extra, start[1] + ux * extra, wrap_angle(start[2])])
+
+
+ANGLED_FAR_CLEARANCE = 1.2
+"""Least room [m] an angled bay's start point leaves between the car's flank and the far
+side of the aisle measured: the lane change to it swings the car's front some 0.6 m further
+out, and the drivable area may end 0.1-0.4 m before the faces seen across (the scenes'
+``perpendicular_opposite_gap``)."""
+
+
+def _beyond_the_aisle(setup: Setup, estimate: SlotEstimate, start, extra: float) -> float:
+    """How far [m] the start ``start`` (3,), moved ``extra`` from the row, lies beyond the
+    line ``ANGLED_FAR_CLEARANCE`` plus half the car's width short of the aisle's far side
+    (0 when inside it, or nothing is seen across). The exit of a bay entered nose first
+    ends 4-5 m out from the row (:func:`planners.slot_geometry.min_angled_slot`), more
+    than some aisles leave: the planners then start nearer the row, and find more moves."""
+    if estimate.aisle_width is None:
+        return 0.0
+    far = estimate.slot.depth + estimate.aisle_width
+    most = far - setup.vehicle.width / 2 - ANGLED_FAR_CLEARANCE
+    v = float(estimate.row.to_row(np.asarray(start[:2], dtype=float))[1]) + extra
+    return max(0.0, v - most)
 
 
 def begin_approach(ep: Episode) -> None:
