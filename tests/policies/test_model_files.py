@@ -18,7 +18,7 @@ from gymnasium import spaces
 
 import autopark_env  # noqa: F401  (registers the envs)
 from agents.policies.features import EgoFrameFeatures
-from agents.policies.registry import make_agent
+from agents.policies.registry import LEARNED_AGENTS, make_agent
 from agents.policies.sb3 import check_model_format, load_model, save_model
 
 ENV_ID = "autopark/ParallelParking-v0"
@@ -302,19 +302,37 @@ MODELS_DIR = os.path.join(os.path.dirname(__file__), "..", "..", "models")
 SHIPPED_MODELS = sorted(name for name in os.listdir(MODELS_DIR) if name.endswith(".zip"))
 
 
+def _kind_and_agent(name: str) -> tuple[str, str]:
+    """``KIND_AGENT[-TAGS].zip`` (models/README.md: ``perpendicular_sac-her.zip``,
+    ``parallel_sac-her-demo.zip``, ``perpendicular_dagger-search-lidar.zip``): the kind and
+    the learned agent that loads it, the longest name the rest starts with."""
+    kind, rest = name[: -len(".zip")].split("_", 1)
+    assert kind in ("parallel", "perpendicular"), name
+    agents = [a for a in LEARNED_AGENTS if rest == a or rest.startswith(a + "-")]
+    assert agents, f"{name}: no learned agent {LEARNED_AGENTS} in its name"
+    return kind, max(agents, key=len)
+
+
+def test_model_file_names_parse_to_their_kind_and_agent():
+    assert _kind_and_agent("parallel_sac-her-demo.zip") == ("parallel", "sac-her")
+    assert _kind_and_agent("perpendicular_dagger-search-lidar.zip") == ("perpendicular", "dagger")
+    assert _kind_and_agent("perpendicular_ppo.zip") == ("perpendicular", "ppo")
+    with pytest.raises(AssertionError):
+        _kind_and_agent("perpendicular_daggers.zip")
+
+
 @pytest.mark.parametrize("name", SHIPPED_MODELS)
 def test_every_shipped_model_loads_and_drives_its_kind(name):
     # The file name says the kind and the algorithm (models/README.md); the model must load
     # with the project's loader and act within the env's action space on that kind's env.
-    kind, algo = name[: -len(".zip")].split("_", 1)
-    assert kind in ("parallel", "perpendicular"), name
+    kind, algo = _kind_and_agent(name)
     path = os.path.join(MODELS_DIR, name)
     env = gym.make(
         f"autopark/{kind.capitalize()}Parking-v0",
         config={**CONFIG, "action_mode": "acceleration"},
     )
     agent = make_agent(
-        algo.split("-demo")[0],
+        algo,
         action_space=env.action_space,
         observation_space=env.observation_space,
         model=path,
@@ -332,14 +350,14 @@ def test_every_shipped_model_drives_with_a_perceived_goal(name):
     # With LiDAR perception the goal comes from the detected slot (goal_source="perception")
     # and the observation gains the key goal_detected, which the models were trained
     # without: the agent drops it, and acts on the perceived goal.
-    kind, algo = name[: -len(".zip")].split("_", 1)
+    kind, algo = _kind_and_agent(name)
     env = gym.make(
         f"autopark/{kind.capitalize()}Parking-v0",
         config={"start": "near", "perception": "lidar", "lidar_rate_hz": 2.0},
     )
     assert "goal_detected" in env.observation_space.spaces
     agent = make_agent(
-        algo.split("-demo")[0],
+        algo,
         action_space=env.action_space,
         observation_space=env.observation_space,
         model=os.path.join(MODELS_DIR, name),
