@@ -325,24 +325,12 @@ def test_model_file_names_parse_to_their_kind_and_agent():
 def test_every_shipped_model_loads_and_drives_its_kind(name):
     # The file name says the kind and the algorithm (models/README.md); the model must load
     # with the project's loader and act within the env's action space on that kind's env.
-    kind, algo = _kind_and_agent(name)
-    path = os.path.join(MODELS_DIR, name)
+    kind, _ = _kind_and_agent(name)
     env = gym.make(
         f"autopark/{kind.capitalize()}Parking-v0",
         config={**CONFIG, "action_mode": "acceleration"},
     )
-    agent = make_agent(
-        algo,
-        action_space=env.action_space,
-        observation_space=env.observation_space,
-        model=path,
-    )
-    obs, _ = env.reset(seed=1_000_000)
-    for _ in range(3):
-        action, _ = agent.predict(obs, deterministic=True)
-        assert env.action_space.contains(np.asarray(action, dtype=np.float32))
-        obs, *_ = env.step(action)
-    env.close()
+    _drive_three_steps(env, name)
 
 
 @pytest.mark.parametrize("name", SHIPPED_MODELS)
@@ -350,14 +338,20 @@ def test_every_shipped_model_drives_with_a_perceived_goal(name):
     # With LiDAR perception the goal comes from the detected slot (goal_source="perception")
     # and the observation gains the key goal_detected, which the models were trained
     # without: the agent drops it, and acts on the perceived goal.
-    kind, algo = _kind_and_agent(name)
+    kind, _ = _kind_and_agent(name)
     env = gym.make(
         f"autopark/{kind.capitalize()}Parking-v0",
         config={"start": "near", "perception": "lidar", "lidar_rate_hz": 2.0},
     )
     assert "goal_detected" in env.observation_space.spaces
+    _drive_three_steps(env, name)
+
+
+def _drive_three_steps(env, name: str) -> None:
+    """Load shipped model ``name`` as its learned agent and drive ``env`` three steps, each
+    action within the action space; closes ``env``."""
     agent = make_agent(
-        algo,
+        _kind_and_agent(name)[1],
         action_space=env.action_space,
         observation_space=env.observation_space,
         model=os.path.join(MODELS_DIR, name),
