@@ -12,6 +12,9 @@ the first detected step against the placeholder's. Per kind: median, 95th percen
 worst of each error.
 
     python benchmarks/goal_detection.py --episodes 10 --json runs/goal_detection.json
+
+``--family NAME`` runs a scene family of ``autopark_env.scenarios.FAMILIES`` instead of the
+default scenes (``--family angled``: the angled bays, whatever the kind).
 """
 
 from __future__ import annotations
@@ -45,7 +48,7 @@ def _start_error(seen: list[tuple], started: float | None) -> tuple[float, float
     return None if at is None else _error(at[2], at[3])
 
 
-def run(kind: str, seed: int) -> dict:
+def run(kind: str, seed: int, family: str = "default") -> dict:
     import gymnasium as gym
 
     import autopark_env  # noqa: F401  (registers the envs)
@@ -54,6 +57,8 @@ def run(kind: str, seed: int) -> dict:
     from agents.policies.registry import make_agent
 
     config = {"start": "search", "perception": "lidar", **REALISTIC_IMPERFECTIONS}
+    if family != "default":
+        config["scene"] = {"family": family}
     agent = make_agent("expert", env_config=config, seed=seed)
     env = gym.make(ENV_IDS[kind], config={**config, **agent.env_overrides})
     trace: list[tuple] = []
@@ -74,6 +79,7 @@ def run(kind: str, seed: int) -> dict:
     seen = [row for row in trace if row[2] is not None]
     record = {
         "kind": kind,
+        "family": family,
         "seed": seed,
         "success": out.success,
         "steps": out.steps,
@@ -154,13 +160,18 @@ def main() -> None:
     p.add_argument("--episodes", type=int, default=10, help="episodes per kind")
     p.add_argument("--seed", type=int, default=1_000_000, help="first seed")
     p.add_argument("--kind", choices=["parallel", "perpendicular", "both"], default="both")
+    p.add_argument("--family", default="default", help="scene family (scenarios.FAMILIES)")
     p.add_argument("--workers", type=int, default=1)
     p.add_argument("--json", default=None)
     args = p.parse_args()
     if args.episodes < 1 or args.workers < 1:
         p.error("--episodes and --workers must be >= 1")
+    from autopark_env.scenarios import FAMILIES
+
+    if args.family not in FAMILIES:
+        p.error(f"--family must be one of {sorted(FAMILIES)}, got {args.family!r}")
     kinds = list(ENV_IDS) if args.kind == "both" else [args.kind]
-    jobs = [(k, args.seed + i) for k in kinds for i in range(args.episodes)]
+    jobs = [(k, args.seed + i, args.family) for k in kinds for i in range(args.episodes)]
     if args.workers == 1:
         records = []
         for job in jobs:
