@@ -143,7 +143,10 @@ class ParkingEnv(gym.Env):
     lines) and placed in it by the scene's own rule
     (:func:`~autopark_env.scenarios.slot_goal_pose`; a perpendicular slot's goal faces
     out of it, to the left of the row direction, as the scene's does). Only detections of
-    the first one's kind and row direction (within 30 deg) are taken, and none once the
+    the first one's kind and row direction (within 30 deg) are taken (but an angled bay,
+    which the pipeline reads only against the kerb's direction, replaces a slot of another
+    kind; the env passes the pipeline the median kerb direction of the scans so far, as
+    an angled row hides its kerb once the car is beside it), and none once the
     car's heading has left the row direction by more than 10 deg (it has begun its
     manoeuvre; from inside the slot, the pipeline, which reads the row relative to the
     car's heading, misreads the neighbours). The detections are carried into the world
@@ -351,6 +354,7 @@ class ParkingEnv(gym.Env):
         self._perceived_goal = None
         self._perceived_slot_in_goal = None
         self._slot_fusion = None
+        self._kerb_directions: list[float] = []
         if cfg.perception == "lidar":
             from autopark_env.perception.slot_fusion import SlotFusion
 
@@ -424,6 +428,7 @@ class ParkingEnv(gym.Env):
         # The slot fused over the scans, its goal (None until a slot is detected).
         if self._slot_fusion is not None:
             self._slot_fusion.reset()
+        self._kerb_directions.clear()  # the row's direction from every scan that saw the kerb
         self._perceived_slot = None
         self._perceived_goal = None
         self._perceived_slot_in_goal = None
@@ -732,10 +737,16 @@ class ParkingEnv(gym.Env):
         # runs: the exposed scan carries it, and the expert's map reads it from there.
         # (Imported here: the perception modules load only for envs with a LiDAR.)
         from autopark_env.perception import classify_points, perceive
+        from autopark_env.perception.pipeline import median_direction
 
         config = self._perception
         if self.config.perception == "lidar":
-            result = perceive(points, sensor_pose, config)
+            # An angled row hides its kerb once the car drives beside it: the direction
+            # seen over the earlier scans still tells the pipeline the row is angled.
+            known = median_direction(self._kerb_directions)
+            result = perceive(points, sensor_pose, config, row_direction=known)
+            if result.kerb_direction is not None:
+                self._kerb_directions.append(result.kerb_direction)
             classes = result.classes
             self._set_rectangles(result.rectangles)
             self._detected_slot = None if result.slot is None else result.slot.as_dict()

@@ -35,18 +35,31 @@ from autopark_env.perception.slots import detect_slots
 from autopark_env.scene import Slot
 from autopark_env.vehicle_params import DEFAULT_CAR
 
-__all__ = ["PerceptionConfig", "PerceptionResult", "perceive", "kerb_direction"]
+__all__ = [
+    "PerceptionConfig",
+    "PerceptionResult",
+    "perceive",
+    "kerb_direction",
+    "median_direction",
+]
 
 
-KERB_DIRECTION_MIN_LENGTH = 4.0
+KERB_DIRECTION_MIN_LENGTH = 3.0
 """Least length [m] of a kerb piece whose direction is taken for the row's
-(:func:`kerb_direction`)."""
+(:func:`kerb_direction`): the kerb beside the car before an angled row is seen in pieces
+of 3.1-3.6 m on some scenes (angled seed 1 000 002), and the longer pieces between its
+cars are rarer still."""
+KERB_DIRECTION_MAX_OFF = math.radians(30.0)
+"""A kerb direction, this scan's or an earlier one's (``perceive(row_direction=)``), is
+taken for the row's only within this of the sensor's heading."""
 
 
 def kerb_direction(kerbs: np.ndarray, sensor_pose) -> float | None:
-    """The direction [rad] of the longest kerb piece on the right of ``sensor_pose``, at
-    least :data:`KERB_DIRECTION_MIN_LENGTH` long and within 30 deg of the heading, pointing
-    along it; None when there is none. The row's direction, which tells an angled row
+    """The direction [rad] of the kerb on the right of ``sensor_pose``, pointing along the
+    heading; None when none is seen. The longest piece at least
+    :data:`KERB_DIRECTION_MIN_LENGTH` long and within :data:`KERB_DIRECTION_MAX_OFF` of the
+    heading gives it; without one, the line through the centres of the pieces on the right
+    (:func:`_kerb_line`). The row's direction, which tells an angled row
     (:func:`~autopark_env.perception.slots.row_posture`); the car's own heading cannot, as
     it turns."""
     kerbs = np.asarray(kerbs, dtype=float).reshape(-1, 5)
@@ -54,14 +67,58 @@ def kerb_direction(kerbs: np.ndarray, sensor_pose) -> float | None:
     c, s = math.cos(yaw), math.sin(yaw)
     lateral = -s * (kerbs[:, 0] - x) + c * (kerbs[:, 1] - y)
     off = np.abs(np.remainder(kerbs[:, 2] - yaw + math.pi / 2, math.pi) - math.pi / 2)
-    keep = (kerbs[:, 3] >= KERB_DIRECTION_MIN_LENGTH) & (lateral < 0) & (off < math.radians(30))
-    if not np.any(keep):
-        return None
-    best = kerbs[np.flatnonzero(keep)[int(np.argmax(kerbs[keep, 3]))]]
-    direction = float(best[2])
+    right = (lateral < 0) & (off < KERB_DIRECTION_MAX_OFF)
+    keep = right & (kerbs[:, 3] >= KERB_DIRECTION_MIN_LENGTH)
+    if np.any(keep):
+        direction = float(kerbs[np.flatnonzero(keep)[int(np.argmax(kerbs[keep, 3]))], 2])
+    else:
+        direction = _kerb_line(kerbs[right, :2])
+        if (
+            direction is None
+            or abs(math.remainder(direction - yaw, math.pi)) > KERB_DIRECTION_MAX_OFF
+        ):
+            return None
     if math.cos(direction - yaw) < 0:
         direction += math.pi
     return math.remainder(direction, 2 * math.pi)
+
+
+KERB_LINE_MIN_PIECES = 4
+"""Least number of kerb pieces whose centres give the kerb's line (:func:`_kerb_line`)."""
+KERB_LINE_MIN_SPAN = 6.0
+"""Least span [m] of those centres along the line."""
+KERB_LINE_MAX_RESIDUAL = 0.08
+"""Largest distance [m] of any of those centres from the line."""
+
+
+def _kerb_line(centres: np.ndarray) -> float | None:
+    """The direction [rad] of the line through kerb pieces' centres (n, 2) [m] (principal
+    axis), or None unless at least :data:`KERB_LINE_MIN_PIECES` of them span
+    :data:`KERB_LINE_MIN_SPAN` and lie within :data:`KERB_LINE_MAX_RESIDUAL` of it.
+
+    Beside an angled row the kerb is seen in short pieces, arcs of single rings, each a
+    few degrees off the kerb's direction (the two either side of the car's nearest point
+    turned opposite ways), but their centres lie on the kerb's line.
+    """
+    if len(centres) < KERB_LINE_MIN_PIECES:
+        return None
+    d = centres - centres.mean(axis=0)
+    _, _, vt = np.linalg.svd(d, full_matrices=False)
+    along, across = d @ vt[0], d @ vt[1]
+    if np.ptp(along) < KERB_LINE_MIN_SPAN or np.abs(across).max() > KERB_LINE_MAX_RESIDUAL:
+        return None
+    return math.atan2(vt[0, 1], vt[0, 0])
+
+
+def median_direction(directions: list[float]) -> float | None:
+    """The median of line directions [rad] (each defined mod pi, within 90 deg of the
+    first), in the first one's sense; None for none. Robust to the few kerb pieces that
+    give a direction degrees off (a piece passing out of view)."""
+    if not directions:
+        return None
+    first = directions[0]
+    offsets = [math.remainder(d - first, math.pi) for d in directions]
+    return math.remainder(first + float(np.median(offsets)), 2 * math.pi)
 
 
 @dataclass(frozen=True)
@@ -219,6 +276,9 @@ class PerceptionResult:
     """Indices into ``_low`` of each kerb piece."""
     _pose: tuple[float, float, float, float] = field(repr=False)
     """The sensor's world pose."""
+    kerb_direction: float | None = None
+    """This scan's row direction from its kerbs [rad] (:func:`kerb_direction`), or None:
+    what a caller keeps to pass as a later scan's ``row_direction``."""
 
     @functools.cached_property
     def clusters(self) -> list[np.ndarray]:
@@ -246,13 +306,22 @@ def _to_world(local: np.ndarray, pose: tuple[float, float, float, float]) -> np.
     )
 
 
-def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> PerceptionResult:
+def perceive(
+    points,
+    sensor_pose,
+    config: PerceptionConfig | None = None,
+    row_direction: float | None = None,
+) -> PerceptionResult:
     """Run the pipeline on one scan.
 
     ``points``: (N, >=3) [m] sensor frame (x ahead, y left, z up), as
     :meth:`autopark_env.lidar.HDL32E.scan` returns; rows with NaN or inf are dropped.
     ``sensor_pose``: the sensor's world pose ``(x, y, z, yaw)`` [m, rad]. An empty cloud
-    gives an empty result.
+    gives an empty result. ``row_direction`` [rad, world]: the row's direction when the
+    caller knows it (the env: the median of the earlier scans' ``kerb_direction``), taken
+    instead of this scan's kerb's when it lies within :data:`KERB_DIRECTION_MAX_OFF` of the
+    heading; None: this scan's kerb's. It only ever changes the answer for a row that reads
+    angled against it (:func:`~autopark_env.perception.slots.row_posture`).
     """
     config = config or PerceptionConfig()
     if not isinstance(config, PerceptionConfig):
@@ -310,12 +379,13 @@ def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> Per
     if config.detect_kerbs:
         kerb_rects, kerb_members = kerb_pieces(low_xy, xy)
         kerbs = _rectangles_to_world(kerb_rects, sx, sy, syaw)
+    seen = kerb_direction(kerbs, (sx, sy, syaw))
     slots = detect_slots(
         rectangles,
         (sx, sy, syaw),
         config.slot_min_length,
         kerbs=kerbs,
-        row_direction=kerb_direction(kerbs, (sx, sy, syaw)),
+        row_direction=_row_direction(seen, row_direction, syaw),
     )
     slot = None
     if slots:
@@ -336,7 +406,24 @@ def perceive(points, sensor_pose, config: PerceptionConfig | None = None) -> Per
         _low=low,
         _kerb_members=kerb_members,
         _pose=(sx, sy, sz, syaw),
+        kerb_direction=seen,
     )
+
+
+def _row_direction(seen: float | None, known: float | None, heading: float) -> float | None:
+    """The known row direction when it runs along ``heading``, else this scan's kerb's.
+
+    An angled row hides its kerb behind its cars once the car drives beside it (the kerb
+    pieces between them are too short to give a direction), and a piece passing out of
+    view gives a direction degrees off: the kerb seen over the earlier scans, before the
+    row or through its gaps, still gives the row's direction.
+    """
+    if known is None:
+        return seen
+    if not (isinstance(known, (int, float)) and math.isfinite(known)):
+        raise ValueError(f"row_direction must be a finite angle [rad] or None, got {known!r}")
+    off = abs(math.remainder(known - heading, math.pi))
+    return float(known) if off < KERB_DIRECTION_MAX_OFF else seen
 
 
 @numba.njit(cache=True)

@@ -15,14 +15,24 @@ the aisle) and reports the slot from robust statistics of each edge:
   its deepest car where one reaches further), a high quantile (``front_quantile``) of
   the farthest paint return on them per scan (a scan samples a line no further than its
   last ring on it reaches);
+- for an angled bay the back is at most a low quantile (``start_quantile``) of the near
+  end of those lines per scan: they start at the kerb;
 - the row direction: the median of the detections' offsets from the frame's.
 
-An angled bay (kind 'angled', :class:`~autopark_env.scene.Slot`) is fused as the others,
-its length along the row between its sides, its angle the first detection's.
+An angled bay (kind 'angled', :class:`~autopark_env.scene.Slot`) is fused in sheared row
+coordinates (along the row parallel to its sides, ``u - v cot(angle)``, the shear of the
+first angled detection), so that a deeper or shallower back or front moves its centre
+along its sides, as the parallelogram does; it is as deep as the far end of its bay
+lines, as a perpendicular bay is; its angle is the median of the detections'.
 
 Only detections of the first one's kind and row direction (within ``same_row_rad``) are
 taken: once the car has turned more than 45 deg from the row, the pipeline, which reads
-the row relative to the car's heading, reports slots of the other kind metres away. The
+the row relative to the car's heading, reports slots of the other kind metres away. One
+exception: an angled detection replaces a parallel or perpendicular fused slot (every
+measurement is dropped, the angled one is the first). The pipeline reads a row as angled
+only against the kerb's direction; before the kerb is seen it reads an angled row as a
+parallel or a perpendicular one, along the wrong direction and at the wrong gaps
+(measured on the angled family, ``docs/experiments.md``, 2026-12-17). The
 measurements of one gap form a track (centres within ``gate_m`` along the row); the slot
 reported is the track of this scan's nearest agreeing detection, held through scans with
 none. After the first detection, no scan is taken while the car's heading departs from
@@ -48,6 +58,7 @@ _TWO_PI = 2.0 * math.pi
 SAME_ROW_RAD = math.radians(30.0)
 """A detection joins the fused slot only if its row direction lies within this of the
 first detection's (and it is of the same kind)."""
+LINE_START_Q = 0.1
 FREEZE_RAD = math.radians(10.0)
 """No scan is taken once the car's heading departs from the row direction by more."""
 
@@ -84,18 +95,21 @@ class _Track:
 
     def __init__(self, u: float) -> None:
         self.u = u
-        """Median centre along the row [m]."""
-        self._edges = np.empty((64, 5))
+        """Median centre along the row [m] (sheared for an angled bay)."""
+        self._edges = np.empty((64, 6))
         self.n = 0
         self.line_ends: list[float] = []
         """Far end across the row of the bay lines at the gap's edges, one per scan [m]."""
+        self.line_starts: list[float] = []
+        """An angled bay's: near end across the row of those lines, one per scan [m]."""
 
     @property
     def edges(self) -> np.ndarray:
-        """(u0, u1, v0, v1, dyaw) per scan, shape (n, 5) [m, m, m, m, rad] (a view)."""
+        """(u0, u1, v0, v1, dyaw, angle) per scan, shape (n, 6) [m, m, m, m, rad, rad] (a
+        view; ``angle`` 0 but for an angled bay)."""
         return self._edges[: self.n]
 
-    def add(self, row: tuple[float, float, float, float, float]) -> None:
+    def add(self, row: tuple[float, float, float, float, float, float]) -> None:
         if self.n == len(self._edges):
             self._edges = np.concatenate([self._edges, np.empty_like(self._edges)])
         self._edges[self.n] = row
@@ -111,6 +125,7 @@ class SlotFusion:
         centre joins it, else it starts another [m]
     :param back_quantile: quantile of the back edges (0: the deepest seen, 0.5: median)
     :param front_quantile: quantile of the bay lines' far ends
+    :param start_quantile: quantile of an angled bay's lines' near ends (at the kerb)
     :param line_band_m: marking returns within this along the row of a slot edge belong
         to its bay line [m]
     """
@@ -120,6 +135,7 @@ class SlotFusion:
         gate_m: float = 1.0,
         back_quantile: float = 0.1,
         front_quantile: float = 0.9,
+        start_quantile: float = 0.05,
         line_band_m: float = 0.3,
         same_row_rad: float = SAME_ROW_RAD,
         freeze_rad: float = FREEZE_RAD,
@@ -127,6 +143,7 @@ class SlotFusion:
         self.gate_m = gate_m
         self.back_quantile = back_quantile
         self.front_quantile = front_quantile
+        self.start_quantile = start_quantile
         self.line_band_m = line_band_m
         self.same_row_rad = same_row_rad
         self.freeze_rad = freeze_rad
@@ -135,7 +152,7 @@ class SlotFusion:
     def reset(self) -> None:
         """Forget every measurement (a new episode)."""
         self._kind: str | None = None
-        self._angle: float | None = None
+        self._shear = 0.0
         self._frame: tuple[float, float, float] | None = None
         self._tracks: list[_Track] = []
         self._active: _Track | None = None
@@ -146,6 +163,13 @@ class SlotFusion:
         """Whether :meth:`update` would read paint returns (a perpendicular slot's bay
         lines): not once the slot is parallel; the caller may then pass None."""
         return self._kind != "parallel"
+
+    @property
+    def row_direction(self) -> float | None:
+        """The fused angled bay's row direction [rad] (its ``yaw``), else None."""
+        if self._slot is None or self._kind != "angled":
+            return None
+        return self._slot.yaw
 
     @property
     def slot(self) -> Slot | None:
@@ -166,12 +190,14 @@ class SlotFusion:
         :param markings: the scan's paint returns, shape (n, 2) [m], same frame, or None
         """
         sx, sy, syaw = (float(v) for v in sensor_pose[:3])
+        if self._kind not in (None, "angled") and any(q.kind == "angled" for q in slots):
+            self.reset()  # the row read against the kerb supersedes the reading without it
         if self._frame is None:
             if not slots:
                 return None
             first = min(slots, key=lambda q: math.hypot(q.x - sx, q.y - sy))
             self._kind = first.kind
-            self._angle = first.angle
+            self._shear = first.shear
             self._frame = (first.x, first.y, first.yaw)
         ox, oy, oyaw = self._frame
         # The first detection is taken at any heading: a goal as soon as a slot is seen.
@@ -191,6 +217,8 @@ class SlotFusion:
         for q in agree:
             du, dv = q.x - ox, q.y - oy
             u, v = c * du + s * dv, c * dv - s * du
+            if self._shear:
+                u -= self._shear * v
             track = self._track_at(u)
             track.add(
                 (
@@ -199,9 +227,10 @@ class SlotFusion:
                     v - q.depth / 2.0,
                     v + q.depth / 2.0,
                     math.remainder(q.yaw - oyaw, _TWO_PI),
+                    0.0 if q.angle is None else q.angle,
                 )
             )
-            if self._kind == "perpendicular":
+            if self._kind != "parallel":
                 self._measure_front(track, markings)
             if q is nearest:
                 self._active = track
@@ -218,15 +247,21 @@ class SlotFusion:
         return track
 
     def _to_row(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Row coordinates ``(u, v)`` of points (n, 2) [m]: ``u`` sheared for an angled bay."""
         ox, oy, oyaw = self._frame
         c, s = math.cos(oyaw), math.sin(oyaw)
         dx, dy = xy[:, 0] - ox, xy[:, 1] - oy
-        return c * dx + s * dy, c * dy - s * dx
+        u, v = c * dx + s * dy, c * dy - s * dx
+        if self._shear:
+            u = u - self._shear * v
+        return u, v
 
     def _measure_front(self, track: _Track, markings) -> None:
-        """A perpendicular slot's bay lines from this scan: the farthest paint return
-        across the row on either edge's line (appended to the track when seen)."""
-        u0, u1, v0, v1, _ = track.edges[-1]
+        """A perpendicular or angled bay's lines from this scan: the farthest paint return
+        across the row on either edge's line (appended to the track when seen); for an
+        angled bay also the nearest one within 1 m of the back, the lines' end at the kerb,
+        which the neighbours' corners, 0.15-0.4 m out from it, hide from the detections."""
+        u0, u1, v0, v1 = track.edges[-1, :4]
         if markings is not None and len(markings):
             mu, mv = self._to_row(np.asarray(markings, dtype=float).reshape(-1, 2))
             band = self.line_band_m
@@ -234,18 +269,27 @@ class SlotFusion:
             on_line &= mv < v1 + 1.5
             if np.count_nonzero(on_line) >= 2:
                 track.line_ends.append(float(mv[on_line].max()))
+            if self._shear:
+                near = (np.abs(mu - u0) < band) | (np.abs(mu - u1) < band)
+                near &= (mv > v0 - 1.0) & (mv < v0 + 1.0)
+                if np.count_nonzero(near) >= 2:
+                    track.line_starts.append(float(mv[near].min()))
 
     def _fused(self, track: _Track | None) -> Slot | None:
         if track is None or track.n == 0:
             return self._slot
         e = track.edges
-        u0, u1, _, v1, dyaw = np.median(e, axis=0).tolist()
+        u0, u1, _, v1, dyaw, angle = np.median(e, axis=0).tolist()
         v0 = float(np.quantile(e[:, 2], self.back_quantile))
         if track.line_ends:
             v1 = max(v1, float(np.quantile(track.line_ends, self.front_quantile)))
+        if track.line_starts:
+            v0 = min(v0, float(np.quantile(track.line_starts, self.start_quantile)))
         ox, oy, oyaw = self._frame
         c, s = math.cos(oyaw), math.sin(oyaw)
         um, vm = (u0 + u1) / 2.0, (v0 + v1) / 2.0
+        if self._shear:
+            um += self._shear * vm  # the sheared centre back to plain row coordinates
         return Slot(
             ox + c * um - s * vm,
             oy + s * um + c * vm,
@@ -253,5 +297,5 @@ class SlotFusion:
             u1 - u0,
             v1 - v0,
             self._kind,
-            self._angle,
+            angle if self._kind == "angled" else None,
         )

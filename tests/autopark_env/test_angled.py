@@ -205,3 +205,84 @@ def test_the_fusion_keeps_an_angled_bays_angle_and_the_pipeline_reads_the_kerbs_
     assert kerb_direction(kerbs, (0.0, 7.0, 0.0)) == pytest.approx(0.02)
     assert kerb_direction(kerbs[:1], (0.0, -7.0, 0.0)) is None  # on the left
     assert kerb_direction(kerbs, (0.0, 7.0, 1.2)) is None  # none within 30 deg
+
+
+def test_an_angled_detection_replaces_a_row_read_before_the_kerb_was_seen():
+    from autopark_env.perception.slot_fusion import SlotFusion
+    from autopark_env.scenarios import slot_goal_pose
+
+    scene = _scene(3)
+    sensor = (scene.slot.x - 12.0, scene.row_depth + 2.0, 0.0)
+    # Before the kerb is seen the pipeline reads 60-deg bays as a perpendicular row 30 deg
+    # off the aisle, at a wrong gap (angled seed 1 000 002 of the goal benchmark); the car,
+    # driving along the aisle, is then 30 deg off that row, so no scan would be taken.
+    wrong = Slot(scene.slot.x - 5.5, 2.1, math.radians(31.0), 3.1, 3.4, "perpendicular")
+    fusion = SlotFusion()
+    for _ in range(5):
+        assert fusion.update([wrong], sensor) == wrong
+    fused = fusion.update([scene.slot], sensor)
+    assert fused.kind == "angled" and fused.angle == pytest.approx(scene.slot.angle)
+    assert angled_entry(fused) == angled_entry(scene.slot)
+    goal = slot_goal_pose(fused, DEFAULT_CAR)
+    assert math.hypot(goal[0] - scene.goal[0], goal[1] - scene.goal[1]) < 1e-6
+    assert math.remainder(goal[2] - scene.goal[2], 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+    # The row read without the kerb no longer moves it.
+    assert fusion.update([wrong], sensor) is fused
+    assert fusion.row_direction == pytest.approx(0.0)
+
+
+@pytest.mark.parametrize("angle_deg", [60.0, 135.0])
+def test_an_angled_bay_is_fused_along_its_sides_from_the_kerb_to_its_lines_ends(angle_deg):
+    from autopark_env.perception.slot_fusion import SlotFusion
+    from autopark_env.scenarios import slot_goal_pose
+
+    # The bay: sides at sheared u = 8.25 and 11.75 (u - v cot(angle)), kerb y = 0, lines to 5.
+    true = Slot(0.0, 2.5, 0.0, 3.5, 5.0, "angled", math.radians(angle_deg))
+    true = Slot(10.0 + true.shear * 2.5, 2.5, 0.0, 3.5, 5.0, "angled", true.angle)
+    k = true.shear
+    rng = np.random.default_rng(4)
+    fusion, no_paint = SlotFusion(), SlotFusion()
+    for _ in range(40):
+        # The neighbours' corners stand 0.15-0.4 m out from the kerb and end 0.3-0.6 m
+        # short of the lines' far ends; paint on the two lines from somewhere near the kerb
+        # to somewhere before their far end.
+        v0, v1 = rng.uniform(0.15, 0.4), 5.0 - rng.uniform(0.3, 0.6)
+        vm = (v0 + v1) / 2
+        seen = Slot(10.0 + k * vm, vm, 0.0, 3.5, v1 - v0, "angled", true.angle)
+        vs = np.linspace(rng.uniform(0.0, 0.3), rng.uniform(4.8, 5.0), 15)
+        paint = np.concatenate([np.column_stack([side + k * vs, vs]) for side in (8.2, 11.8)])
+        fused = fusion.update([seen], (true.x + 3.0, 7.5, 0.0), paint)
+        plain = no_paint.update([seen], (true.x + 3.0, 7.5, 0.0))
+    assert fused.y - fused.depth / 2 == pytest.approx(0.0, abs=0.05)
+    assert fused.y + fused.depth / 2 == pytest.approx(5.0, abs=0.05)
+    # The centre moved along the bay's sides with its back and front, as the bay's does.
+    assert fused.x - k * fused.y == pytest.approx(10.0, abs=0.02)
+    goal, want = slot_goal_pose(fused, DEFAULT_CAR), slot_goal_pose(true, DEFAULT_CAR)
+    assert math.hypot(goal[0] - want[0], goal[1] - want[1]) < 0.05
+    # Without the paint, the detections' back: short of the kerb.
+    assert plain.y - plain.depth / 2 > 0.1
+
+
+def test_the_kerbs_direction_from_its_pieces_and_over_scans():
+    from autopark_env.perception.pipeline import kerb_direction, median_direction, perceive
+
+    # Beside an angled row the kerb (y = 0) is seen as ring arcs a few degrees off it,
+    # the two nearest the car turned opposite ways (angled seed 1 000 008): no piece is
+    # long enough, their centres give the line.
+    xs = [-13.4, -11.5, -9.0, -4.8, -2.3, -0.3]
+    yaws = np.radians([-16.0, -12.0, -7.0, 7.0, 12.0, 15.0])
+    kerbs = np.array(
+        [[x, -0.1, a, 2.6 if abs(a) < 0.2 else 1.3, 0.2] for x, a in zip(xs, yaws, strict=True)]
+    )
+    sensor = (-6.9, 7.5, 0.02)
+    assert kerb_direction(kerbs, sensor) == pytest.approx(0.0, abs=1e-9)
+    assert kerb_direction(kerbs[:3], sensor) is None  # too few pieces
+    bent = kerbs.copy()
+    bent[0, 1] = 0.4  # one piece off the line (not a kerb)
+    assert kerb_direction(bent, sensor) is None
+    # Over the scans, the median: a piece passing out of view gives one degrees off.
+    seen = [0.01, -0.01, 0.02, math.radians(-6.0), math.pi + 0.015]
+    assert median_direction(seen) == pytest.approx(0.01)
+    assert median_direction([]) is None
+    with pytest.raises(ValueError, match="row_direction"):
+        perceive(np.zeros((0, 4)), (0.0, 0.0, 1.8, 0.0), row_direction=math.nan)
