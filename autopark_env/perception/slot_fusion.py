@@ -58,7 +58,6 @@ _TWO_PI = 2.0 * math.pi
 SAME_ROW_RAD = math.radians(30.0)
 """A detection joins the fused slot only if its row direction lies within this of the
 first detection's (and it is of the same kind)."""
-LINE_START_Q = 0.1
 FREEZE_RAD = math.radians(10.0)
 """No scan is taken once the car's heading departs from the row direction by more."""
 
@@ -160,16 +159,9 @@ class SlotFusion:
 
     @property
     def reads_markings(self) -> bool:
-        """Whether :meth:`update` would read paint returns (a perpendicular slot's bay
+        """Whether :meth:`update` would read paint returns (a perpendicular or angled bay's
         lines): not once the slot is parallel; the caller may then pass None."""
         return self._kind != "parallel"
-
-    @property
-    def row_direction(self) -> float | None:
-        """The fused angled bay's row direction [rad] (its ``yaw``), else None."""
-        if self._slot is None or self._kind != "angled":
-            return None
-        return self._slot.yaw
 
     @property
     def slot(self) -> Slot | None:
