@@ -28,8 +28,9 @@ lines, as a perpendicular bay is; its angle is the median of the detections'.
 Only detections of the first one's kind and row direction (within ``same_row_rad``) are
 taken: once the car has turned more than 45 deg from the row, the pipeline, which reads
 the row relative to the car's heading, reports slots of the other kind metres away. One
-exception: an angled detection replaces a parallel or perpendicular fused slot (every
-measurement is dropped, the angled one is the first). The pipeline reads a row as angled
+exception: an angled detection, while the car's heading lies within ``freeze_rad`` of its
+row, replaces a parallel or perpendicular fused slot (every measurement is dropped, the
+angled one is the first). The pipeline reads a row as angled
 only against the kerb's direction; before the kerb is seen it reads an angled row as a
 parallel or a perpendicular one, along the wrong direction and at the wrong gaps
 (measured on the angled family, ``docs/experiments.md``, 2026-12-17). The
@@ -182,8 +183,13 @@ class SlotFusion:
         :param markings: the scan's paint returns, shape (n, 2) [m], same frame, or None
         """
         sx, sy, syaw = (float(v) for v in sensor_pose[:3])
-        if self._kind not in (None, "angled") and any(q.kind == "angled" for q in slots):
-            self.reset()  # the row read against the kerb supersedes the reading without it
+        if self._kind not in (None, "angled") and any(
+            q.kind == "angled" and abs(math.remainder(q.yaw - syaw, math.pi)) <= self.freeze_rad
+            for q in slots
+        ):
+            # The row read against the kerb supersedes the reading without it, while the
+            # car drives along that row (not once it has turned to manoeuvre).
+            self.reset()
         if self._frame is None:
             if not slots:
                 return None
