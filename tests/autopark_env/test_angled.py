@@ -228,6 +228,11 @@ def test_an_angled_detection_replaces_a_row_read_before_the_kerb_was_seen():
     assert math.remainder(goal[2] - scene.goal[2], 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
     # The row read without the kerb no longer moves it.
     assert fusion.update([wrong], sensor) is fused
+    # A car that has turned off the row to manoeuvre keeps its slot: an angled reading
+    # then (the neighbours seen from inside the bay) replaces nothing.
+    turned = SlotFusion()
+    first = turned.update([wrong], sensor)
+    assert turned.update([scene.slot], (*sensor[:2], 0.5)) == first
 
 
 @pytest.mark.parametrize("angle_deg", [60.0, 135.0])
