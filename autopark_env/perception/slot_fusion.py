@@ -197,7 +197,7 @@ class SlotFusion:
             self._kind = first.kind
             self._shear = first.shear
             self._frame = (first.x, first.y, first.yaw)
-        ox, oy, oyaw = self._frame
+        oyaw = self._frame[2]
         # The first detection is taken at any heading: a goal as soon as a slot is seen.
         turned = abs(math.remainder(syaw - oyaw, _TWO_PI)) > self.freeze_rad
         if turned and self._active is not None:
@@ -210,13 +210,9 @@ class SlotFusion:
         ]
         if not agree:
             return self._slot
-        c, s = math.cos(oyaw), math.sin(oyaw)
         nearest = min(agree, key=lambda q: math.hypot(q.x - sx, q.y - sy))
-        for q in agree:
-            du, dv = q.x - ox, q.y - oy
-            u, v = c * du + s * dv, c * dv - s * du
-            if self._shear:
-                u -= self._shear * v
+        us, vs = self._to_row(np.array([(q.x, q.y) for q in agree]))
+        for q, u, v in zip(agree, us.tolist(), vs.tolist(), strict=True):
             track = self._track_at(u)
             track.add(
                 (
