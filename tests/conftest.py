@@ -24,3 +24,12 @@ def local_ray():
     yield ray
     if started:
         ray.shutdown()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def sb3_log_folder(tmp_path_factory):
+    """SB3's ``learn()`` without a TensorBoard folder makes a log folder ``SB3-<time>`` under
+    the system temp dir (or in ``SB3_LOGDIR``); the tests' go to pytest's own temp dir."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SB3_LOGDIR", str(tmp_path_factory.mktemp("sb3_logs")))
+        yield
