@@ -27,6 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from cores import pin_to_one_core  # benchmarks/cores.py, beside this script
 
 from agents.files import write_text
 
@@ -52,13 +53,7 @@ def main() -> None:
         help="reference caster: every n-th azimuth column, scaled up",
     )
     args = p.parse_args()
-    pinned = False
-    if hasattr(os, "sched_setaffinity"):
-        try:
-            os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-            pinned = True
-        except OSError:
-            pass
+    pinned = pin_to_one_core()
 
     lidar = HDL32E(LidarConfig())
     cfg = lidar.config

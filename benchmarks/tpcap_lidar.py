@@ -34,6 +34,7 @@ import time
 
 import numpy as np
 import shapely
+from cores import pin_to_one_core  # benchmarks/cores.py, beside this script
 
 from agents.files import write_text
 from autopark_env.geometry import rectangle_polygon
@@ -143,13 +144,7 @@ def main() -> None:
         p.error(f"--match-m must be >= 0, got {args.match_m}")
     if not os.path.isdir(args.cases):
         p.error(f"--cases {args.cases!r} is not a folder")
-    pinned = False
-    if hasattr(os, "sched_setaffinity"):
-        try:
-            os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
-            pinned = True
-        except OSError:
-            pass
+    pinned = pin_to_one_core()
     # Compile (or load the cache of) the kernels before anything is timed.
     t0 = time.perf_counter()
     case_row(os.path.join(args.cases, "Case1.csv"), 1, args.seed, 1, args.match_m)
