@@ -109,6 +109,11 @@ class Curriculum(BaseCallback):
         self.outcomes: deque[bool] = deque(maxlen=window)
         self.rows: list[list[Any]] = []
 
+    @property
+    def at_last_level(self) -> bool:
+        """Whether the training envs are on the last level: the env's own tolerances."""
+        return self.level == len(self.levels) - 1
+
     def _apply(self, success_rate: float) -> None:
         level = self.levels[self.level]
         self.training_env.env_method("reconfigure", level_overrides(self.base, level))

@@ -15,7 +15,7 @@ import csv
 import math
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -181,7 +181,11 @@ class PeriodicEvaluation(BaseCallback):
 
     Logs ``eval/`` to TensorBoard, appends a row to ``run_dir/eval_curve.csv`` and saves
     ``run_dir/best_model.zip`` when the model is the best so far: the higher success rate,
-    then the lower median final position error.
+    then the lower median final position error. With ``selectable``, only evaluations made
+    while ``selectable()`` is true compete: with a curriculum, those at its last level (the
+    task the evaluation scores); a checkpoint from an earlier level was trained for looser
+    tolerances (``docs/experiments.md``, TQC + HER). Without such an evaluation there is no
+    ``best_model.zip``.
     """
 
     COLUMNS = (
@@ -200,9 +204,11 @@ class PeriodicEvaluation(BaseCallback):
         seeds: Sequence[int],
         freq: int,
         max_episode_steps: int | None = None,
+        selectable: Callable[[], bool] | None = None,
     ) -> None:
         super().__init__()
         self.run_dir = Path(run_dir)
+        self.selectable = selectable
         self.env_id = env_id
         self.env_config = env_config
         self.seeds = list(seeds)
@@ -242,7 +248,7 @@ class PeriodicEvaluation(BaseCallback):
         self.rows.append([row[k] for k in self.COLUMNS])
         write_csv(self.path, self.COLUMNS, self.rows)  # the whole file, atomically
         score = (summary["success_rate"], -error if error is not None else -math.inf)
-        if score > self.best:
+        if (self.selectable is None or self.selectable()) and score > self.best:
             self.best = score
             save_model(self.model, self.run_dir / "best_model.zip")
         return True
@@ -336,12 +342,19 @@ def train_rl(
             callbacks.append(ProgressBar(timesteps, run_dir.name))
         if checkpoint_minutes > 0:
             callbacks.append(TimeCheckpoint(run_dir / "checkpoints", checkpoint_minutes))
-        if curriculum:
-            callbacks.append(Curriculum(EnvConfig.from_dict(env_config), run_dir))
+        ladder = Curriculum(EnvConfig.from_dict(env_config), run_dir) if curriculum else None
+        if ladder is not None:
+            callbacks.append(ladder)
         if eval_freq > 0:
             callbacks.append(
                 PeriodicEvaluation(
-                    run_dir, env_id, env_config, eval_seeds, eval_freq, eval_max_episode_steps
+                    run_dir,
+                    env_id,
+                    env_config,
+                    eval_seeds,
+                    eval_freq,
+                    eval_max_episode_steps,
+                    selectable=None if ladder is None else lambda: ladder.at_last_level,
                 )
             )
         model.learn(total_timesteps=timesteps, callback=callbacks, tb_log_name="tb")

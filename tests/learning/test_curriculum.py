@@ -122,3 +122,41 @@ def test_reconfigure_refuses_what_it_cannot_change():
         env.reconfigure({"success_position_m": -1.0})
     with pytest.raises(ValueError, match="scene key"):
         env.reconfigure({"scene": {"no_such_key": 1}})
+
+
+def test_with_a_curriculum_the_best_model_is_chosen_at_its_last_level_only(tmp_path, monkeypatch):
+    import agents.learning.rl as rl
+
+    rates = iter([0.9, 0.4, 0.6, 0.5])  # the evaluations' success rates, in order
+    saved = []
+    monkeypatch.setattr(rl, "SB3Agent", lambda model: None)
+    monkeypatch.setattr(rl, "evaluate", lambda *a, **k: [])
+    monkeypatch.setattr(
+        rl,
+        "summarize",
+        lambda records, include_series: {
+            "success_rate": next(rates),
+            "collision_rate": 0.0,
+            "final_position_error_m": {"median": 0.1},
+        },
+    )
+    monkeypatch.setattr(rl, "save_model", lambda model, path: saved.append(model.num_timesteps))
+    ladder = _callback(tmp_path, window=1, advance_at=1.0)
+    evaluation = rl.PeriodicEvaluation(
+        tmp_path, "autopark/ParallelParking-v0", {}, [1], freq=10,
+        selectable=lambda: ladder.at_last_level,
+    )  # fmt: skip
+    model = types.SimpleNamespace(num_timesteps=0, logger=_Logger())
+    evaluation.model = model
+    evaluation._on_training_start()
+    ladder._on_training_start()
+    for step in (10, 20, 30, 40):
+        if step == 30:  # the curriculum reaches its last level before the third evaluation
+            _episodes(ladder, [True] * (len(LADDER) - 1))
+            assert ladder.at_last_level
+        model.num_timesteps = evaluation.num_timesteps = step
+        evaluation._on_step()
+    # 0.9 at step 10 is the best rate, but on a looser level: not a candidate.
+    assert saved == [30]
+    with open(tmp_path / "eval_curve.csv") as f:
+        assert [float(r["success_rate"]) for r in csv.DictReader(f)] == [0.9, 0.4, 0.6, 0.5]

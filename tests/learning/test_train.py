@@ -120,6 +120,20 @@ def test_tiny_training_run_writes_a_loadable_model(tmp_path, algo):
     assert env.action_space.contains(np.asarray(action, dtype=np.float32))
 
 
+def test_a_curriculum_run_chooses_no_best_model_before_its_last_level(tmp_path):
+    # 64 steps cannot climb the ladder: the periodic evaluations are made (the curve) but
+    # none competes for best_model.zip (agents.learning.rl.PeriodicEvaluation).
+    proc = run_train(
+        "--algo", "sac-her", "--env", ENV_ID, "--runs-dir", str(tmp_path), "--run-name", "run",
+        "--curriculum", *TINY, *TINY_CONFIG["sac-her"],
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    run = tmp_path / "run"
+    assert len((run / "eval_curve.csv").read_text().strip().splitlines()) >= 2
+    assert (run / "curriculum.csv").is_file() and (run / "model.zip").is_file()
+    assert not (run / "best_model.zip").exists()
+
+
 def test_default_run_name_follows_the_cleanrl_pattern():
     args = TrainConfig(algo="ppo", env=ENV_ID, seed=7)
     name = args.resolved_run_name()
