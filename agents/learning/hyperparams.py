@@ -2,7 +2,10 @@
 
 ``HYPERPARAMS[algo]["default"]``, then ``HYPERPARAMS[algo][env_id]`` over it, then the
 ``--config KEY=VALUE`` overrides of ``train.py`` (values are Python literals:
-``--config learning_rate=3e-4 --config "policy_kwargs={'net_arch': [64, 64]}"``).
+``--config learning_rate=3e-4 --config "policy_kwargs={'net_arch': [64, 64]}"``). For
+SAC/TQC/PPO a dict override is merged into the table's dict key by key, at every depth:
+``"policy_kwargs={'features_extractor_kwargs': {'ego_rays': 16}}"`` keeps the table's
+extractor class, its other arguments and the network.
 SAC/TQC/PPO entries are keyword arguments of the SB3 / sb3-contrib class
 (``replay_buffer_kwargs`` go to :class:`stable_baselines3.HerReplayBuffer`, ``policy_kwargs``
 to the policy). BC and DAgger entries are fields of :class:`agents.learning.bc.BCConfig`
@@ -157,7 +160,8 @@ def get_hyperparams(
 ) -> dict[str, Any]:
     """The hyperparameters of ``algo`` on ``env_id``: default, env entry, then ``overrides``.
 
-    Raises ``ValueError`` for an unknown algorithm or, for SAC/TQC/PPO, an override key the
+    SAC/TQC/PPO dict overrides merge into the table's dicts (:func:`_merged`). Raises
+    ``ValueError`` for an unknown algorithm or, for SAC/TQC/PPO, an override key the
     algorithm does not have (a misspelled key must not be silently ignored; the BC and
     DAgger configs check theirs) or a value of another kind than the default's (a string
     for a number, a float for an integer).
@@ -175,10 +179,22 @@ def get_hyperparams(
             )
         if algo not in CONFIG_ALGOS and key in params:
             _check_like_default(algo, key, value, params[key])
-        params[key] = copy.deepcopy(value)
+            params[key] = _merged(params[key], value)
+        else:
+            params[key] = copy.deepcopy(value)
     if algo == "sac-her-demo":
         _check_demo(params)
     return params
+
+
+def _merged(default: Any, value: Any) -> Any:
+    """``value`` over ``default``: dicts key by key, recursively; anything else replaced."""
+    if not (isinstance(default, dict) and isinstance(value, dict)):
+        return copy.deepcopy(value)
+    out = copy.deepcopy(default)
+    for key, item in value.items():
+        out[key] = _merged(out[key], item) if key in out else copy.deepcopy(item)
+    return out
 
 
 def _check_demo(params: dict[str, Any]) -> None:

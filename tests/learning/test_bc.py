@@ -245,12 +245,13 @@ def test_bc_reduces_its_loss_and_the_clone_beats_random(pursuit_demos, tmp_path)
 @pytest.mark.parametrize("target", ["sac-her", "ppo"])
 def test_cloned_weights_start_an_rl_model(pursuit_demos, tmp_path, target):
     vec = make_vec_env(ENV_ID, WIDE, 1, seed=0, monitor_dir=None, max_episode_steps=20)
-    bc = build_bc_model(target, vec, {"net_arch": [32, 32]}, seed=1)
+    net_arch = [32, 32] if target == "sac-her" else {"pi": [32, 32], "vf": [32, 32]}
+    params = get_hyperparams(target, ENV_ID, {"policy_kwargs": {"net_arch": net_arch}})
+    # The clone has the RL model's network and inputs (for SAC the table's EgoFrameFeatures).
+    bc = build_bc_model(target, vec, params["policy_kwargs"], seed=1)
     history = fit_policy(bc, pursuit_demos, epochs=5, batch_size=128, seed=1)
     assert history["train_loss"][-1] < history["train_loss"][0]
     save_model(bc, tmp_path / "bc.zip")
-    net_arch = [32, 32] if target == "sac-her" else {"pi": [32, 32], "vf": [32, 32]}
-    params = get_hyperparams(target, ENV_ID, {"policy_kwargs": {"net_arch": net_arch}})
     if target == "sac-her":
         params["buffer_size"] = 100
     fresh = build_model(target, vec, params, seed=2)
