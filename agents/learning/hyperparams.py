@@ -4,7 +4,7 @@
 ``--config KEY=VALUE`` overrides of ``train.py`` (values are Python literals:
 ``--config learning_rate=3e-4 --config "policy_kwargs={'net_arch': [64, 64]}"``). For
 SAC/TQC/PPO a dict override is merged into the table's dict key by key, at every depth:
-``"policy_kwargs={'features_extractor_kwargs': {'ego_rays': 16}}"`` keeps the table's
+``"policy_kwargs={'features_extractor_kwargs': {'goal_rays': 8}}"`` keeps the table's
 extractor class, its other arguments and the network.
 SAC/TQC/PPO entries are keyword arguments of the SB3 / sb3-contrib class
 (``replay_buffer_kwargs`` go to :class:`stable_baselines3.HerReplayBuffer`, ``policy_kwargs``

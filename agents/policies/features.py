@@ -9,7 +9,7 @@ switching point of a manoeuvre) arrives as differences of 1e-3 in inputs of orde
 :class:`EgoFrameFeatures` keeps only ``observation[4:]``: speed, steering, gear,
 acceleration, the goal in the ego frame and the ego-frame rectangles (all, or the nearest
 few; :mod:`autopark_env.observation` lists them), optionally the free distance along rays
-from the goal pose and from the car (:func:`ray_distances`), and standardises each
+from the goal pose (:func:`ray_distances`), and standardises each
 with a mean and a standard deviation held as buffers. :func:`set_feature_statistics` fits
 those to a dataset (behaviour cloning and DAgger do it before their first update); the
 buffers are part of the policy's ``state_dict``, so a saved zip restores them. Until they
@@ -28,7 +28,6 @@ __all__ = [
     "EGO_FRAME_START",
     "MIN_STD",
     "goal_ray_distances",
-    "ego_ray_distances",
     "with_goal",
     "ray_distances",
     "set_feature_statistics",
@@ -107,32 +106,18 @@ def goal_ray_distances(observation: torch.Tensor, n_rays: int) -> torch.Tensor:
     )
 
 
-def ego_ray_distances(observation: torch.Tensor, n_rays: int) -> torch.Tensor:
-    """:func:`ray_distances` from the car's rear axle, ray 0 straight ahead.
-
-    The room around the car in a few numbers, what a collision depends on: a range image of
-    the observation's rectangles, as a planar LiDAR at the rear axle would take it. The
-    rays start at the rear axle, so a ray's distance includes the body's own extent along
-    it (a constant per ray for the network to learn).
-    """
-    zero = torch.zeros_like(observation[:, :1])
-    return ray_distances(observation, (zero, zero), (zero + 1.0, zero), n_rays)
-
-
 class EgoFrameFeatures(BaseFeaturesExtractor):
     """The ego-frame entries of the observation and the goal rays, standardised.
 
     Features, in this order: ``observation[4:end]`` (ego state, goal in the ego frame, the
     first ``rectangles`` rectangles), then, with ``goal_rays > 0``,
-    :func:`goal_ray_distances`, then, with ``ego_rays > 0``, :func:`ego_ray_distances`, both
-    over all the observation's rectangles; each standardised by the buffers ``mean`` and
-    ``std``.
+    :func:`goal_ray_distances` over all the observation's rectangles; each standardised by
+    the buffers ``mean`` and ``std``.
 
     :param observation_space: the env's ``Dict`` observation space (an ``observation`` key)
     :param rectangles: how many of the observation's nearest-first obstacle rectangles to
         keep (None: all); the goal rays describe the slot with fewer inputs
     :param goal_rays: rays of free distance from the goal pose (0: none)
-    :param ego_rays: rays of free distance from the car's rear axle (0: none)
     :param goal_from_desired: compute the goal in the ego frame (``observation[8:12]``)
         from ``desired_goal`` and the observed pose ``observation[:4]`` instead of reading
         it. Needed with HER: a relabelled transition carries a new ``desired_goal`` but the
@@ -147,7 +132,6 @@ class EgoFrameFeatures(BaseFeaturesExtractor):
         rectangles: int | None = None,
         goal_rays: int = 0,
         goal_from_desired: bool = False,
-        ego_rays: int = 0,
     ) -> None:
         from autopark_env.observation import EGO_SIZE, RECT_SIZE
 
@@ -164,9 +148,8 @@ class EgoFrameFeatures(BaseFeaturesExtractor):
             raise ValueError(f"not an autopark observation vector (size {total})")
         if rectangles is not None and not 0 <= rectangles <= available:
             raise ValueError(f"rectangles must lie in [0, {available}], got {rectangles}")
-        for name, rays in (("goal_rays", goal_rays), ("ego_rays", ego_rays)):
-            if isinstance(rays, bool) or not isinstance(rays, int) or rays < 0:
-                raise ValueError(f"{name} must be an integer >= 0, got {rays!r}")
+        if isinstance(goal_rays, bool) or not isinstance(goal_rays, int) or goal_rays < 0:
+            raise ValueError(f"goal_rays must be an integer >= 0, got {goal_rays!r}")
         if not isinstance(goal_from_desired, bool):
             raise ValueError(f"goal_from_desired must be True or False, got {goal_from_desired!r}")
         if goal_from_desired and "desired_goal" not in observation_space.spaces:
@@ -177,20 +160,17 @@ class EgoFrameFeatures(BaseFeaturesExtractor):
         keep = available if rectangles is None else int(rectangles)
         self.end = EGO_SIZE + RECT_SIZE * keep
         self.goal_rays = int(goal_rays)
-        self.ego_rays = int(ego_rays)
-        size = self.end - EGO_FRAME_START + self.goal_rays + self.ego_rays
+        size = self.end - EGO_FRAME_START + self.goal_rays
         super().__init__(observation_space, features_dim=size)
         self.register_buffer("mean", torch.zeros(size))
         self.register_buffer("std", torch.ones(size))
 
     def raw(self, observation: torch.Tensor) -> torch.Tensor:
         """The features before standardisation, from (B, D) observation vectors."""
-        parts = [observation[:, EGO_FRAME_START : self.end]]
-        if self.goal_rays:
-            parts.append(goal_ray_distances(observation, self.goal_rays))
-        if self.ego_rays:
-            parts.append(ego_ray_distances(observation, self.ego_rays))
-        return parts[0] if len(parts) == 1 else torch.cat(parts, dim=1)
+        ego = observation[:, EGO_FRAME_START : self.end]
+        if not self.goal_rays:
+            return ego
+        return torch.cat([ego, goal_ray_distances(observation, self.goal_rays)], dim=1)
 
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
         observation = observations["observation"]

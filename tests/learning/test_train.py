@@ -269,16 +269,16 @@ def test_hyperparameter_overrides_and_grid_parsing():
     assert params["replay_buffer_kwargs"]["goal_selection_strategy"] == "future"
     assert get_hyperparams("tqc-her", ENV_ID)["gamma"] != 0.9  # the table is not mutated
     # A dict override merges into the table's: the extractor and its goal input stay.
-    kwargs = {"policy_kwargs": {"features_extractor_kwargs": {"ego_rays": 16}}}
+    kwargs = {"policy_kwargs": {"features_extractor_kwargs": {"goal_rays": 8}}}
     policy = get_hyperparams("sac-her", ENV_ID, kwargs)["policy_kwargs"]
     default = get_hyperparams("sac-her", ENV_ID)["policy_kwargs"]
     assert policy["features_extractor_class"] is default["features_extractor_class"]
     assert policy["net_arch"] == default["net_arch"]
     assert policy["features_extractor_kwargs"] == {
         **default["features_extractor_kwargs"],
-        "ego_rays": 16,
+        "goal_rays": 8,
     }
-    assert "ego_rays" not in default["features_extractor_kwargs"]
+    assert "goal_rays" not in default["features_extractor_kwargs"]
     with pytest.raises(ValueError, match="unknown algo"):
         get_hyperparams("a2c", ENV_ID)
     assert parse_grid(

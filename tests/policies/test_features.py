@@ -13,7 +13,6 @@ from agents.learning.envs import make_vec_env
 from agents.policies.features import (
     EGO_FRAME_START,
     EgoFrameFeatures,
-    ego_ray_distances,
     goal_ray_distances,
     set_feature_statistics,
 )
@@ -25,30 +24,7 @@ BASE = {"start": "near", "perception": "ground_truth"}
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-def _shapely_rays(shapely, o, x, y, heading, n_rays):
-    """The free distance along ``n_rays`` rays from ``(x, y)`` to the observation's
-    rectangles, ray 0 along ``heading``, by shapely's intersections (capped at 1)."""
-    polys = []
-    for r in o[12:].reshape(-1, 7):
-        if r[6] < 0.5:
-            continue
-        u, v = np.array([r[2], r[3]]), np.array([-r[3], r[2]])
-        corners = [
-            np.array([r[0], r[1]]) + a * r[4] / 2 * u + b * r[5] / 2 * v
-            for a, b in ((1, 1), (1, -1), (-1, -1), (-1, 1))
-        ]
-        polys.append(shapely.Polygon(corners))
-    start = shapely.Point(x, y)
-    out = []
-    for k in range(n_rays):
-        a = heading + 2 * np.pi * k / n_rays
-        ray = shapely.LineString([(x, y), (x + np.cos(a), y + np.sin(a))])
-        hits = [start.distance(ray.intersection(p)) for p in polys if ray.intersects(p)]
-        out.append(min(hits, default=1.0))
-    return np.array(out)
-
-
-def test_goal_and_ego_rays_agree_with_shapely():
+def test_goal_rays_agree_with_shapely():
     shapely = pytest.importorskip("shapely.geometry")
     env = gym.make(ENV_ID, config=BASE)
     for seed in range(3):
@@ -56,27 +32,24 @@ def test_goal_and_ego_rays_agree_with_shapely():
         o = obs["observation"]
         rays = goal_ray_distances(torch.as_tensor(o[None]), 8).numpy()[0]
         gx, gy, gc, gs = (float(v) for v in o[8:12])
-        expected = _shapely_rays(shapely, o, gx, gy, np.arctan2(gs, gc), 8)
-        np.testing.assert_allclose(rays, expected, atol=1e-5)
+        heading = np.arctan2(gs, gc)
+        polys = []
+        for r in o[12:].reshape(-1, 7):
+            if r[6] < 0.5:
+                continue
+            u, v = np.array([r[2], r[3]]), np.array([-r[3], r[2]])
+            corners = [
+                np.array([r[0], r[1]]) + a * r[4] / 2 * u + b * r[5] / 2 * v
+                for a, b in ((1, 1), (1, -1), (-1, -1), (-1, 1))
+            ]
+            polys.append(shapely.Polygon(corners))
+        start = shapely.Point(gx, gy)
+        for k in range(8):
+            a = heading + 2 * np.pi * k / 8
+            ray = shapely.LineString([(gx, gy), (gx + np.cos(a), gy + np.sin(a))])
+            hits = [start.distance(ray.intersection(p)) for p in polys if ray.intersects(p)]
+            assert rays[k] == pytest.approx(min(hits, default=1.0), abs=1e-5)
         assert rays.min() < 0.5  # something bounds the slot
-        # From the car: the rear axle at the ego frame's origin, ray 0 straight ahead.
-        ego = ego_ray_distances(torch.as_tensor(o[None]), 16).numpy()[0]
-        np.testing.assert_allclose(ego, _shapely_rays(shapely, o, 0.0, 0.0, 0.0, 16), atol=1e-5)
-        assert ego.min() < 0.6 and not np.allclose(ego, ego[0])  # the parked cars beside
-    env.close()
-
-
-def test_ego_rays_follow_the_goal_rays_in_the_features():
-    env = gym.make(ENV_ID, config=BASE)
-    obs, _ = env.reset(seed=1)
-    extractor = EgoFrameFeatures(env.observation_space, rectangles=2, goal_rays=8, ego_rays=12)
-    o = torch.as_tensor(obs["observation"][None])
-    features = extractor({k: torch.as_tensor(v[None]) for k, v in obs.items()})
-    assert features.shape == (1, extractor.end - EGO_FRAME_START + 8 + 12)
-    torch.testing.assert_close(features[:, -12:], ego_ray_distances(o, 12))
-    torch.testing.assert_close(features[:, -20:-12], goal_ray_distances(o, 8))
-    with pytest.raises(ValueError, match="ego_rays"):
-        EgoFrameFeatures(env.observation_space, ego_rays=-1)
     env.close()
 
 
