@@ -188,13 +188,11 @@ def get_hyperparams(
 
 
 def _merged(default: Any, value: Any) -> Any:
-    """``value`` over ``default``: dicts key by key, recursively; anything else replaced."""
+    """``value`` over ``default``: dicts key by key, recursively; anything else replaced.
+    ``default`` is the caller's own deep copy of the table, so its entries are not copied."""
     if not (isinstance(default, dict) and isinstance(value, dict)):
         return copy.deepcopy(value)
-    out = copy.deepcopy(default)
-    for key, item in value.items():
-        out[key] = _merged(out[key], item) if key in out else copy.deepcopy(item)
-    return out
+    return {**default, **{key: _merged(default.get(key), item) for key, item in value.items()}}
 
 
 def _check_demo(params: dict[str, Any]) -> None:
