@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from agents.cli import dataclass_parser, parse_dataclass
+from agents.learning.curriculum import CURRICULA
 from agents.learning.hyperparams import ALGOS
 from agents.learning.runs import PERCEPTIONS, STARTS, TrainConfig, check_run_dir, train
 from agents.learning.sweeps import parse_grid, run_sweep
@@ -87,7 +88,12 @@ def parse_args(argv: Sequence[str] | None = None) -> Args:
         Args,
         prog="train.py",
         description=__doc__.split("\n\n")[0],
-        choices={"algo": ALGOS, "start": STARTS, "perception": PERCEPTIONS},
+        choices={
+            "algo": ALGOS,
+            "start": STARTS,
+            "perception": PERCEPTIONS,
+            "curriculum_starts": tuple(CURRICULA),
+        },
         flags={"hyperparams": "config"},
     )
     return parse_dataclass(parser, Args, sys.argv[1:] if argv is None else argv)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import fields
+from dataclasses import fields, replace
 from typing import Any
 
 import gymnasium as gym
@@ -17,6 +17,7 @@ from autopark_env.config import EnvConfig
 from autopark_env.config_utils import key_names
 from autopark_env.dynamics import ACCEL_MAX, BRAKE_MAX
 from autopark_env.ego_vehicle import EgoVehicle
+from autopark_env.geometry import as_pose
 from autopark_env.movers import MoverSim
 from autopark_env.observation import ObservationLayout
 from autopark_env.reward import RewardSpec, reward_batch, reward_one, slot_in_goal_frame
@@ -383,7 +384,6 @@ class ParkingEnv(gym.Env):
         if self._pending_config is not None:
             self.config, self._pending_config = self._pending_config, None
             self._reward = _reward_spec(self.config)
-        cfg = self.config
         if self.case is not None:
             scene, self.collision_checker = self._case_scene(options)
         else:
@@ -392,6 +392,42 @@ class ParkingEnv(gym.Env):
                 kind = SCENE_KINDS[int(self.np_random.integers(len(SCENE_KINDS)))]
             scene, self.collision_checker = self._draw_scene(kind, start)
         self.scene = scene
+        return self._begin()
+
+    def restart_from(self, pose) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Start the current episode again, at rest, from the rear-axle ``pose`` (x, y, yaw).
+
+        The scene (cars, slot, goal, noise stream) stays the one ``reset`` drew; the clock,
+        trail and perception start afresh, as at a reset. For start-state curricula: a
+        trainer that knows a path into the slot starts the car along it (the env itself
+        knows only its two start modes). Returns ``(observation, info)`` like ``reset``.
+        Raises ``ValueError`` for a malformed pose or one whose footprint touches an
+        obstacle or leaves the bounds (:meth:`pose_is_free`), ``RuntimeError`` before a reset.
+        """
+        if self.scene is None:
+            raise RuntimeError("call reset() before restart_from()")
+        x, y, yaw = (float(v) for v in as_pose(pose, "restart pose"))
+        if not self.pose_is_free((x, y, yaw)):
+            raise ValueError(
+                f"restart pose ({x:.3f}, {y:.3f}, {yaw:.3f}) touches an obstacle or leaves "
+                "the scene's bounds"
+            )
+        self.scene = replace(self.scene, start=(x, y, yaw))
+        return self._begin()
+
+    def pose_is_free(self, pose) -> bool:
+        """Whether the ego footprint at rear-axle ``pose`` is clear of the scene's static
+        obstacles and inside its bounds (the test ``step`` applies)."""
+        if self.collision_checker is None:
+            raise RuntimeError("call reset() before pose_is_free()")
+        x, y, yaw = as_pose(pose)
+        return self.collision_checker.check(x, y, yaw) == 0
+
+    def _begin(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Put the ego car at rest at ``self.scene.start`` and start the episode's clock,
+        trail and perception; the observation and info of the first step."""
+        cfg = self.config
+        scene = self.scene
         self.vehicle = EgoVehicle(
             cfg.vehicle, scene.start, 0.0, cfg.action_mode, cfg.steering_lag_s, cfg.pedal_lag_s
         )

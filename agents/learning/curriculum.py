@@ -16,6 +16,12 @@ scales the ``start="near"`` offsets (``scene.near_*``) of the base config. The e
 new level at its next reset (``ParkingEnv.reconfigure``); HER's relabelled rewards are
 computed with the env's current tolerances, so old transitions are scored by the level
 being trained.
+
+:data:`DRIVE_OUT_LADDER` is a reverse curriculum: its first levels start the car along the
+slot's drive-out (:mod:`agents.learning.drive_out`), near the goal first, and its last
+level is the env's own starts and defaults. The near ladder's starts are all a whole
+manoeuvre from the goal, and on parallel slots SAC + HER learnt to stop beside the slot
+(``docs/experiments.md``).
 """
 
 from __future__ import annotations
@@ -32,7 +38,14 @@ from agents.files import write_csv
 from autopark_env.config import EnvConfig
 from autopark_env.config_utils import check_range
 
-__all__ = ["CurriculumLevel", "LADDER", "level_overrides", "Curriculum"]
+__all__ = [
+    "CURRICULA",
+    "DRIVE_OUT_LADDER",
+    "CurriculumLevel",
+    "LADDER",
+    "level_overrides",
+    "Curriculum",
+]
 
 
 @dataclass(frozen=True)
@@ -44,6 +57,9 @@ class CurriculumLevel:
     slot_tolerance_m: float
     start_offsets: float
     """Multiplies every ``scene.near_*`` range and the yaw offset (1: the base config's)."""
+    drive_out: tuple[float, float] | None = None
+    """Start along this ``(lo, hi)`` share of the slot's drive-out instead of near the
+    nominal start (:class:`~agents.learning.drive_out.DriveOutStarts`); None: the env's."""
 
 
 LADDER = (
@@ -53,6 +69,19 @@ LADDER = (
     CurriculumLevel(0.2, 3.0, 0.02, 1.0),
 )
 """Loose to strict; the last level is the env's defaults (0.20 m, 3 deg, 2 cm)."""
+
+DRIVE_OUT_LADDER = (
+    CurriculumLevel(1.0, 15.0, 1.0, 1.0, drive_out=(0.1, 0.2)),
+    CurriculumLevel(0.6, 8.0, 0.5, 1.0, drive_out=(0.2, 0.4)),
+    CurriculumLevel(0.35, 5.0, 0.2, 1.0, drive_out=(0.3, 0.7)),
+    CurriculumLevel(0.2, 3.0, 0.02, 1.0, drive_out=(0.5, 1.0)),
+    CurriculumLevel(0.2, 3.0, 0.02, 1.0),
+)
+"""A reverse curriculum: starts along the slot's drive-out, from near the goal to the
+paper's start point, as the tolerances tighten; then the env's own starts and defaults."""
+
+CURRICULA = {"near": LADDER, "drive-out": DRIVE_OUT_LADDER}
+"""The ladders ``train.py --curriculum-starts`` names."""
 
 _OFFSET_RANGES = ("near_longitudinal_offset", "near_lateral_offset")
 
@@ -101,6 +130,9 @@ class Curriculum(BaseCallback):
         check_range("curriculum advance_at", advance_at, 0.0, 1.0)
         self.base = base
         self.levels = tuple(levels)
+        self.drive_out = any(level.drive_out is not None for level in self.levels)
+        """Whether the levels set drive-out starts (the training envs then need the
+        :class:`~agents.learning.drive_out.DriveOutStarts` wrapper)."""
         self.window = window
         self.advance_at = float(advance_at)
         self.path = Path(run_dir) / "curriculum.csv"
@@ -117,6 +149,8 @@ class Curriculum(BaseCallback):
     def _apply(self, success_rate: float) -> None:
         level = self.levels[self.level]
         self.training_env.env_method("reconfigure", level_overrides(self.base, level))
+        if self.drive_out:
+            self.training_env.env_method("set_drive_out", level.drive_out)
         self.rows.append(
             [
                 self.num_timesteps,

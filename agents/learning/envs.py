@@ -130,16 +130,23 @@ def make_env(
     env_config: dict[str, Any],
     monitor_file: str | None = None,
     max_episode_steps: int | None = None,
+    drive_out: bool = False,
 ):
     """One env for SB3: :func:`make_rollout_env`, :data:`RL_OBS_KEYS` only, in a ``Monitor``.
 
     :param monitor_file: SB3 Monitor CSV path (without ``.monitor.csv``); None: no file
     :param max_episode_steps: time limit instead of the registry's (None: the registry's)
+    :param drive_out: wrap the env in :class:`~agents.learning.drive_out.DriveOutStarts`
+        (its starts off until a curriculum sets them)
     """
     from gymnasium.wrappers import FilterObservation
     from stable_baselines3.common.monitor import Monitor
 
+    from agents.learning.drive_out import DriveOutStarts
+
     env = make_rollout_env(env_id, env_config, max_episode_steps)
+    if drive_out:
+        env = DriveOutStarts(env)
     if set(env.observation_space.spaces) - set(RL_OBS_KEYS):
         env = FilterObservation(env, list(RL_OBS_KEYS))
     return Monitor(env, filename=monitor_file, info_keywords=("is_success",))
@@ -162,9 +169,10 @@ def make_vec_env(
     seed: int,
     monitor_dir: Path | None = None,
     max_episode_steps: int | None = None,
+    drive_out: bool = False,
 ):
     """``n_envs`` :func:`make_env` envs, seeded ``seed``, ``seed + 1``, ...: a ``DummyVecEnv``
-    for one, a ``SubprocVecEnv`` (one process each) for more."""
+    for one, a ``SubprocVecEnv`` (one process each) for more; ``drive_out`` as there."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     fns = [
@@ -173,6 +181,7 @@ def make_vec_env(
             env_config,
             str(monitor_dir / f"{i}") if monitor_dir is not None else None,
             max_episode_steps,
+            drive_out,
         )
         for i in range(n_envs)
     ]

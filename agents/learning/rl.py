@@ -26,7 +26,7 @@ from agents.evaluation.plots import Line, Panel, plot_curves
 from agents.evaluation.records import summarize
 from agents.evaluation.runner import evaluate
 from agents.files import write_csv, write_json
-from agents.learning.curriculum import Curriculum
+from agents.learning.curriculum import CURRICULA, Curriculum
 from agents.learning.envs import make_vec_env
 from agents.learning.finetune import CriticWarmup, prefill_replay_buffer, start_from_clone
 from agents.learning.hyperparams import DEMO_KEYS
@@ -290,6 +290,7 @@ def train_rl(
     device: str = "cpu",
     progress: bool = True,
     curriculum: bool = False,
+    curriculum_starts: str = "near",
 ):
     """Train ``algo`` (sac-her, tqc-her, ppo) for ``timesteps`` env steps; save ``model.zip``.
 
@@ -308,8 +309,10 @@ def train_rl(
     :param max_episode_steps: time limit of the training episodes (None: the registry's)
     :param max_minutes: stop after this much wall-clock time (then save as usual)
     :param checkpoint_minutes: wall-clock minutes between checkpoints (0: none)
-    :param curriculum: train along :data:`agents.learning.curriculum.LADDER` (writes
-        ``curriculum.csv``); the periodic evaluation keeps ``env_config``'s tolerances
+    :param curriculum: train along a ladder of :data:`agents.learning.curriculum.CURRICULA`
+        (writes ``curriculum.csv``); the periodic evaluation keeps ``env_config``'s tolerances
+    :param curriculum_starts: that ladder: ``"near"`` (tolerances and near-start offsets) or
+        ``"drive-out"`` (first starts along the slot's drive-out, a reverse curriculum)
     :return: ``(model, model_path, timesteps trained)``
     """
     if algo not in RL_ALGOS:
@@ -319,7 +322,13 @@ def train_rl(
     n_envs = (n_envs or int(hyperparams.get("n_envs", 1))) if algo == "ppo" else 1
     monitor_dir = run_dir / "monitor"
     monitor_dir.mkdir(exist_ok=True)
-    env = make_vec_env(env_id, env_config, n_envs, seed, monitor_dir, max_episode_steps)
+    if curriculum_starts not in CURRICULA:
+        raise ValueError(
+            f"curriculum_starts must be one of {list(CURRICULA)}, got {curriculum_starts!r}"
+        )
+    levels = CURRICULA[curriculum_starts]
+    drive_out = curriculum and curriculum_starts == "drive-out"
+    env = make_vec_env(env_id, env_config, n_envs, seed, monitor_dir, max_episode_steps, drive_out)
     try:
         model = build_model(
             algo, env, hyperparams, seed, tensorboard_log=str(run_dir / "tb"), device=device
@@ -342,7 +351,9 @@ def train_rl(
             callbacks.append(ProgressBar(timesteps, run_dir.name))
         if checkpoint_minutes > 0:
             callbacks.append(TimeCheckpoint(run_dir / "checkpoints", checkpoint_minutes))
-        ladder = Curriculum(EnvConfig.from_dict(env_config), run_dir) if curriculum else None
+        ladder = (
+            Curriculum(EnvConfig.from_dict(env_config), run_dir, levels) if curriculum else None
+        )
         if ladder is not None:
             callbacks.append(ladder)
         if eval_freq > 0:

@@ -35,6 +35,7 @@ from agents.evaluation.records import summarize, to_jsonable
 from agents.evaluation.runner import evaluate
 from agents.files import write_json, write_text
 from agents.learning.bc import BCConfig, train_bc
+from agents.learning.curriculum import CURRICULA
 from agents.learning.dagger import DaggerConfig, train_dagger
 from agents.learning.envs import (
     EVAL_SEED_BASE,
@@ -151,6 +152,10 @@ class TrainConfig:
     """SAC/TQC/PPO: train from loose tolerances and near starts to the env's own
     (:mod:`agents.learning.curriculum`), one level stricter whenever 60 of the last 100
     training episodes succeed; evaluations use the env's own tolerances throughout."""
+    curriculum_starts: str = "near"
+    """The curriculum's starts: 'near' (offsets around the near start, loose to strict) or
+    'drive-out' (a reverse curriculum: first along the slot's drive-out, nearest the goal
+    first, then the env's own starts)."""
 
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
@@ -179,6 +184,13 @@ class TrainConfig:
             raise ValueError(f"n_envs applies to ppo; {self.algo} trains on one env")
         if self.curriculum and self.algo not in RL_ALGOS:
             raise ValueError(f"curriculum applies to {', '.join(RL_ALGOS)}, not to {self.algo}")
+        if self.curriculum_starts not in CURRICULA:
+            raise ValueError(
+                f"curriculum_starts must be one of {list(CURRICULA)}, "
+                f"got {self.curriculum_starts!r}"
+            )
+        if self.curriculum_starts != "near" and not self.curriculum:
+            raise ValueError("curriculum_starts applies with --curriculum")
         if self.init_from is not None:
             if self.algo not in RL_ALGOS:
                 raise ValueError(f"init_from applies to {', '.join(RL_ALGOS)}, not to {self.algo}")
@@ -384,6 +396,7 @@ def train(config: TrainConfig) -> TrainResult:
             device=config.device,
             progress=config.progress,
             curriculum=config.curriculum,
+            curriculum_starts=config.curriculum_starts,
         )
     wall = time.monotonic() - t0
     seeds = evaluation_seeds(config.eval_seed, config.eval_episodes)

@@ -539,3 +539,28 @@ def test_success_is_reachable_by_driving_through_the_actuators(mode):
         if terminated:
             break
     assert info["is_success"] and not info["collision"], info
+
+
+def test_restart_from_starts_the_episode_again_at_the_pose():
+    env = ParkingEnv({"kind": "parallel", "perception": "ground_truth"})
+    with pytest.raises(RuntimeError, match="reset"):
+        env.restart_from((0.0, 0.0, 0.0))
+    env.reset(seed=4)
+    goal = env.scene.goal
+    for _ in range(5):
+        env.step(np.array([0.5, 0.2], dtype=np.float32))
+    obs, info = env.restart_from((goal[0] + 0.5, goal[1], goal[2]))
+    assert env.time == 0.0 and env.vehicle.speed == 0.0 and len(env.trail) == 1
+    assert env.rear_axle_pose == pytest.approx((goal[0] + 0.5, goal[1], goal[2]))
+    assert env.scene.start == pytest.approx((goal[0] + 0.5, goal[1], goal[2]))
+    assert info["position_error_m"] == pytest.approx(0.5, abs=0.05)
+    assert env.observation_space.contains(obs)
+    # The same pose twice gives the same first observation: nothing of the old run leaks.
+    again, _ = env.restart_from((goal[0] + 0.5, goal[1], goal[2]))
+    assert all(np.array_equal(obs[k], again[k]) for k in obs)
+    car = env.scene.cars[0]
+    with pytest.raises(ValueError, match="touches an obstacle"):
+        env.restart_from((car.x, car.y, car.yaw))
+    assert not env.pose_is_free((car.x, car.y, car.yaw)) and env.pose_is_free(goal)
+    with pytest.raises(ValueError, match="restart pose"):
+        env.restart_from((goal[0], math.nan, 0.0))

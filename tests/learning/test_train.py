@@ -248,6 +248,8 @@ def test_bad_arguments_exit_with_a_clear_message(argv, message, tmp_path):
         (["--algo", "bc", "--expert", "sac-her"], "expert must be one of"),
         (["--algo", "ppo", "--demos", "d.npz"], "demos applies to --algo bc only"),
         (["--algo", "sac-her", "--n-envs", "2"], "n_envs applies to ppo"),
+        (["--curriculum-starts", "drive-out"], "curriculum_starts applies with --curriculum"),
+        (["--curriculum", "--curriculum-starts", "far"], "invalid choice: 'far'"),
     ],
 )
 def test_more_bad_arguments_are_usage_errors(argv, message, capsys):
