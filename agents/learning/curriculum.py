@@ -71,14 +71,16 @@ LADDER = (
 """Loose to strict; the last level is the env's defaults (0.20 m, 3 deg, 2 cm)."""
 
 DRIVE_OUT_LADDER = (
-    CurriculumLevel(1.0, 15.0, 1.0, 1.0, drive_out=(0.1, 0.2)),
-    CurriculumLevel(0.6, 8.0, 0.5, 1.0, drive_out=(0.2, 0.4)),
-    CurriculumLevel(0.35, 5.0, 0.2, 1.0, drive_out=(0.3, 0.7)),
-    CurriculumLevel(0.2, 3.0, 0.02, 1.0, drive_out=(0.5, 1.0)),
+    CurriculumLevel(1.0, 15.0, 1.0, 1.0, drive_out=(0.1, 0.25)),
+    CurriculumLevel(0.6, 8.0, 0.5, 1.0, drive_out=(0.25, 0.6)),
+    CurriculumLevel(0.35, 5.0, 0.2, 1.0, drive_out=(0.5, 1.0)),
+    CurriculumLevel(0.35, 5.0, 0.2, 1.0),
     CurriculumLevel(0.2, 3.0, 0.02, 1.0),
 )
 """A reverse curriculum: starts along the slot's drive-out, from near the goal to the
-paper's start point, as the tolerances tighten; then the env's own starts and defaults."""
+paper's E, as the tolerances tighten to 0.35 m / 5 deg; then the env's own starts, at those
+tolerances and at the env's defaults. The defaults are asked only from the env's own starts:
+from drive-out starts they held SAC + HER at 3-9 % for 100 k steps (``docs/experiments.md``)."""
 
 CURRICULA = {"near": LADDER, "drive-out": DRIVE_OUT_LADDER}
 """The ladders ``train.py --curriculum-starts`` names."""

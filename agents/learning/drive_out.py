@@ -3,9 +3,10 @@
 A reverse curriculum (Florensa et al., 2017) starts training episodes near the goal and
 moves the starts back as the policy learns. The starts here lie on the paper's drive-out
 of the episode's slot (:mod:`planners.slot_geometry`): from the goal, straight along the
-slot's axis to the parking point S (eq 10-11, eq 14-15), then the exit to the paper's
-start point (E plus one car length, Fig 5 and Fig 7). Driven backwards that path parks
-the car, so every start on it can reach the goal. Only its poses are used, never the
+slot's axis to the parking point S (eq 10-11, eq 14-15), then the exit to the paper's E
+(Fig 5, Fig 7), without the straight of one car length beyond it (the env's near start
+lies by E). Driven backwards that path parks the car, so every start on it can reach the
+goal. Only its poses are used, never the
 controls that drive it: the policy gets states to start from, not actions to copy.
 
 :class:`DriveOutStarts` wraps a training env; :class:`~agents.learning.curriculum.Curriculum`
@@ -33,7 +34,7 @@ _BACK_OFF = 0.25
 def drive_out_path(
     scene: Scene, vehicle: VehicleParams, step: float = 0.05
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Poses (N, 3) from the scene's goal out of the slot to the paper's start point, spaced
+    """Poses (N, 3) from the scene's goal out of the slot to the paper's E, spaced
     at most ``step`` [m], and their distance along the path from the goal (N,) [m].
 
     Parallel and perpendicular slots (the scenes of the registered ids); another kind is a
@@ -54,7 +55,7 @@ def drive_out_path(
     # The goal and S share the slot's axis and heading: one straight joins them.
     to_park = exit_.park[:2] - goal[:2]
     along = float(to_park @ (math.cos(goal[2]), math.sin(goal[2])))
-    segments = ((0.0, along), *exit_.segments)
+    segments = ((0.0, along), *exit_.segments[:-1])  # the last: E's straight
     poses, _ = drive_segments(goal, segments, step)
     distance = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poses[:, :2], axis=0).T))])
     return poses, distance

@@ -17,7 +17,7 @@ CONFIG = {"perception": "ground_truth", "action_mode": "acceleration"}
 
 
 @pytest.mark.parametrize("env_id", IDS)
-def test_the_path_runs_from_the_goal_to_the_papers_start_point_and_is_free(env_id):
+def test_the_path_runs_from_the_goal_to_the_papers_e_and_is_free(env_id):
     env = gym.make(env_id, config=CONFIG).unwrapped
     for seed in range(3):
         env.reset(seed=seed)
@@ -27,7 +27,12 @@ def test_the_path_runs_from_the_goal_to_the_papers_start_point_and_is_free(env_i
             env.scene.slot, vehicle
         )
         assert poses[0] == pytest.approx(env.scene.goal)
-        assert poses[-1] == pytest.approx(exit_.start, abs=1e-9)
+        # E: the paper's start point less its last straight of one car length.
+        kappa, length = exit_.segments[-1]
+        assert kappa == 0.0 and length == pytest.approx(vehicle.length)
+        heading = np.array([np.cos(exit_.start[2]), np.sin(exit_.start[2])])
+        assert poses[-1][:2] == pytest.approx(exit_.start[:2] - length * heading, abs=1e-9)
+        assert poses[-1][2] == pytest.approx(exit_.start[2], abs=1e-9)
         # It passes through S, and the distance is the rear axle's, spaced <= 5 cm.
         assert np.min(np.linalg.norm(poses[:, :2] - exit_.park[:2], axis=1)) < 1e-9
         steps = np.diff(distance)
