@@ -397,8 +397,8 @@ class ParkingEnv(gym.Env):
     def restart_from(self, pose) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         """Start the current episode again, at rest, from the rear-axle ``pose`` (x, y, yaw).
 
-        The scene (cars, slot, goal, noise stream) stays the one ``reset`` drew; the clock,
-        trail and perception start afresh, as at a reset. For start-state curricula: a
+        The scene (cars, slot, goal) stays the one ``reset`` drew and the random stream goes
+        on; the clock, trail and perception start afresh, as at a reset. For start-state curricula: a
         trainer that knows a path into the slot starts the car along it (the env itself
         knows only its two start modes). Returns ``(observation, info)`` like ``reset``.
         Raises ``ValueError`` for a malformed pose or one whose footprint touches an

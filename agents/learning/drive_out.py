@@ -6,8 +6,8 @@ of the episode's slot (:mod:`planners.slot_geometry`): from the goal, straight a
 slot's axis to the parking point S (eq 10-11, eq 14-15), then the exit to the paper's E
 (Fig 5, Fig 7), without the straight of one car length beyond it (the env's near start
 lies by E). Driven backwards that path parks the car, so every start on it can reach the
-goal. Only its poses are used, never the
-controls that drive it: the policy gets states to start from, not actions to copy.
+goal. Only its poses are used, never the controls that drive it: the policy gets states
+to start from, not actions to copy.
 
 :class:`DriveOutStarts` wraps a training env; :class:`~agents.learning.curriculum.Curriculum`
 sets the share of the path its starts are drawn from, level by level.
