@@ -327,7 +327,8 @@ def train_rl(
             f"curriculum_starts must be one of {list(CURRICULA)}, got {curriculum_starts!r}"
         )
     levels = CURRICULA[curriculum_starts]
-    drive_out = curriculum and curriculum_starts == "drive-out"
+    # The training envs need the drive-out wrapper when the ladder sets drive-out starts.
+    drive_out = curriculum and any(level.drive_out is not None for level in levels)
     env = make_vec_env(env_id, env_config, n_envs, seed, monitor_dir, max_episode_steps, drive_out)
     try:
         model = build_model(
