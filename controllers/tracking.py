@@ -107,6 +107,14 @@ class TrackerConfig:
     """Latency from 'stop' to full braking in the stopping-distance estimate [s]."""
     stop_deceleration: float = 0.9
     """Deceleration of the stopping brake in the stopping-distance estimate [m/s^2]."""
+    steer_wait_tolerance: float = 0.03
+    """At standstill before a segment, the wheels turn until the modelled steering angle is
+    within this of the command [rad] (the steering is not measured) ..."""
+    steer_settle_s: float = 0.0
+    """... and then for this long more [s], for the real wheels behind the model (a lag
+    of 0.1 s trails a turning wheel by 0.05 rad at 0.5 rad/s) ..."""
+    steer_wait_max_s: float = 3.0
+    """... but no longer than this in all [s]."""
     stop_speed: float = 0.02
     """Speed under which the car counts as standing [m/s] (below the gear interlock's 0.05)."""
     goal_tolerance: float = 0.03
@@ -146,6 +154,9 @@ class TrackerConfig:
             "k_heading",
             "preview_time",
             "stop_delay_s",
+            "steer_wait_tolerance",
+            "steer_settle_s",
+            "steer_wait_max_s",
         ):
             check_range(f"TrackerConfig.{name}", getattr(self, name), 0.0)
         check_range(
@@ -350,6 +361,7 @@ class PathTracker:
         self._creeps = 0
         self._done = False
         self._hold_time = 0.0
+        self._settled_time = 0.0
         self._steer_model = 0.0
         self._waiting_for_steer = False
         self._pose_estimate: np.ndarray | None = None
@@ -516,12 +528,18 @@ class PathTracker:
             # Turn the wheels at standstill before setting off (start of the path, after a
             # cusp), judged on a rate-limited model of the steering since it is not measured.
             self._hold_time += dt
+            if abs(steer - self._steer_model) > cfg.steer_wait_tolerance:
+                self._settled_time = 0.0
+            else:
+                self._settled_time += dt
             if self._hold_time < 0.3 or (
-                abs(steer - self._steer_model) > 0.03 and self._hold_time < 3.0
+                self._settled_time < cfg.steer_settle_s + 0.5 * dt
+                and self._hold_time < cfg.steer_wait_max_s
             ):
                 return command(0.0, at_cusp=self.segment_index > 0)
             self._waiting_for_steer = False
             self._hold_time = 0.0
+            self._settled_time = 0.0
 
         if (
             not self._stopping
@@ -543,6 +561,7 @@ class PathTracker:
                 self._stopping = False
                 self._waiting_for_steer = True
                 self._hold_time = 0.0
+                self._settled_time = 0.0
                 nxt = self.segments[self.segment_index]
                 s, _, point, path_yaw = self._project(nxt, pose[:2])
                 heading_error = float(wrap_angle(pose[2] - path_yaw))

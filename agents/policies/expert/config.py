@@ -89,6 +89,11 @@ class ExpertConfig:
     map_clearances: tuple[float, ...] = (0.1, 0.05)
     """On a known map (a TPCAP case, :mod:`.known_map`): the clearances [m] the planner
     keeps around the car's body, tried in turn until one gives a path."""
+    map_shuffle: tuple[float, float] | None = (0.02, 0.02)
+    """On a known map where no clearance of ``map_clearances`` gives a path: the clearance
+    and the stop slack [m] of :class:`planners.shuffle.ShufflePlanner` (moves driven to
+    contact, fewest gear shifts, for a slot too tight to keep a clearance all round); None:
+    the car stands instead."""
     map_steer_reserve: float = 0.05
     """On a known map: the share of the steering range the plans leave for the tracker's
     feedback (the planner's car turns no tighter than ``(1 - reserve) * max_steer``)."""
@@ -201,6 +206,19 @@ class ExpertConfig:
         for i, value in enumerate(clearances):
             check_range(f"ExpertConfig.map_clearances[{i}]", value, 0.0, 5.0)
         object.__setattr__(self, "map_clearances", tuple(float(v) for v in clearances))
+        if self.map_shuffle is not None:
+            try:
+                shuffle = tuple(float(v) for v in self.map_shuffle)
+            except (TypeError, ValueError):
+                shuffle = ()
+            if len(shuffle) != 2:
+                raise ValueError(
+                    "ExpertConfig.map_shuffle must be None or (clearance, stop slack) in m, "
+                    f"got {self.map_shuffle!r}"
+                )
+            check_range("ExpertConfig.map_shuffle[0]", shuffle[0], 0.0, 0.5)
+            check_range("ExpertConfig.map_shuffle[1]", shuffle[1], 0.0, 0.5)
+            object.__setattr__(self, "map_shuffle", shuffle)
         for name in _COUNTS:
             least = 0 if name == "corrections" else 1
             check_count(f"ExpertConfig.{name}", getattr(self, name), least)

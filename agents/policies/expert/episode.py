@@ -86,6 +86,9 @@ class Drive:
     """Gear of the last pedal action, held while braking."""
     rest: tuple[np.ndarray, np.ndarray] | None = None
     """On a known map: the plan after the move being driven, poses (N, 3) and directions (N,)."""
+    shuffling: bool = False
+    """On a known map: the plan came from :class:`planners.shuffle.ShufflePlanner` (the car
+    shuffles into a tight slot; its replans are shuffles too)."""
     guard_points: np.ndarray | None = None
     """The latest scan's obstacle returns (k, 2) [m], world frame (:mod:`.guard`)."""
     guard_sensor: np.ndarray | None = None

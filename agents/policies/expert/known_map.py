@@ -146,12 +146,30 @@ def _plan(ep: Episode):
         bounds=world.bounds,
     )
     plan = None
-    for reserve in dict.fromkeys((cfg.map_steer_reserve, 0.0)):
-        car = replace(setup.vehicle, max_steer=(1.0 - reserve) * setup.vehicle.max_steer)
-        for margin in cfg.map_clearances:
-            plan = _planner(ep, margin).plan(replace(problem, vehicle=car))
-            if plan.success:
-                return plan
+    if not ep.drive.shuffling:
+        for reserve in dict.fromkeys((cfg.map_steer_reserve, 0.0)):
+            car = replace(setup.vehicle, max_steer=(1.0 - reserve) * setup.vehicle.max_steer)
+            for margin in cfg.map_clearances:
+                plan = _planner(ep, margin).plan(replace(problem, vehicle=car))
+                if plan.success:
+                    return plan
+    if cfg.map_shuffle is not None:
+        # A slot too tight for any clearance all round (TPCAP case 7): shuffle in. Once
+        # in it, every replan is a shuffle: the car stands inside the other clearances.
+        from planners.shuffle import ShufflePlanner
+
+        clearance, slack = cfg.map_shuffle
+        shuffle = ShufflePlanner(
+            clearance=clearance,
+            stop_slack=slack,
+            steer_reserve=cfg.map_steer_reserve,
+            exit_clearance=max(cfg.map_clearances),
+            time_limit_s=4.0 * cfg.map_planner_time_s,
+        ).plan(problem)
+        if shuffle.success:
+            ep.drive.shuffling = True
+            return shuffle
+        plan = shuffle if plan is None else plan
     return plan
 
 

@@ -37,6 +37,11 @@ def _make_tracker(ep: Episode):
     windows = {
         "curvature_window": cfg.map_curvature_window,
         "steer_rate_window": cfg.map_curvature_window,
+        # Moves of a few decimetres: the wheels must stand where the plan turns them
+        # before the car sets off, or every move turns the car short of the plan.
+        "steer_wait_tolerance": 0.005,
+        "steer_settle_s": 0.3,
+        "steer_wait_max_s": 5.0,
     }
     return PathTracker(
         vehicle,
