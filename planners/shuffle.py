@@ -30,9 +30,14 @@ gear shifts to the goal pose itself at 2 cm + 2 cm, 25 to a pose within 0.12 m /
 
 It ends at the first node, in the order of the search, that the start reaches:
 
-* the start is close (within ``connect_radius``): by a Reeds-Shepp path at ``clearance``;
-* the node stands clear of everything by ``exit_clearance``: by Hybrid A* at that
-  clearance (``connect_time_s`` each, at most ``connect_tries`` nodes).
+* from inside the tight space (a replan after a move ended off its cusp): by up to
+  ``start_moves`` moves of the same kind driven forward in time from the start, whose end
+  lies in the node's cell of ``meet_xy`` / ``meet_yaw`` and arrives in the gear the
+  node's move leaves in the other (a stop). The plan then jumps from that end to the
+  node, by at most the cell's size;
+* from out in the open (the node and the start both keep ``exit_clearance``, and so does
+  a piece of a move either way): by Hybrid A* at that clearance (``connect_time_s``
+  each, at most ``connect_tries`` nodes).
 
 Cells of ``cell_xy`` / ``cell_yaw`` prune the search; ``time_limit_s`` caps it.
 """
@@ -48,8 +53,8 @@ import numpy as np
 
 from autopark_env.geometry import wrap_angle
 from planners.collision import CollisionChecker
+from planners.hybrid_astar import HybridAStar
 from planners.problem import Plan, PlanningProblem
-from planners.reeds_shepp import reeds_shepp_paths
 
 __all__ = ["ShufflePlanner"]
 
@@ -101,7 +106,9 @@ class ShufflePlanner:
     cell_xy: float = 0.01
     cell_yaw: float = math.radians(0.25)
     exit_clearance: float = 0.1
-    connect_radius: float = 0.6
+    start_moves: int = 3
+    meet_xy: float = 0.015
+    meet_yaw: float = math.radians(0.4)
     connect_time_s: float = 2.0
     connect_tries: int = 3
     time_limit_s: float = 20.0
@@ -112,12 +119,14 @@ class ShufflePlanner:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"ShufflePlanner.{name} must be a finite number >= 0, got {value}")
-        for name in ("piece", "cell_xy", "cell_yaw", "connect_radius", "time_limit_s"):
+        for name in ("piece", "cell_xy", "cell_yaw", "meet_xy", "meet_yaw", "time_limit_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"ShufflePlanner.{name} must be a finite number > 0, got {value}")
         if not (isinstance(self.n_curvatures, int) and self.n_curvatures >= 2):
             raise ValueError(f"ShufflePlanner.n_curvatures must be an int >= 2, got {self.n_curvatures}")
+        if not (isinstance(self.start_moves, int) and self.start_moves >= 0):
+            raise ValueError(f"ShufflePlanner.start_moves must be an int >= 0, got {self.start_moves}")
         if not 0.0 <= self.steer_reserve < 1.0:
             raise ValueError(f"ShufflePlanner.steer_reserve must be in [0, 1), got {self.steer_reserve}")
 
@@ -133,6 +142,8 @@ class ShufflePlanner:
         start = problem.start
         if grown.collides(start):
             return Plan.failure("start pose inside the clearance", time.perf_counter() - t0)
+        open_start = self._is_exit(tuple(start), clear)
+        ends = {} if open_start else self._start_ends(start, kappas, grown)
 
         nodes: list[_Node] = []
         heap: list = []
@@ -163,11 +174,18 @@ class ShufflePlanner:
             seen.add(key)
             nodes.append(_Node(pose, gear, kappa, move, parent, shifts))
             me = len(nodes) - 1
-            exit_ = tries < self.connect_tries and self._is_exit(pose, clear)
-            head = self._connect(start, pose, problem, grown, exit_, deadline)
+            if open_start:
+                exit_ = tries < self.connect_tries and self._is_exit(pose, clear)
+                head = self._open_way(pose, problem, deadline) if exit_ else None
+                tries += int(exit_)
+            else:
+                # The start's moves end in this cell, arriving in the gear this node's
+                # move leaves in the other (0 at the goal: any).
+                head = ends.get(self._meet_key(pose, gear))
+                if head is None and gear == 0:
+                    head = ends.get(self._meet_key(pose, 1)) or ends.get(self._meet_key(pose, -1))
             if head is not None:
                 return self._assemble(head, nodes, me, t0)
-            tries += int(exit_)
             contact = parent >= 0 and move < self.piece - 1e-9
             pose_arr = np.array(pose)
             for g in (1, -1):
@@ -229,28 +247,52 @@ class ShufflePlanner:
         ok = free >= self.piece - 1e-9
         return bool(ok[:3].any() and ok[3:].any())
 
-    def _connect(self, start, pose, problem, grown, exit_: bool, deadline):
-        """The start's way to ``pose``: poses and gears, or None. ``exit_``: the node is out
-        in the open, where Hybrid A* may try."""
-        pose_arr = np.array(pose)
-        near = math.hypot(pose[0] - start[0], pose[1] - start[1]) <= self.connect_radius
-        if near:
-            radius = problem.vehicle.wheelbase / math.tan(
-                (1.0 - self.steer_reserve) * problem.vehicle.max_steer
-            )
-            for path in reeds_shepp_paths(start, pose_arr, radius)[:8]:
-                if path.length > 3.0 * self.connect_radius:
-                    break
-                poses, dirs = path.sample(start, _CHECK_STEP)
-                if grown.first_collision(poses) < 0:
-                    return poses, dirs
-            return None
-        if not exit_:
-            return None
-        from planners.hybrid_astar import HybridAStar
+    def _meet_key(self, pose, gear: int) -> tuple[int, int, int, int]:
+        return (
+            round(pose[0] / self.meet_xy),
+            round(pose[1] / self.meet_xy),
+            round(wrap_angle(pose[2]) / self.meet_yaw),
+            gear,
+        )
 
+    def _start_ends(self, start, kappas: np.ndarray, grown: CollisionChecker) -> dict:
+        """Where up to ``start_moves`` moves from ``start`` (forward in time, each to contact
+        less the stop slack) end: meet cell -> (poses, gears) of the way there, fewest first."""
+        ends: dict = {}
+        zero = (np.asarray(start, dtype=float)[None, :], np.zeros(1, dtype=int))
+        layer = [(tuple(float(v) for v in start), 0, False, zero)]
+        for pose, gear, _, way in layer:
+            ends.setdefault(self._meet_key(pose, gear), way)
+        for _ in range(self.start_moves):
+            nxt = []
+            for pose, gear, contact, way in layer:
+                for g in (1, -1):
+                    if gear == g and contact:
+                        continue
+                    free = grown.arcs_free_length(
+                        np.array(pose), kappas, np.full(kappas.shape, float(g)), self.piece,
+                        _CHECK_STEP,
+                    )  # fmt: skip
+                    for k, f in zip(kappas, free, strict=True):
+                        full = f >= self.piece - 1e-9
+                        d = self.piece if full else f - self.stop_slack
+                        if d < 0.01:
+                            continue
+                        piece = _arc_poses(pose, float(k), g * d, self.motion_resolution)
+                        end = tuple(float(v) for v in piece[-1])
+                        moved = (
+                            np.concatenate([way[0], piece[1:]]),
+                            np.concatenate([way[1], np.full(len(piece) - 1, g, dtype=int)]),
+                        )
+                        ends.setdefault(self._meet_key(end, g), moved)
+                        nxt.append((end, g, not full, moved))
+            layer = nxt
+        return ends
+
+    def _open_way(self, pose, problem, deadline):
+        """Hybrid A* from the start to ``pose`` at ``exit_clearance``: poses and gears, or None."""
         budget = min(self.connect_time_s, max(0.1, deadline - time.perf_counter()))
-        sub = replace(problem, goal=pose_arr)
+        sub = replace(problem, goal=np.array(pose))
         plan = HybridAStar(time_limit_s=budget, margin=self.exit_clearance).plan(sub)
         if plan.success:
             return plan.poses, plan.directions

@@ -178,3 +178,31 @@ def test_a_path_taken_over_rolling_sets_off_without_waiting_for_the_wheels():
         first[wait] = tracker.step(poses[0], 0.5, 0.1).desired_speed
     # Standing start: hold until the wheels could have turned; rolling: drive on at once.
     assert first[True] == 0.0 and first[False] > 0.0
+
+
+def _standing_steps(config: TrackerConfig, initial_steer: float) -> int:
+    """Steps the tracker stands at the start of an arc at full lock, the wheels at
+    ``initial_steer``."""
+    poses, dirs = arc_path((0.0, 0.0, 0.0), DEFAULT_CAR.min_turning_radius, math.radians(30), 1)
+    tracker = PathTracker(DEFAULT_CAR, config)
+    tracker.set_path(poses, dirs, initial_steer=initial_steer)
+    for i in range(200):
+        if tracker.step(poses[0], 0.0, 0.1).desired_speed != 0.0:
+            return i
+    raise AssertionError("the tracker never set off")
+
+
+def test_the_wait_for_the_wheels_follows_its_tolerance_and_settling_time():
+    lock = -DEFAULT_CAR.max_steer  # from full lock the other way: a 2.4 s turn at 0.5 rad/s
+    default = _standing_steps(TrackerConfig(), lock)
+    tight = _standing_steps(TrackerConfig(steer_wait_tolerance=0.005, steer_wait_max_s=9.0), lock)
+    settled = _standing_steps(
+        TrackerConfig(steer_wait_tolerance=0.005, steer_settle_s=0.3, steer_wait_max_s=9.0), lock
+    )
+    capped = _standing_steps(TrackerConfig(steer_wait_tolerance=0.005, steer_wait_max_s=1.0), lock)
+    # The modelled wheels turn 0.05 rad per step: within 0.03 rad a step before 0.005.
+    assert tight == default + 1
+    assert settled == tight + 3  # 0.3 s at 0.1 s a step
+    assert capped == 10  # 1 s, then it goes whatever the wheels
+    with pytest.raises(ValueError, match="steer_settle_s"):
+        TrackerConfig(steer_settle_s=-1.0)

@@ -70,7 +70,9 @@ def test_no_clearance_left_is_a_failure_standing_not_a_collision(tmp_path):
     agent = ExpertAgent(
         config,
         planner="hybrid_astar",
-        config=ExpertConfig(map_clearances=(0.5,), plan_attempts=1, map_planner_time_s=1.0),
+        config=ExpertConfig(
+            map_clearances=(0.5,), map_shuffle=None, plan_attempts=1, map_planner_time_s=1.0
+        ),
     )
     record = run_episode(TPCAP, config, agent, seed=0, max_steps=20)
     assert not record.success and not record.collision
@@ -82,6 +84,45 @@ def test_no_clearance_left_is_a_failure_standing_not_a_collision(tmp_path):
 def test_bad_map_clearances_raise(bad):
     with pytest.raises(ValueError, match="map_clearances"):
         ExpertConfig(map_clearances=bad)
+
+
+@pytest.mark.parametrize("bad", [(0.02,), (0.02, -0.01), "wide", (0.02, math.nan)])
+def test_bad_map_shuffle_raises(bad):
+    with pytest.raises(ValueError, match="map_shuffle"):
+        ExpertConfig(map_shuffle=bad)
+
+
+def _write_tight_slot(tmp_path) -> str:
+    """TPCAP case 7's kind of slot (built here, not read): blocks of the competition car's
+    size 0.50 m apart beyond its length, flush with its sides at the goal, a kerb 0.22 m
+    beyond them; the car starts in the aisle ahead of the slot."""
+    from autopark_env.geometry import rectangle_polygon
+    from autopark_env.vehicle_params import TPCAP_CAR
+
+    length, width = TPCAP_CAR.length, TPCAP_CAR.width
+    slot = length + 0.5
+    blocks = [
+        rectangle_polygon(slot / 2, width / 2 + 0.32, 0.0, 30.0, 0.2),
+        rectangle_polygon(-length / 2, 0.0, 0.0, length, width),
+        rectangle_polygon(slot + length / 2, 0.0, 0.0, length, width),
+    ]
+    values = [7.0, -2.8, 0.0, 0.2 + TPCAP_CAR.rear_overhang, 0.0, 0.0, len(blocks)]
+    values += [len(b) for b in blocks] + [float(v) for b in blocks for v in np.ravel(b)]
+    path = tmp_path / "Tight.csv"
+    path.write_text(",".join(repr(v) for v in values) + "\n")
+    return str(path)
+
+
+def test_the_expert_shuffles_into_a_slot_half_a_metre_longer_than_the_car(tmp_path):
+    # No clearance of map_clearances gives a path here; the shuffle does, and the car
+    # drives it under the imperfections, replanning from wherever a move ends off its cusp.
+    config = {"case_file": _write_tight_slot(tmp_path), **IMPERFECT}
+    agent = ExpertAgent(config, planner="hybrid_astar")
+    record = run_episode(TPCAP, config, agent, seed=1000000)
+    assert record.error is None
+    assert record.success and not record.collision, agent.events[-5:]
+    assert agent.episode.drive.shuffling
+    assert record.gear_shifts >= 8
 
 
 def test_evaluate_runs_any_agent_on_a_case(tmp_path):

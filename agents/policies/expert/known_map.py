@@ -20,7 +20,11 @@ The episode starts in phase 'plan' (:func:`plan_step`):
    Hybrid A* drives a blocked move right up to its clearance. The planner's car steers
    ``map_steer_reserve`` less than the real one (the lagging wheels never quite reach
    full lock, and a car outside a full-lock arc has no steering left to come back: 0.15 m
-   off after a few metres); only where that finds no path, with all of it.
+   off after a few metres); only where that finds no path, with all of it. Where no
+   clearance gives a path (a slot a few decimetres longer than the car: TPCAP case 7),
+   :class:`planners.shuffle.ShufflePlanner` with ``map_shuffle`` (a smaller clearance,
+   and a slack at every stop along the way the car drives, where its errors lie); from
+   then on every replan is a shuffle.
 3. Drive the plan's first move, up to its first cusp ('park', :mod:`.track`: the path
    tracker and the fuzzy pedals, tuned for these paths by ``map_curvature_window`` and
    ``map_approach_speed``). Standing at the cusp: within ``map_cusp_position`` and
