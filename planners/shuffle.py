@@ -22,11 +22,11 @@ and the gear of the move that reached it. From a node, a move in either gear at 
 ``n_curvatures`` curvatures (the full range, ``steer_reserve`` kept back) is driven, in
 time reversed, until the grown body would touch (then ``stop_slack`` short of it) or for
 ``piece`` metres where it is free (a piece may be continued in the same gear at no shift).
-A move that the car will stop at (a change of gear, or the goal) must leave the car
-``stop_slack`` to overrun, checked along the arc it arrives on. It starts from every pose
-within ``goal_position_tol`` / ``goal_heading_tol`` of the goal (a grid of 2 cm and
-0.5 deg), since the goal's tolerance is worth many moves in such a slot: in case 7, 67
-gear shifts to the goal pose itself at 2 cm + 2 cm, 25 to a pose within 0.12 m / 2 deg.
+A pose the car will stop at (a change of gear, or the goal) must leave it
+``overrun_share`` of ``stop_slack`` to overrun, along the arc it arrives on. The search
+starts from every pose within ``goal_position_tol`` / ``goal_heading_tol`` of the goal (a
+grid of 2 cm and 0.5 deg): in such a slot the goal's tolerance is worth many moves (in
+case 7, 42 of 67; ``docs/experiments.md``).
 
 It ends at the first node, in the order of the search, that the start reaches:
 
@@ -89,15 +89,41 @@ class _Node:
     shifts: int
 
 
-@dataclass
+@dataclass(frozen=True)
 class ShufflePlanner:
     """Fewest-gear-shift plans by moves driven to contact; ``plan(problem) -> Plan``.
 
     See the module docstring. All lengths in metres, angles in radians.
+
+    Parameters
+    ----------
+    clearance, stop_slack, overrun_share
+        The body's growth on every side; how far short of contact a move ends, along its
+        arc; the share of that slack a stop must leave along the arc it arrives on (the
+        move that reached it ends the full slack short along its own arc).
+    goal_position_tol, goal_heading_tol
+        The goal region the search starts from (keep it inside the env's tolerance).
+    n_curvatures, steer_reserve
+        Curvatures of the moves, evenly over the range the car turns with
+        ``steer_reserve`` of its steering kept back for the tracker.
+    piece
+        A free move is cut into pieces this long (continued at no gear shift).
+    cell_xy, cell_yaw
+        Cells of the search: one node per cell and gear.
+    exit_clearance, connect_time_s, connect_tries
+        From out in the open: Hybrid A* at this clearance, each try capped, to this many
+        nodes.
+    start_moves, meet_xy, meet_yaw
+        From inside the tight space: the start's moves, and the cells they meet the tree in.
+    time_limit_s
+        Cap of the whole plan [s].
+    motion_resolution
+        Spacing of the returned poses along each move.
     """
 
     clearance: float = 0.02
     stop_slack: float = 0.02
+    overrun_share: float = 0.75
     goal_position_tol: float = 0.12
     goal_heading_tol: float = math.radians(2.0)
     n_curvatures: int = 5
@@ -124,25 +150,34 @@ class ShufflePlanner:
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"ShufflePlanner.{name} must be a finite number > 0, got {value}")
         if not (isinstance(self.n_curvatures, int) and self.n_curvatures >= 2):
-            raise ValueError(f"ShufflePlanner.n_curvatures must be an int >= 2, got {self.n_curvatures}")
+            raise ValueError(
+                f"ShufflePlanner.n_curvatures must be an int >= 2, got {self.n_curvatures}"
+            )
         if not (isinstance(self.start_moves, int) and self.start_moves >= 0):
-            raise ValueError(f"ShufflePlanner.start_moves must be an int >= 0, got {self.start_moves}")
+            raise ValueError(
+                f"ShufflePlanner.start_moves must be an int >= 0, got {self.start_moves}"
+            )
+        if not 0.0 <= self.overrun_share <= 1.0:
+            raise ValueError(
+                f"ShufflePlanner.overrun_share must be in [0, 1], got {self.overrun_share}"
+            )
         if not 0.0 <= self.steer_reserve < 1.0:
-            raise ValueError(f"ShufflePlanner.steer_reserve must be in [0, 1), got {self.steer_reserve}")
+            raise ValueError(
+                f"ShufflePlanner.steer_reserve must be in [0, 1), got {self.steer_reserve}"
+            )
 
     def plan(self, problem: PlanningProblem) -> Plan:
         t0 = time.perf_counter()
         deadline = t0 + self.time_limit_s
         car = problem.vehicle
         k_max = math.tan((1.0 - self.steer_reserve) * car.max_steer) / car.wheelbase
-        self._k_max = k_max
         kappas = np.linspace(-k_max, k_max, self.n_curvatures)
         grown = CollisionChecker(problem.obstacles, car, problem.bounds, margin=self.clearance)
         clear = CollisionChecker(problem.obstacles, car, problem.bounds, margin=self.exit_clearance)
         start = problem.start
         if grown.collides(start):
             return Plan.failure("start pose inside the clearance", time.perf_counter() - t0)
-        open_start = self._is_exit(tuple(start), clear)
+        open_start = self._is_exit(tuple(start), clear, k_max)
         ends = {} if open_start else self._start_ends(start, kappas, grown)
 
         nodes: list[_Node] = []
@@ -150,7 +185,9 @@ class ShufflePlanner:
         for pose in self._goal_poses(problem.goal, grown):
             heap.append((0, 0.0, len(heap), pose, 0, 0.0, 0.0, -1))
         if not heap:
-            return Plan.failure("no pose near the goal keeps the clearance", time.perf_counter() - t0)
+            return Plan.failure(
+                "no pose near the goal keeps the clearance", time.perf_counter() - t0
+            )
         heapq.heapify(heap)
         seen: set = set()
         tie = len(heap)
@@ -175,7 +212,7 @@ class ShufflePlanner:
             nodes.append(_Node(pose, gear, kappa, move, parent, shifts))
             me = len(nodes) - 1
             if open_start:
-                exit_ = tries < self.connect_tries and self._is_exit(pose, clear)
+                exit_ = tries < self.connect_tries and self._is_exit(pose, clear, k_max)
                 head = self._open_way(pose, problem, deadline) if exit_ else None
                 tries += int(exit_)
             else:
@@ -197,12 +234,11 @@ class ShufflePlanner:
                 )
                 for k, f in zip(kappas, free, strict=True):
                     if stop_here and gear != 0 and self.stop_slack > 0.0:
-                        # Arriving here forward in time the car drives gear -g along k: it
-                        # may overrun by stop_slack (the bisection's 1 mm aside).
+                        # Arriving here forward in time the car drives gear -g along k.
                         over = grown.arcs_free_length(
                             pose_arr, [k], [-float(g)], self.stop_slack, _CHECK_STEP
                         )[0]
-                        if over < 0.75 * self.stop_slack:
+                        if over < self.overrun_share * self.stop_slack:
                             continue
                     if f >= self.piece - 1e-9:
                         d = self.piece
@@ -237,10 +273,9 @@ class ShufflePlanner:
         out.sort(key=lambda item: item[0])
         return [pose for _, pose in out]
 
-    def _is_exit(self, pose, clear: CollisionChecker) -> bool:
+    def _is_exit(self, pose, clear: CollisionChecker, k: float) -> bool:
         """Out in the open: the pose keeps ``exit_clearance``, and so does a move of a piece's
         length in each gear (at full lock either way or straight)."""
-        k = self._k_max
         kappas = np.array([-k, 0.0, k, -k, 0.0, k])
         gears = np.array([1.0, 1.0, 1.0, -1.0, -1.0, -1.0])
         free = clear.arcs_free_length(np.array(pose), kappas, gears, self.piece, 0.05)
@@ -307,7 +342,9 @@ class ShufflePlanner:
             node = nodes[i]
             # The search drove from the parent in gear node.gear; forward in time the car
             # drives from this node back to the parent, in the other gear.
-            piece = _arc_poses(node.pose, node.kappa, -node.gear * node.length, self.motion_resolution)
+            piece = _arc_poses(
+                node.pose, node.kappa, -node.gear * node.length, self.motion_resolution
+            )
             poses.append(piece[1:])
             dirs.append(np.full(len(piece) - 1, -node.gear, dtype=int))
             i = node.parent

@@ -62,11 +62,11 @@ def test_it_parks_in_few_moves_keeping_clearance_and_stop_slack(plan_from_the_ai
     # The first stretch is Hybrid A*'s at 10 cm, every later pose keeps 2 cm.
     grown = CollisionChecker(problem.obstacles, CAR, problem.bounds, margin=planner.clearance)
     assert not grown.poses_collide(plan.poses).any()
-    # Every stop can be overrun by (three quarters of, the search's tolerance) the slack
-    # along the arc the car arrives on without the grown body touching.
+    # Every stop can be overrun by its share of the slack along the arc the car arrives on
+    # without the grown body touching.
     for pose, gear, kappa in _stops(plan)[1:]:
         over = grown.arcs_free_length(pose, [kappa], [float(gear)], planner.stop_slack, 0.002)
-        assert over[0] >= 0.75 * planner.stop_slack - 1e-3
+        assert over[0] >= planner.overrun_share * planner.stop_slack - 1e-3
     # Continuous: the poses never jump by more than the spacing (no meet cell from the aisle).
     gaps = np.hypot(*np.diff(plan.poses[:, :2], axis=0).T)
     assert gaps.max() <= 0.1 + 1e-6
@@ -95,6 +95,7 @@ def test_impossible_starts_and_bad_settings_say_why():
     assert not plan.success and "clearance" in plan.reason
     assert not ShufflePlanner(time_limit_s=0.01).plan(problem).success
     for bad in ({"clearance": -0.01}, {"stop_slack": math.nan}, {"n_curvatures": 1},
-                {"steer_reserve": 1.0}, {"start_moves": -1}, {"cell_xy": 0.0}):  # fmt: skip
+                {"steer_reserve": 1.0}, {"start_moves": -1}, {"cell_xy": 0.0},
+                {"overrun_share": 1.5}):  # fmt: skip
         with pytest.raises(ValueError, match=next(iter(bad))):
             ShufflePlanner(**bad)
