@@ -20,15 +20,18 @@ With ``--closed-loop`` each case is also driven closed loop, as the competition 
 the agent (default ``expert-hybrid-astar``: Hybrid A* on the case's map, the path tracker
 and the fuzzy pedals) in ``autopark/TPCAP-v0`` under ``evaluate.py``'s imperfections
 (steering lag 0.1 s, pedal lag 0.2 s, localisation noise 0.03 m; ground-truth perception:
-the expert is handed the case's map), one episode per case, through the evaluation's own episode
-runner. Columns: parked (the env's success: standing within 0.20 m and 3 deg of the goal),
-collision (or leaving the bounds), the largest distance of the driven rear axle from the
-path in hand, time to park (simulated, from the first plan), gear shifts, final errors,
-planning wall time; for a case not parked, the agent's last error or the env's ending.
+the expert is handed the case's map), one episode per case and seed (``--closed-loop-seeds``
+of them from ``--closed-loop-seed``), through the evaluation's own episode runner. Columns:
+parked (the env's success: standing within 0.20 m and 3 deg of the goal), collision (or
+leaving the bounds), the largest distance of the driven rear axle from the path in hand,
+the least distance of the true body from an obstacle over the episode (shapely, every
+step), time to park (simulated, from the first plan), gear shifts, final errors, planning
+wall time; for a case not parked, the agent's last error or the env's ending.
 
     python benchmarks/tpcap.py --json runs/tpcap.json
     python benchmarks/tpcap.py --planners HybridAStar --episodes 20 --seed 0
     python benchmarks/tpcap.py --closed-loop --no-open-loop --json runs/tpcap_closed.json
+    python benchmarks/tpcap.py --closed-loop --no-open-loop --only 7 --closed-loop-seeds 25
 """
 
 from __future__ import annotations
@@ -282,17 +285,30 @@ class OmplPlanner:
 
 
 # ----------------------------------------------------------------------------- closed loop
-def closed_loop(cases: list[tuple[int, str]], agent_name: str, seed: int) -> list[dict]:
-    """Drive each ``(number, path)`` case closed loop once; one row of figures per case."""
+def least_clearance(driven: np.ndarray, obstacles, vehicle) -> float:
+    """Least distance [m] of the body at any of the ``driven`` rear-axle poses (M, 3) from
+    the obstacle polygons (0 where it touches one)."""
+    bodies = shapely.polygons(footprint_polygons(np.asarray(driven, dtype=float), vehicle))
+    return float(min(shapely.distance(bodies, shapely.Polygon(o)).min() for o in obstacles))
+
+
+def closed_loop(
+    cases: list[tuple[int, str]], agent_name: str, seed: int, seeds: int = 1
+) -> list[dict]:
+    """Drive each ``(number, path)`` case closed loop at ``seeds`` seeds from ``seed``; one
+    row of figures per case and seed."""
     from agents.evaluation.runner import run_episode
     from agents.policies.registry import make_agent
+    from autopark_env.tpcap_case import read_case
+    from autopark_env.vehicle_params import TPCAP_CAR
 
     rows = []
-    for i, path in cases:
+    for (i, path), episode_seed in [(c, seed + k) for c in cases for k in range(seeds)]:
+        case = read_case(path)  # the env's frame: the driven poses are in it
         config = {"case_file": path, **CLOSED_LOOP_CONFIG}
-        agent = make_agent(agent_name, env_config=config, seed=seed)
+        agent = make_agent(agent_name, env_config=config, seed=episode_seed)
         t0 = time.perf_counter()
-        record = run_episode(TPCAP_ENV, config, agent, seed)
+        record = run_episode(TPCAP_ENV, config, agent, episode_seed)
         wall = time.perf_counter() - t0
         why = ""
         if not record.success:
@@ -304,11 +320,16 @@ def closed_loop(cases: list[tuple[int, str]], agent_name: str, seed: int) -> lis
                 or ("out of bounds" if record.out_of_bounds else "")
                 or ("time limit" if record.truncated else "")
             )
+        driven = np.asarray(record.series.get("driven") or np.zeros((0, 3)), dtype=float)
         row = {
             "case": i,
+            "seed": episode_seed,
             "parked": record.success,
             "collision": record.collision or record.out_of_bounds,
             "max_tracking_error_m": record.max_tracking_error_m,
+            "least_clearance_m": (
+                least_clearance(driven, case.obstacles, TPCAP_CAR) if len(driven) else math.nan
+            ),
             "time_to_park_s": record.time_to_park_s,
             "gear_shifts": record.gear_shifts,
             "final_position_error_m": record.final_position_error_m,
@@ -322,8 +343,9 @@ def closed_loop(cases: list[tuple[int, str]], agent_name: str, seed: int) -> lis
         }
         rows.append(row)
         print(
-            f"closed loop case {i:2d} {'parked' if row['parked'] else 'NOT parked':10s} "
+            f"closed loop case {i:2d} seed {episode_seed} {'parked' if row['parked'] else 'NOT parked':10s} "
             f"collision {str(row['collision']):5s} track {100 * row['max_tracking_error_m']:5.1f} cm "
+            f"clear {100 * row['least_clearance_m']:5.1f} cm "
             f"park {row['time_to_park_s']:6.1f} s  shifts {row['gear_shifts']:3d}  "
             f"final {100 * row['final_position_error_m']:5.1f} cm {row['final_heading_error_deg']:4.2f} deg  "
             f"plan {row['planning_time_s']:5.2f} s  wall {wall:5.1f} s  {why[:70]}",
@@ -340,14 +362,15 @@ def print_closed_loop(rows: list[dict], agent_name: str) -> dict:
     """The closed-loop table (markdown) and its summary."""
     print(f"\nClosed loop ({agent_name}, {TPCAP_ENV}, evaluate.py's imperfections)")
     print(
-        "| case | parked | collision | max track err cm | time to park s | gear shifts "
-        "| final err cm / deg | planning s |"
+        "| case | seed | parked | collision | max track err cm | least clearance cm "
+        "| time to park s | gear shifts | final err cm / deg | planning s |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
-            f"| {r['case']} | {'yes' if r['parked'] else 'no'} | "
+            f"| {r['case']} | {r['seed']} | {'yes' if r['parked'] else 'no'} | "
             f"{'yes' if r['collision'] else 'no'} | {_fmt(r['max_tracking_error_m'], 100)} | "
+            f"{_fmt(r['least_clearance_m'], 100)} | "
             f"{_fmt(r['time_to_park_s'])} | {r['gear_shifts']} | "
             f"{_fmt(r['final_position_error_m'], 100)} / {_fmt(r['final_heading_error_deg'], 1, 2)} "
             f"| {_fmt(r['planning_time_s'], 1, 2)} |"
@@ -363,11 +386,15 @@ def print_closed_loop(rows: list[dict], agent_name: str) -> dict:
         "median_max_tracking_error_m": (
             statistics.median(r["max_tracking_error_m"] for r in parked) if parked else math.nan
         ),
-        "not_parked": {r["case"]: r["why_not_parked"] for r in rows if not r["parked"]},
+        "least_clearance_m": min((r["least_clearance_m"] for r in rows), default=math.nan),
+        "not_parked": {
+            f"{r['case']}@{r['seed']}": r["why_not_parked"] for r in rows if not r["parked"]
+        },
     }
     print(
         f"parked {summary['parked']}/{len(rows)}, collision-free "
-        f"{summary['collision_free']}/{len(rows)}; not parked: {summary['not_parked'] or '-'}"
+        f"{summary['collision_free']}/{len(rows)}, least clearance "
+        f"{_fmt(summary['least_clearance_m'], 100)} cm; not parked: {summary['not_parked'] or '-'}"
     )
     return summary
 
@@ -378,6 +405,8 @@ def main() -> None:
     p.add_argument("--cases", default=DEFAULT_CASES, help="folder of Case1.csv .. Case20.csv")
     p.add_argument("--seed", type=int, default=0, help="seed of the sampling planners")
     p.add_argument("--episodes", type=int, default=20, help="how many cases, from Case1")
+    p.add_argument("--only", type=int, nargs="+", default=None,
+                   help="these case numbers instead (1..20)")  # fmt: skip
     p.add_argument("--json", default=None, help="write all figures here")
     p.add_argument("--planners", nargs="+", default=None,
                    help="subset of HybridAStar ImprovedRRT RRT OMPL-RRT OMPL-RRTstar")  # fmt: skip
@@ -393,6 +422,8 @@ def main() -> None:
                    help="the agent of --closed-loop (an evaluate.py agent name)")  # fmt: skip
     p.add_argument("--closed-loop-seed", type=int, default=1_000_000,
                    help="reset seed of each closed-loop episode (evaluate.py's first)")  # fmt: skip
+    p.add_argument("--closed-loop-seeds", type=int, default=1,
+                   help="episodes per case, at seeds from --closed-loop-seed on")  # fmt: skip
     args = p.parse_args()
     if not 1 <= args.episodes <= 20:
         p.error(f"--episodes must lie in 1..20, got {args.episodes}")
@@ -401,7 +432,12 @@ def main() -> None:
 
     if not (args.open_loop or args.closed_loop):
         p.error("--no-open-loop without --closed-loop leaves nothing to run")
-    paths = [(i, os.path.join(args.cases, f"Case{i}.csv")) for i in range(1, args.episodes + 1)]
+    numbers = args.only if args.only is not None else range(1, args.episodes + 1)
+    if any(not 1 <= i <= 20 for i in numbers):
+        p.error(f"--only takes case numbers in 1..20, got {args.only}")
+    if args.closed_loop_seeds < 1:
+        p.error(f"--closed-loop-seeds must be >= 1, got {args.closed_loop_seeds}")
+    paths = [(i, os.path.join(args.cases, f"Case{i}.csv")) for i in numbers]
     report: dict = {"args": vars(args)}
     if args.open_loop:
         report.update(open_loop(p, args, paths))
@@ -411,7 +447,7 @@ def main() -> None:
         if args.agent not in AGENT_NAMES:
             p.error(f"unknown --agent {args.agent!r}; known: {', '.join(AGENT_NAMES)}")
         t0 = time.perf_counter()
-        rows = closed_loop(paths, args.agent, args.closed_loop_seed)
+        rows = closed_loop(paths, args.agent, args.closed_loop_seed, args.closed_loop_seeds)
         summary = print_closed_loop(rows, args.agent)
         summary["wall_time_s"] = time.perf_counter() - t0
         print(f"closed loop: {summary['wall_time_s']:.0f} s of wall clock")
