@@ -233,7 +233,7 @@ class ShufflePlanner:
                     pose_arr, kappas, np.full(kappas.shape, float(g)), self.piece, _CHECK_STEP
                 )
                 for k, f in zip(kappas, free, strict=True):
-                    if stop_here and gear != 0 and self.stop_slack > 0.0:
+                    if stop_here and self.stop_slack > 0.0:
                         # Arriving here forward in time the car drives gear -g along k.
                         over = grown.arcs_free_length(
                             pose_arr, [k], [-float(g)], self.stop_slack, _CHECK_STEP
