@@ -141,11 +141,16 @@ class ShufflePlanner:
     motion_resolution: float = 0.02
 
     def __post_init__(self) -> None:
-        for name in ("clearance", "stop_slack", "goal_position_tol", "goal_heading_tol"):
+        for name in (
+            "clearance", "stop_slack", "goal_position_tol", "goal_heading_tol", "exit_clearance"
+        ):  # fmt: skip
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"ShufflePlanner.{name} must be a finite number >= 0, got {value}")
-        for name in ("piece", "cell_xy", "cell_yaw", "meet_xy", "meet_yaw", "time_limit_s"):
+        for name in (
+            "piece", "cell_xy", "cell_yaw", "meet_xy", "meet_yaw", "connect_time_s",
+            "time_limit_s", "motion_resolution",
+        ):  # fmt: skip
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"ShufflePlanner.{name} must be a finite number > 0, got {value}")
@@ -153,10 +158,10 @@ class ShufflePlanner:
             raise ValueError(
                 f"ShufflePlanner.n_curvatures must be an int >= 2, got {self.n_curvatures}"
             )
-        if not (isinstance(self.start_moves, int) and self.start_moves >= 0):
-            raise ValueError(
-                f"ShufflePlanner.start_moves must be an int >= 0, got {self.start_moves}"
-            )
+        for name in ("start_moves", "connect_tries"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 0):
+                raise ValueError(f"ShufflePlanner.{name} must be an int >= 0, got {value!r}")
         if not 0.0 <= self.overrun_share <= 1.0:
             raise ValueError(
                 f"ShufflePlanner.overrun_share must be in [0, 1], got {self.overrun_share}"

@@ -96,6 +96,7 @@ def test_impossible_starts_and_bad_settings_say_why():
     assert not ShufflePlanner(time_limit_s=0.01).plan(problem).success
     for bad in ({"clearance": -0.01}, {"stop_slack": math.nan}, {"n_curvatures": 1},
                 {"steer_reserve": 1.0}, {"start_moves": -1}, {"cell_xy": 0.0},
-                {"overrun_share": 1.5}):  # fmt: skip
+                {"overrun_share": 1.5}, {"connect_tries": 1.5},
+                {"exit_clearance": -1.0}, {"motion_resolution": 0.0}):  # fmt: skip
         with pytest.raises(ValueError, match=next(iter(bad))):
             ShufflePlanner(**bad)
