@@ -52,7 +52,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from autopark_env.geometry import wrap_angle
-from planners.collision import CollisionChecker
+from planners.collision import CollisionChecker, _pose_on_arc
 from planners.hybrid_astar import HybridAStar
 from planners.problem import Plan, PlanningProblem
 
@@ -62,19 +62,11 @@ _CHECK_STEP = 0.005
 """Spacing of the checked poses along a move [m]: a body corner moves under 1 cm between two."""
 
 
-def _arc(pose, kappa: float, d: float) -> tuple[float, float, float]:
-    """Rear-axle pose after signed arc length ``d`` at curvature ``kappa`` from ``pose``."""
-    x, y, yaw = pose
-    if abs(kappa) < 1e-12:
-        return (x + d * math.cos(yaw), y + d * math.sin(yaw), yaw)
-    q = yaw + kappa * d
-    return (x + (math.sin(q) - math.sin(yaw)) / kappa, y - (math.cos(q) - math.cos(yaw)) / kappa, q)
-
-
 def _arc_poses(pose, kappa: float, d: float, step: float) -> np.ndarray:
     """Poses (n, 3) along the arc from ``pose`` (included) over signed length ``d``."""
     n = max(1, math.ceil(abs(d) / step - 1e-9))
-    return np.array([_arc(pose, kappa, d * i / n) for i in range(n + 1)])
+    x, y, yaw = (float(v) for v in pose)
+    return np.array([_pose_on_arc(x, y, yaw, kappa, d * i / n) for i in range(n + 1)])
 
 
 @dataclass(frozen=True)
@@ -251,7 +243,7 @@ class ShufflePlanner:
                         d = f - self.stop_slack
                         if d < 0.01:
                             continue
-                    q = _arc(pose, float(k), g * d)
+                    q = _pose_on_arc(*pose, float(k), g * d)
                     tie += 1
                     ns = shifts + (1 if gear not in (0, g) else 0)
                     heapq.heappush(heap, (ns, length + d, tie, q, g, float(k), d, me))

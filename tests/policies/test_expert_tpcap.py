@@ -93,23 +93,15 @@ def test_bad_map_shuffle_raises(bad):
 
 
 def _write_tight_slot(tmp_path) -> str:
-    """TPCAP case 7's kind of slot (built here, not read): blocks of the competition car's
-    size 0.50 m apart beyond its length, flush with its sides at the goal, a kerb 0.22 m
-    beyond them; the car starts in the aisle ahead of the slot."""
-    from autopark_env.geometry import rectangle_polygon
-    from autopark_env.vehicle_params import TPCAP_CAR
+    """The planner tests' slot of TPCAP case 7's kind (:func:`tight_slot`), as a case file."""
+    from tests.planners.test_shuffle import tight_slot
 
-    length, width = TPCAP_CAR.length, TPCAP_CAR.width
-    slot = length + 0.5
-    blocks = [
-        rectangle_polygon(slot / 2, width / 2 + 0.32, 0.0, 30.0, 0.2),
-        rectangle_polygon(-length / 2, 0.0, 0.0, length, width),
-        rectangle_polygon(slot + length / 2, 0.0, 0.0, length, width),
-    ]
-    values = [7.0, -2.8, 0.0, 0.2 + TPCAP_CAR.rear_overhang, 0.0, 0.0, len(blocks)]
-    values += [len(b) for b in blocks] + [float(v) for b in blocks for v in np.ravel(b)]
+    problem = tight_slot()
+    values = [*problem.start, *problem.goal, len(problem.obstacles)]
+    values += [len(b) for b in problem.obstacles]
+    values += [float(v) for b in problem.obstacles for v in np.ravel(b)]
     path = tmp_path / "Tight.csv"
-    path.write_text(",".join(repr(v) for v in values) + "\n")
+    path.write_text(",".join(repr(float(v)) for v in values) + "\n")
     return str(path)
 
 
