@@ -627,8 +627,11 @@ class HDL32E:
         self._tan_e = np.tan(el)
         self._cos_e = np.cos(el)
         self._sin_e = np.sin(el)
+        self._cos_a = np.cos(self._azimuths)
+        self._sin_a = np.sin(self._azimuths)
         self._scene: Scene | None = None
         self._prims = np.zeros((0, _N_COLS))
+        self._buffers: _ScanBuffers | None = None
 
     def sensor_pose(self, rear_axle_pose) -> tuple[float, float, float, float]:
         """World pose ``(x, y, z, yaw)`` [m, rad] of the sensor on a car at ``rear_axle_pose``."""
@@ -661,12 +664,16 @@ class HDL32E:
         """Noise-free first hits of every ray (see :class:`RayCast`); ``movers``: the moving
         obstacles ``(cars, cylinders)`` where they are at scan time (their ``hit_id`` follow
         the scene's, in :func:`scene_primitives` order)."""
+        shape = (self.config.n_beams, self.config.n_azimuth)
+        out = RayCast(np.empty(shape), np.empty(shape), np.empty(shape, dtype=np.int64))
+        return self._cast_into(out, scene, sensor_pose, movers)
+
+    def _cast_into(self, out: RayCast, scene: Scene, sensor_pose, movers) -> RayCast:
+        """:meth:`cast` into the arrays of ``out`` (overwritten)."""
         ox, oy, oz, yaw = _check_sensor_pose(sensor_pose)
-        cfg = self.config
-        shape = (cfg.n_beams, cfg.n_azimuth)
-        rng_out = np.full(shape, np.inf)
-        int_out = np.zeros(shape)
-        id_out = np.full(shape, _NO_HIT, dtype=np.int64)
+        out.range.fill(np.inf)
+        out.intensity.fill(0.0)
+        out.hit_id.fill(_NO_HIT)
         _cast_kernel(
             self._primitives(scene, movers),
             ox,
@@ -676,12 +683,12 @@ class HDL32E:
             self._azimuths,
             self._tan_e,
             self._cos_e,
-            cfg.max_range,
-            rng_out,
-            int_out,
-            id_out,
+            self.config.max_range,
+            out.range,
+            out.intensity,
+            out.hit_id,
         )
-        return RayCast(rng_out, int_out, id_out)
+        return out
 
     def scan(
         self, scene: Scene, sensor_pose, rng: np.random.Generator, movers=((), ())
@@ -694,33 +701,40 @@ class HDL32E:
         (along the ray) and on the intensity; ``rng`` draws, in this order, the range
         noise, the dropout and the intensity noise of the hit rays. ``movers``: as in
         :meth:`cast`.
+
+        The returned array is new; the ray cast and the noise draws go into buffers the
+        sensor keeps from one revolution to the next (allocating them anew made page faults
+        the largest cost of a scan), so one sensor must not scan from two threads at once.
         """
         if not isinstance(rng, np.random.Generator):
             raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-        cast = self.cast(scene, sensor_pose, movers)
-        return self._to_points(cast, rng)
-
-    def _to_points(self, cast: RayCast, rng: np.random.Generator) -> np.ndarray:
+        if self._buffers is None:
+            self._buffers = _ScanBuffers.allocate(self.config.n_beams, self.config.n_azimuth)
+        buf = self._buffers
+        cast = self._cast_into(buf.cast, scene, sensor_pose, movers)
         cfg = self.config
         flat_range = cast.range.reshape(-1)
         # inf (no hit) fails the comparison too.
-        idx = np.flatnonzero(flat_range <= cfg.max_range)
-        n = idx.shape[0]
-        noise_r = (
-            rng.standard_normal(n, dtype=np.float32) * np.float32(cfg.range_noise_std)
-            if cfg.range_noise_std > 0.0
-            else np.zeros(n, dtype=np.float32)
-        )
-        u_drop = rng.random(n, dtype=np.float32) if cfg.dropout > 0.0 else np.ones(n, np.float32)
-        noise_i = (
-            rng.standard_normal(n, dtype=np.float32) * np.float32(cfg.intensity_noise_std)
-            if cfg.intensity_noise_std > 0.0
-            else np.zeros(n, dtype=np.float32)
-        )
+        n = _count_hits(flat_range, cfg.max_range)
+        noise_r, u_drop, noise_i = buf.noise_r[:n], buf.u_drop[:n], buf.noise_i[:n]
+        if cfg.range_noise_std > 0.0:
+            rng.standard_normal(dtype=np.float32, out=noise_r)
+            noise_r *= np.float32(cfg.range_noise_std)
+        else:
+            noise_r.fill(0.0)
+        if cfg.dropout > 0.0:
+            rng.random(dtype=np.float32, out=u_drop)
+        else:
+            u_drop.fill(1.0)
+        if cfg.intensity_noise_std > 0.0:
+            rng.standard_normal(dtype=np.float32, out=noise_i)
+            noise_i *= np.float32(cfg.intensity_noise_std)
+        else:
+            noise_i.fill(0.0)
         return _assemble_points(
             flat_range,
             cast.intensity.reshape(-1),
-            idx,
+            cfg.max_range,
             noise_r,
             u_drop,
             noise_i,
@@ -728,16 +742,47 @@ class HDL32E:
             cfg.min_range,
             self._cos_e,
             self._sin_e,
-            np.cos(self._azimuths),
-            np.sin(self._azimuths),
+            self._cos_a,
+            self._sin_a,
         )
+
+
+@dataclass
+class _ScanBuffers:
+    """What one revolution computes on the way to its points, kept between revolutions."""
+
+    cast: RayCast
+    noise_r: np.ndarray
+    u_drop: np.ndarray
+    noise_i: np.ndarray
+
+    @classmethod
+    def allocate(cls, n_beams: int, n_azimuth: int) -> _ScanBuffers:
+        shape = (n_beams, n_azimuth)
+        n = n_beams * n_azimuth
+        return cls(
+            RayCast(np.empty(shape), np.empty(shape), np.empty(shape, dtype=np.int64)),
+            np.empty(n, dtype=np.float32),
+            np.empty(n, dtype=np.float32),
+            np.empty(n, dtype=np.float32),
+        )
+
+
+@numba.njit(cache=True)
+def _count_hits(flat_range, max_range):
+    """The number of rays that hit within ``max_range`` (inf, no hit, fails the test)."""
+    n = 0
+    for i in range(flat_range.shape[0]):
+        if flat_range[i] <= max_range:
+            n += 1
+    return n
 
 
 @numba.njit(cache=True)
 def _assemble_points(
     flat_range,
     flat_intensity,
-    idx,
+    max_range,
     noise_r,
     u_drop,
     noise_i,
@@ -748,19 +793,32 @@ def _assemble_points(
     cos_a,
     sin_a,
 ):
-    """Noisy points (M, 4) float32 from the hit rays ``idx`` of the flattened (beam, column) grid."""
+    """Noisy points (M, 4) float32 from the flattened (beam, column) grid: the k-th ray that
+    hits within ``max_range`` takes the k-th entry of the noise draws.
+
+    The kept rays are counted first and the output allocated at its size: a full-size
+    buffer cut down by a copy made two large blocks per scan, whose freeing and refaulting
+    cost more than the assembly itself."""
     n_az = cos_a.shape[0]
-    out = np.empty((idx.shape[0], 4), dtype=np.float32)
     m = 0
-    for k in range(idx.shape[0]):
-        i = idx[k]
+    k = 0
+    for i in range(flat_range.shape[0]):
         r_true = flat_range[i]
-        # The blind zone acts on the true range; noise cannot bring a hit back.
-        if r_true < min_range or u_drop[k] < dropout:
+        if r_true <= max_range:
+            if _kept_return(r_true, noise_r[k], u_drop[k], dropout, min_range):
+                m += 1
+            k += 1
+    out = np.empty((m, 4), dtype=np.float32)
+    m = 0
+    k = -1
+    for i in range(flat_range.shape[0]):
+        r_true = flat_range[i]
+        if not r_true <= max_range:
+            continue
+        k += 1
+        if not _kept_return(r_true, noise_r[k], u_drop[k], dropout, min_range):
             continue
         r = r_true + noise_r[k]
-        if r <= 0.0:
-            continue
         b = i // n_az
         j = i - b * n_az
         h = r * cos_e[b]
@@ -769,7 +827,16 @@ def _assemble_points(
         out[m, 2] = r * sin_e[b]
         out[m, 3] = min(1.0, max(0.0, flat_intensity[i] + noise_i[k]))
         m += 1
-    return out[:m].copy()
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _kept_return(r_true, noise_r, u_drop, dropout, min_range):
+    """Whether a hit ray gives a return: the blind zone acts on the true range, and noise
+    cannot bring a hit back (nor make its range non-positive)."""
+    if r_true < min_range or u_drop < dropout:
+        return False
+    return r_true + noise_r > 0.0
 
 
 def _check_sensor_pose(sensor_pose) -> tuple[float, float, float, float]:

@@ -53,24 +53,37 @@ def note_scan(ep: Episode, scan: np.ndarray, sensor_pose) -> None:
 @numba.njit(cache=True)
 def _world_returns(rows, sx, sy, sz, c, s, lo, hi, reach, obstacle):  # pragma: no cover
     """World (x, y) of the ``obstacle``-class rows whose height above the ground lies in
-    (lo, hi) and that lie within ``reach`` of the sensor; one pass over the scan."""
-    out = np.empty((rows.shape[0], 2))
+    (lo, hi) and that lie within ``reach`` of the sensor: counted in one pass over the scan,
+    written in a second (an output the size of the scan, cut down, cost more in page faults
+    than the second pass)."""
     k = 0
-    r2 = reach * reach
     for i in range(rows.shape[0]):
-        if rows[i, 4] != obstacle:
-            continue
-        h = np.float64(rows[i, 2]) + sz
-        if not (lo < h < hi):
+        if _guarded(rows, i, sz, lo, hi, reach, obstacle):
+            k += 1
+    out = np.empty((k, 2))
+    k = 0
+    for i in range(rows.shape[0]):
+        if not _guarded(rows, i, sz, lo, hi, reach, obstacle):
             continue
         px = np.float64(rows[i, 0])
         py = np.float64(rows[i, 1])
-        if px * px + py * py >= r2:
-            continue
         out[k, 0] = sx + c * px - s * py
         out[k, 1] = sy + s * px + c * py
         k += 1
-    return out[:k].copy()
+    return out
+
+
+@numba.njit(cache=True, inline="always")
+def _guarded(rows, i, sz, lo, hi, reach, obstacle):  # pragma: no cover (compiled)
+    """Whether row ``i`` is an ``obstacle``-class return in the band (lo, hi) within ``reach``."""
+    if rows[i, 4] != obstacle:
+        return False
+    h = np.float64(rows[i, 2]) + sz
+    if not (lo < h < hi):
+        return False
+    px = np.float64(rows[i, 0])
+    py = np.float64(rows[i, 1])
+    return px * px + py * py < reach * reach
 
 
 def _way(ep: Episode, gear: int, length: float) -> np.ndarray:

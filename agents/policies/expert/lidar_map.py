@@ -199,9 +199,12 @@ class RowFrame:
 
 
 @numba.njit(cache=True)
-def _select(pts, classes, pose, roi, bands, marking_intensity):  # pragma: no cover (compiled)
-    """The returns of ``pts`` that go into a layer: world ``xy`` (k, 2), layer bits (k,),
-    the number in each layer (4,); and the number of rows that are returns.
+def _select(
+    pts, classes, pose, roi, bands, marking_intensity, xy, bits
+):  # pragma: no cover (compiled)
+    """The returns of ``pts`` that go into a layer: their world coordinates and layer bits
+    written to the first k rows of ``xy`` (>= n, 2) and ``bits`` (>= n,); returns k, the
+    number in each layer (4,) and the number of rows that are returns.
 
     ``classes`` (n,): each row's height class; ``pose``: ``(x, y, height, cos yaw, sin
     yaw)`` of the sensor; ``roi``: ``(front, back, left, right)``; ``bands``: the obstacle,
@@ -211,8 +214,6 @@ def _select(pts, classes, pose, roi, bands, marking_intensity):  # pragma: no co
     n = pts.shape[0]
     has_intensity = pts.shape[1] >= 4
     sx, sy, sz, c, s = pose[0], pose[1], pose[2], pose[3], pose[4]
-    xy = np.empty((n, 2))
-    bits = np.empty(n, dtype=np.uint8)
     per_layer = np.zeros(4, dtype=np.int64)
     returns = 0
     k = 0
@@ -249,7 +250,7 @@ def _select(pts, classes, pose, roi, bands, marking_intensity):  # pragma: no co
         xy[k, 1] = sy + s * px + c * py
         bits[k] = b
         k += 1
-    return xy[:k], bits[:k], per_layer, returns
+    return k, per_layer, returns
 
 
 @numba.njit(cache=True)
@@ -349,6 +350,9 @@ class LidarMap:
         self._kerb = CellLayer()
         self._marking = CellLayer()
         self._cache: dict = {}
+        # Scratch rows of add_scan: the selected returns of one scan.
+        self._xy = np.empty((0, 2))
+        self._bits = np.empty(0, dtype=np.uint8)
 
     # Input ----------------------------------------------------------------------------
     def add_scan(self, points: np.ndarray, sensor_pose, sensor=None) -> bool:
@@ -397,14 +401,20 @@ class LidarMap:
                 ground_margin=CLASS_GROUND_MARGIN,
                 marking_intensity=CLASS_MARKING_INTENSITY,
             )
-        xy, bits, per_layer, returns = _select(
+        if len(self._bits) < len(pts):
+            # Kept from scan to scan: a fresh block per scan was a page fault per 4 kB.
+            self._xy, self._bits = np.empty((len(pts), 2)), np.empty(len(pts), dtype=np.uint8)
+        k, per_layer, returns = _select(
             pts,
             classes,
             np.array([sx, sy, sz, math.cos(syaw), math.sin(syaw)]),
             np.array([cfg.roi_front, cfg.roi_back, cfg.roi_left, cfg.roi_right], dtype=float),
             np.array([*cfg.obstacle_band, *cfg.face_band, *cfg.kerb_band, cfg.marking_height]),
             float(cfg.marking_intensity),
+            self._xy,
+            self._bits,
         )
+        xy, bits = self._xy[:k], self._bits[:k]
         if returns == 0:
             return False
         if sensor is not None and self._obstacle.keys.size and self.scans % cfg.clear_every == 0:
