@@ -522,15 +522,27 @@ class LidarMap:
         """
         key = ("rectangles", method)
         if key not in self._cache:
-            from autopark_env.perception import fit_rectangle
-
-            rects = []
-            for cells, faces, counts in self.clusters():
-                # The heading from the outline (face cells) when there is one: bonnets and
-                # roofs fill a car's footprint, which blunts the L-shape criterion.
-                basis = faces if len(faces) >= 30 else cells
-                rects.append(
-                    refine_rectangle(cells, fit_rectangle(basis, method=method), faces, counts)
-                )
+            clusters = self.clusters()
+            # The heading from the outline (face cells) when there is one: bonnets and
+            # roofs fill a car's footprint, which blunts the L-shape criterion.
+            bases = [faces if len(faces) >= 30 else cells for cells, faces, _ in clusters]
+            fits = _fit_rectangles(bases, method)
+            rects = [
+                refine_rectangle(cells, fit, faces, counts)
+                for (cells, faces, counts), fit in zip(clusters, fits, strict=True)
+            ]
             self._cache[key] = np.array(rects, dtype=float).reshape(-1, 5)
         return self._cache[key]
+
+
+def _fit_rectangles(bases: list[np.ndarray], method: str) -> np.ndarray:
+    """:func:`~autopark_env.perception.fit_rectangle` of each of ``bases`` (m_i, 2), shape
+    (k, 5); the L-shape fits in one compiled call (the same fits, bit for bit)."""
+    from autopark_env.perception import fit_rectangle
+    from autopark_env.perception.boxes import l_shape_rectangles
+
+    if method != "l_shape" or not bases:
+        return np.array([fit_rectangle(b, method=method) for b in bases]).reshape(-1, 5)
+    bounds = np.cumsum([0] + [len(b) for b in bases])
+    members = [np.arange(a, b, dtype=np.int64) for a, b in zip(bounds[:-1], bounds[1:])]
+    return l_shape_rectangles(np.concatenate(bases), members)
