@@ -13,7 +13,11 @@ the speed work) and in this tree. Each run is a fresh process with its tree firs
    pose of ``--scenes`` scenes per kind (as ``benchmarks/lidar_speed.py``) and from poses
    along the aisle of the search start (the main job's views), with the straightforward
    per-ray reference caster (the tests' oracle) timed on every 31st column in the same run.
-3. **The main job**: ``python evaluate.py --json`` with this tree's defaults, then the
+3. **Episodes on one core**: ``python evaluate.py --episodes K --workers 1`` (``K`` =
+   ``--one-core-episodes`` per kind, the main job's first seeds) in one process pinned to
+   one core, twice per tree, alternating, the faster kept: wall seconds per episode, and
+   the records compared as below. The quick figure of what an episode costs.
+4. **The main job**: ``python evaluate.py --json`` with this tree's defaults, then the
    anchor's with ``--workers`` = the machine's cores (its fastest way). Wall time, and the
    records compared episode by episode: success and collision the same, final position
    error and maximum tracking error within 0.5 cm.
@@ -118,18 +122,36 @@ class Args:
     """Timed scans per view."""
     startup_repeats: int = 3
     """Fresh processes per start-up figure (median)."""
+    one_core_episodes: int = 3
+    """Episodes per kind of the one-core figure (0: skip it)."""
     json: str | None = None
     """Write every figure here."""
 
 
 def _run(
-    tree: Path, argv: list[str], timeout: float | None = None, **env_vars: str
+    tree: Path,
+    argv: list[str],
+    timeout: float | None = None,
+    one_core: bool = False,
+    **env_vars: str,
 ) -> tuple[str, float]:
-    """Run ``argv`` in ``tree`` with that tree first on the path; (stdout, wall seconds)."""
+    """Run ``argv`` in ``tree`` with that tree first on the path (``one_core``: pinned to
+    the first core this process may use, where the OS allows it); (stdout, wall seconds)."""
     env = {**os.environ, "PYTHONPATH": str(tree), **env_vars}
+    pin = None
+    if one_core and hasattr(os, "sched_setaffinity"):
+        core = min(os.sched_getaffinity(0))
+        pin = lambda: os.sched_setaffinity(0, {core})  # noqa: E731
     t0 = time.perf_counter()
     done = subprocess.run(
-        argv, cwd=tree, env=env, capture_output=True, text=True, timeout=timeout, check=False
+        argv,
+        cwd=tree,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+        preexec_fn=pin,
     )
     wall = time.perf_counter() - t0
     if done.returncode != 0:
@@ -174,6 +196,15 @@ def main_job(tree: Path, out: Path, anchor: bool) -> tuple[float, list[dict]]:
         argv += ["--workers", str(os.cpu_count() or 1)]
     _, wall = _run(tree, argv)
     return wall, json.loads(out.read_text())["agents"]["expert"]["episodes"]
+
+
+def one_core_episodes(tree: Path, out: Path, episodes: int) -> tuple[float, list[dict]]:
+    """Wall seconds per episode of ``evaluate.py --episodes episodes --workers 1`` on one
+    core (both kinds), and its records."""
+    argv = [sys.executable, "evaluate.py", "--episodes", str(episodes), "--workers", "1"]
+    _, wall = _run(tree, [*argv, "--json", str(out), "--force"], one_core=True)
+    records = json.loads(out.read_text())["agents"]["expert"]["episodes"]
+    return wall / len(records), records
 
 
 def compare_records(old: list[dict], new: list[dict]) -> list[str]:
@@ -237,6 +268,27 @@ def main(argv: list[str] | None = None) -> None:
             ref = report["revolution"]["new"]["reference_ms"]
             scan = report["revolution"]["new"]["all"]["scan_ms"]
             print(f"  per-ray reference caster: {ref:.0f} ms CPU a revolution ({ref / scan:.0f}x)")
+            if args.one_core_episodes > 0:
+                per_episode, one_core = {}, {}
+                for _ in range(2):
+                    for name, tree in trees.items():
+                        got, recs = one_core_episodes(
+                            tree, Path(tmp) / f"{name}_one_core.json", args.one_core_episodes
+                        )
+                        per_episode[name] = min(got, per_episode.get(name, got))
+                        one_core[name] = recs
+                problems = compare_records(one_core["anchor"], one_core["new"])
+                report["one_core_episodes"] = {
+                    "s_per_episode": per_episode,
+                    "differences": problems,
+                }
+                a, b = per_episode["anchor"], per_episode["new"]
+                print(
+                    f"\nepisodes on one core ({len(one_core['new'])}, evaluate.py --workers 1, "
+                    f"the faster of 2 runs): {a:.1f} -> {b:.1f} s an episode ({a / b:.2f}x); "
+                    f"records: {len(problems)} differences"
+                    + "".join(f"\n    {p}" for p in problems)
+                )
             if not args.skip_main_job:
                 walls, records = {}, {}
                 # This tree first: should the machine quieten meanwhile, the anchor gains.
