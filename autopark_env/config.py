@@ -39,8 +39,8 @@ KINDS = ("parallel", "perpendicular", "random", "tpcap")
 """Scene kinds: the generator's two, 'random' (either, drawn per episode), and 'tpcap' (the
 case of ``case_file``)."""
 START_MODES = ("search", "near")
-PERCEPTIONS = ("ground_truth", "lidar")
-GOAL_SOURCES = ("scene", "perception")
+PERCEPTIONS = ("ground_truth", "lidar", "scan")
+GOAL_SOURCES = ("scene", "perception", "none")
 """Where the observation's ``desired_goal`` comes from (``EnvConfig.goal_source``)."""
 ACTION_MODES = ("acceleration", "pedals")
 EXPOSE_SCAN = ("none", "info", "observation")
@@ -90,7 +90,10 @@ class EnvConfig:
     task); 'search': start behind the row, driving along the aisle (the paper's task)."""
     perception: str = "ground_truth"
     """'ground_truth': obstacle rectangles from the true scene (plus ``rectangle_noise_m``);
-    'lidar': rectangles from the simulated HDL-32E and the perception pipeline."""
+    'lidar': rectangles from the simulated HDL-32E and the perception pipeline; 'scan': the
+    HDL-32E's scans only (``expose_scan`` 'info' or 'observation'), for an agent that runs
+    its own perception on them: the env runs no pipeline, the observation's rectangle rows
+    are zero and no slot is detected (the expert's mode: it maps the scans itself)."""
     goal_source: str | None = None
     """Where the observation's goal (``desired_goal``, the ego-frame goal entries, the
     reward) comes from. 'scene': the true goal of the scene's slot, known from the reset on
@@ -104,7 +107,9 @@ class EnvConfig:
     with ``perception='lidar'``, else 'scene' (:attr:`resolved_goal_source`); kind 'tpcap'
     always 'scene' (a TPCAP case gives its goal and has no slot to detect). Kept as given,
     so that ``with_(perception=...)`` moves the default along. ``info['is_success']`` and
-    the evaluation score against the true slot either way."""
+    the evaluation score against the true slot either way. 'none': no goal, the
+    placeholder at every step, for an agent that finds the slot itself (the default with
+    ``perception='scan'``)."""
     action_mode: str = "acceleration"
     """'acceleration' (Box(-1, 1, (2,))) or 'pedals' (accelerator, brake, gear, steering)."""
     vehicle: VehicleParams = DEFAULT_CAR
@@ -213,7 +218,12 @@ class EnvConfig:
         if self.lidar:
             # Settings given are checked now, used or not: a misspelled key must not pass.
             self.lidar_config()
-        if self.perception == "lidar":
+        if self.perception == "scan" and self.expose_scan == "none":
+            raise ValueError(
+                "config.perception='scan' gives the agent the LiDAR scans only: set "
+                "expose_scan to 'info' or 'observation' (it is 'none')"
+            )
+        if self.perception in ("lidar", "scan"):
             self._check_sensor_above_ground_band()
         pf = check_range(
             "config.policy_frequency", self.policy_frequency, 0.0, 100.0, low_inclusive=False
@@ -298,15 +308,17 @@ class EnvConfig:
     @property
     def uses_lidar(self) -> bool:
         """Whether the env builds the LiDAR (for perception or to expose scans)."""
-        return self.perception == "lidar" or self.expose_scan != "none"
+        return self.perception in ("lidar", "scan") or self.expose_scan != "none"
 
     @property
     def resolved_goal_source(self) -> str:
-        """``goal_source``, its default resolved: 'perception' with LiDAR perception (but
-        kind 'tpcap'), else 'scene'."""
+        """``goal_source``, its default resolved: 'perception' with LiDAR perception and
+        'none' with scans only (but kind 'tpcap'), else 'scene'."""
         if self.goal_source is not None:
             return self.goal_source
-        return "perception" if self.perception == "lidar" and self.kind != "tpcap" else "scene"
+        if self.kind == "tpcap":
+            return "scene"
+        return {"lidar": "perception", "scan": "none"}.get(self.perception, "scene")
 
     @property
     def success_heading_rad(self) -> float:

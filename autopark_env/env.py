@@ -154,7 +154,9 @@ class ParkingEnv(gym.Env):
     through the reported (noisy) sensor pose, as the car itself would place them, so the
     goal agrees with the observed pose. Before the first
     detection ``desired_goal`` is a placeholder no pose produces (heading components 0)
-    and the ego-frame goal entries are zeros; ``goal_detected`` says which.
+    and the ego-frame goal entries are zeros; ``goal_detected`` says which. ``"none"``
+    (the default with ``perception="scan"``): the placeholder at every step, for an agent
+    that finds the slot in the scans itself.
 
     With ``perception="ground_truth"`` the rectangles are the true obstacles (cars, kerb,
     walls, trunks and poles as squares; a TPCAP polygon as its minimum-area bounding
@@ -163,7 +165,10 @@ class ParkingEnv(gym.Env):
     :func:`autopark_env.perception.perceive` in the latest scan, held between scans: one
     per cluster of returns within its region of interest (8 m behind, 16 m ahead, 10 m to
     the right and 8 m to the left of the sensor), so on a TPCAP case a polygon shows as
-    the rectangles of the faces in view, and a large or non-convex one as several.
+    the rectangles of the faces in view, and a large or non-convex one as several. With
+    ``"scan"`` the env runs no pipeline at all: the rectangle rows are zero, and the agent
+    reads the scans (``expose_scan``) with their height classes; the expert perceives that
+    way, mapping the scans itself, so that no scan is processed twice.
 
     ## Rewards
 
@@ -450,7 +455,10 @@ class ParkingEnv(gym.Env):
         )
         self._static_rects = scene.obstacle_rectangles()
         self.movers = MoverSim(scene.movers) if scene.movers else None
-        self._set_rectangles(self._static_rects)
+        # 'scan': the agent perceives for itself, the observation holds no rectangles.
+        self._set_rectangles(
+            self._static_rects[:0] if cfg.perception == "scan" else self._static_rects
+        )
         if self.movers is not None and cfg.perception == "ground_truth":
             self._set_rectangles(np.concatenate([self._static_rects, self.movers.rectangles()]))
         self.time = 0.0
@@ -851,9 +859,12 @@ class ParkingEnv(gym.Env):
     @property
     def observed_goal(self) -> tuple[float, float, float] | None:
         """The goal the observation and the reward use: the scene's, or with
-        ``goal_source="perception"`` the perceived one (None before the first detection)."""
+        ``goal_source="perception"`` the perceived one (None before the first detection),
+        or with ``goal_source="none"`` None."""
         if self._goal_source == "perception":
             return self._perceived_goal
+        if self._goal_source == "none":
+            return None
         return self._goal
 
     def _observation(self) -> dict[str, np.ndarray]:
@@ -921,11 +932,10 @@ class ParkingEnv(gym.Env):
             "position_error_m": pos_err,
             "heading_error_deg": math.degrees(head_err),
             "speed": v.speed,
-            "slot_in_goal_frame": (
-                self._perceived_slot_in_goal
-                if self._goal_source == "perception"
-                else self._slot_in_goal
-            ),
+            "slot_in_goal_frame": {
+                "perception": self._perceived_slot_in_goal,
+                "none": None,
+            }.get(self._goal_source, self._slot_in_goal),
             "kind": self.scene.kind,
             "rear_axle_pose": (x, y, yaw),
             "time": self.time,

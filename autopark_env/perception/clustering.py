@@ -421,6 +421,13 @@ def _is_fragment_of(thin: np.ndarray, other: np.ndarray) -> bool:
     least half of its length along its long side: the rings on one roof are parallel and
     span the same width. A ring of the neighbouring car lies beside, not across.
     """
+    return _covers(_fragment_frame(thin), other)
+
+
+def _fragment_frame(thin: np.ndarray) -> bool | tuple[float, float, float]:
+    """What :func:`_is_fragment_of` needs of ``thin``: True (fewer than 2 vertices: a
+    fragment of anything), False (not thin), or its long side's heading and extent
+    ``(theta, u0, u1)``."""
     if thin.shape[0] < 2:
         return True
     theta = (
@@ -434,6 +441,14 @@ def _is_fragment_of(thin: np.ndarray, other: np.ndarray) -> bool:
         u0, u1, v0, v1 = rotated_extents(thin, theta)
     if v1 - v0 > FRAGMENT_WIDTH:
         return False
+    return theta, u0, u1
+
+
+def _covers(frame: bool | tuple[float, float, float], other: np.ndarray) -> bool:
+    """:func:`_is_fragment_of` from the thin hull's :func:`_fragment_frame`."""
+    if isinstance(frame, bool):
+        return frame
+    theta, u0, u1 = frame
     o0, o1, _, _ = rotated_extents(other, theta)
     return min(u1, o1) - max(u0, o0) >= 0.5 * (u1 - u0)
 
@@ -529,15 +544,20 @@ def merge_fragments(
         return i
 
     group_hull = dict(enumerate(hulls))
+    frames: dict[int, bool | tuple[float, float, float]] = {}  # each original hull's, once
+
+    def frame(i):
+        if i not in frames:
+            frames[i] = _fragment_frame(hulls[i])
+        return frames[i]
+
     joins = 0
     for _, a, b in pairs:
         ra, rb = find(a), find(b)
         if ra == rb:
             continue
         # The thin one is an original cluster (a ring), lying across the other's group.
-        if not (
-            _is_fragment_of(hulls[a], group_hull[rb]) or _is_fragment_of(hulls[b], group_hull[ra])
-        ):
+        if not (_covers(frame(a), group_hull[rb]) or _covers(frame(b), group_hull[ra])):
             continue
         hull = hull_unsorted(np.vstack((group_hull[ra], group_hull[rb])))
         u0, u1, v0, v1 = rotated_extents(hull, min_area_angle(hull))

@@ -106,7 +106,7 @@ def test_expert_never_raises_on_a_broken_observation():
 def test_expert_env_overrides_and_bad_arguments():
     agent = ExpertAgent()
     assert agent.env_overrides == {
-        "perception": "lidar",
+        "perception": "scan",
         "expose_scan": "observation",
         "action_mode": "pedals",
     }

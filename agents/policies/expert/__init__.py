@@ -1,8 +1,9 @@
 """The paper's car as a policy: LiDAR -> slot -> start point -> plan -> track -> parked.
 
 :class:`ExpertAgent` has Stable-Baselines3's ``predict`` shape and acts only on what the
-car senses: the LiDAR scan in the observation (``expose_scan="observation"``), its own
-localised (noisy) pose, its speed and steering angle. It never reads the true scene, the
+car senses: the LiDAR scan in the observation (``expose_scan="observation"``; the env in
+``perception="scan"`` mode, which runs no pipeline of its own for it), its own localised
+(noisy) pose, its speed and steering angle. It never reads the true scene, the
 observation's goal entries or ``info``. Its pedals go through the env's ``"pedals"`` action
 mode, as the paper's car drives its brake and accelerator.
 

@@ -62,8 +62,9 @@ class ExpertAgent:
     whole episode's state is :attr:`episode`.
     """
 
-    env_overrides = {"perception": "lidar", "expose_scan": "observation", "action_mode": "pedals"}
-    """What the expert needs from the env: LiDAR scans in the observation, the pedals."""
+    env_overrides = {"perception": "scan", "expose_scan": "observation", "action_mode": "pedals"}
+    """What the expert needs from the env: the LiDAR's scans in the observation (it maps and
+    perceives them itself, so the env runs no pipeline of its own), the pedals."""
 
     def __init__(
         self,

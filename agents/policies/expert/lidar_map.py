@@ -544,5 +544,7 @@ def _fit_rectangles(bases: list[np.ndarray], method: str) -> np.ndarray:
     if method != "l_shape" or not bases:
         return np.array([fit_rectangle(b, method=method) for b in bases]).reshape(-1, 5)
     bounds = np.cumsum([0] + [len(b) for b in bases])
-    members = [np.arange(a, b, dtype=np.int64) for a, b in zip(bounds[:-1], bounds[1:])]
+    members = [
+        np.arange(a, b, dtype=np.int64) for a, b in zip(bounds[:-1], bounds[1:], strict=True)
+    ]
     return l_shape_rectangles(np.concatenate(bases), members)
