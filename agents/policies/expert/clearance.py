@@ -24,14 +24,16 @@ _MAX_BUCKETS = 1 << 22
 
 def far_from(points: np.ndarray, others: np.ndarray, clearance: float) -> np.ndarray:
     """Mask (n,) of the ``points`` (n, 2) with no point of ``others`` (m, 2) closer than
-    ``clearance`` [m] (as the k-d tree's ``distance_upper_bound`` has it)."""
+    ``clearance`` [m] (as the k-d tree's ``distance_upper_bound`` has it); both finite."""
     pts = np.ascontiguousarray(points, dtype=float).reshape(-1, 2)
     oth = np.ascontiguousarray(others, dtype=float).reshape(-1, 2)
     if len(pts) == 0 or len(oth) == 0:
         return np.ones(len(pts), dtype=bool)
     side = clearance + 2.0 * MARGIN
-    low = oth.min(axis=0)
-    shape = np.floor((oth.max(axis=0) - low) / side).astype(np.int64) + 1
+    # One compiled pass: numpy's min and max along the rows of an (m, 2) array took
+    # longer than the whole grid test.
+    low, high = _extent(oth)
+    shape = np.floor((high - low) / side).astype(np.int64) + 1
     if shape[0] * shape[1] > _MAX_BUCKETS:
         return _tree_far_from(pts, oth, clearance)
     status = _grid_status(pts, oth, low, side, int(shape[0]), int(shape[1]), clearance, MARGIN)
@@ -46,6 +48,24 @@ def _tree_far_from(pts: np.ndarray, oth: np.ndarray, clearance: float) -> np.nda
 
     d, _ = cKDTree(oth).query(pts, distance_upper_bound=clearance)
     return ~np.isfinite(d)
+
+
+@numba.njit(cache=True)
+def _extent(xy):  # pragma: no cover (compiled)
+    """The least and the largest x and y of the points ``xy`` (m >= 1, 2), as two (2,)."""
+    low = np.empty(2)
+    high = np.empty(2)
+    for d in range(2):
+        low[d] = xy[0, d]
+        high[d] = xy[0, d]
+    for k in range(1, xy.shape[0]):
+        for d in range(2):
+            v = xy[k, d]
+            if v < low[d]:
+                low[d] = v
+            if v > high[d]:
+                high[d] = v
+    return low, high
 
 
 @numba.njit(cache=True)
