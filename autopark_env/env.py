@@ -781,6 +781,7 @@ class ParkingEnv(gym.Env):
         # runs: the exposed scan carries it, and the expert's map reads it from there.
         # (Imported here: the perception modules load only for envs with a LiDAR.)
         from autopark_env.perception import classify_points, perceive
+        from autopark_env.perception.classes import with_classes
         from autopark_env.perception.pipeline import median_direction
 
         config = self._perception
@@ -804,10 +805,7 @@ class ParkingEnv(gym.Env):
                 ground_margin=config.ground_margin,
                 marking_intensity=config.marking_intensity,
             )
-        scan = np.empty((points.shape[0], 5), dtype=np.float32)
-        scan[:, :4] = points
-        scan[:, 4] = classes
-        self._points = scan
+        self._points = with_classes(points, classes)
         period = self._scan_period
         self._next_scan += period
         if self._next_scan <= self.time + 1e-9:

@@ -39,6 +39,7 @@ __all__ = [
     "CLASS_NAMES",
     "classify_points",
     "select_in_roi",
+    "with_classes",
 ]
 
 NO_RETURN, GROUND, MARKING, KERB, OBSTACLE, ABOVE = range(6)
@@ -120,6 +121,27 @@ def _classify(pts, z_low, z_kerb, z_max, marking_intensity):
             out[i] = 4
         else:
             out[i] = 5
+    return out
+
+
+def with_classes(points: np.ndarray, classes: np.ndarray) -> np.ndarray:
+    """The scan with its classes as a fifth column: (N, 5) float32 ``[x, y, z, intensity,
+    class]`` from ``points`` (N, 4) float32 and ``classes`` (N,) (the exposed scan's rows)."""
+    if points.dtype != np.float32 or points.ndim != 2 or points.shape[1] != 4:
+        raise ValueError(f"points must be (N, 4) float32, got {points.shape} {points.dtype}")
+    if classes.shape != (points.shape[0],):
+        raise ValueError(f"classes must be ({points.shape[0]},), got {classes.shape}")
+    return _with_classes(np.ascontiguousarray(points), np.ascontiguousarray(classes))
+
+
+@numba.njit(cache=True)
+def _with_classes(points, classes):  # pragma: no cover (compiled)
+    # One pass: numpy's two strided column copies took five times as long.
+    out = np.empty((points.shape[0], 5), dtype=np.float32)
+    for i in range(points.shape[0]):
+        for d in range(4):
+            out[i, d] = points[i, d]
+        out[i, 4] = classes[i]
     return out
 
 
