@@ -14,7 +14,15 @@ from autopark_env.perception import (
     region_of_interest,
     select_in_roi,
 )
-from autopark_env.perception.classes import ABOVE, GROUND, KERB, MARKING, NO_RETURN, OBSTACLE
+from autopark_env.perception.classes import (
+    ABOVE,
+    GROUND,
+    KERB,
+    MARKING,
+    NO_RETURN,
+    OBSTACLE,
+    with_classes,
+)
 from autopark_env.scenarios import generate_scene
 from autopark_env.vehicle_params import DEFAULT_CAR
 
@@ -94,3 +102,18 @@ def test_the_exposed_scan_carries_the_pipelines_classes(perception):
     np.testing.assert_array_equal(perceive(scan[:, :4], pose).classes, expected)
     assert env.observation_space["lidar"].shape == (env.layout.max_points, 5)
     assert env.observation_space.contains(obs)
+
+
+def test_with_classes_appends_the_class_column_and_names_bad_input():
+    rng = np.random.default_rng(0)
+    points = rng.normal(size=(500, 4)).astype(np.float32)
+    classes = rng.integers(0, 6, 500).astype(np.uint8)
+    rows = with_classes(points, classes)
+    assert rows.dtype == np.float32 and rows.shape == (500, 5)
+    np.testing.assert_array_equal(rows[:, :4], points)
+    np.testing.assert_array_equal(rows[:, 4], classes.astype(np.float32))
+    assert with_classes(points[:0], classes[:0]).shape == (0, 5)
+    with pytest.raises(ValueError, match="points must be"):
+        with_classes(points.astype(np.float64), classes)
+    with pytest.raises(ValueError, match="classes must be"):
+        with_classes(points, classes[:-1])
