@@ -16,6 +16,8 @@ import math
 import numba
 import numpy as np
 
+from autopark_env.sorting import stable_argsort
+
 __all__ = ["CellLayer", "cell_keys"]
 
 _OFFSET = 1 << 21
@@ -135,6 +137,54 @@ def _erase(keys_to_erase, table, keys, counts, sums):  # pragma: no cover (compi
     return erased
 
 
+@numba.njit(cache=True)
+def _merge_order(order, ordered_keys, keys, n):  # pragma: no cover (compiled)
+    """The rows ``0 .. n - 1`` in key order and their keys: ``order`` (the first
+    ``len(order)`` rows, sorted, with their ``ordered_keys``) merged with the rows seen
+    since (cell keys are unique, so the order is)."""
+    seen = order.shape[0]
+    fresh = keys[seen:n]
+    idx = stable_argsort(fresh)
+    total = n
+    out_order = np.empty(total, dtype=np.int64)
+    out_keys = np.empty(total, dtype=np.int64)
+    i = 0
+    j = 0
+    for t in range(total):
+        if j < fresh.shape[0] and (i >= seen or fresh[idx[j]] < ordered_keys[i]):
+            out_order[t] = seen + idx[j]
+            out_keys[t] = fresh[idx[j]]
+            j += 1
+        else:
+            out_order[t] = order[i]
+            out_keys[t] = ordered_keys[i]
+            i += 1
+    return out_order, out_keys
+
+
+@numba.njit(cache=True)
+def _gather_view(order, ordered_keys, counts, sums):  # pragma: no cover (compiled)
+    """Keys (m,), counts (m,) and mean points (m, 2) of the rows ``order`` with returns."""
+    m = 0
+    for t in range(order.shape[0]):
+        if counts[order[t]] > 0.0:
+            m += 1
+    out_keys = np.empty(m, dtype=np.int64)
+    out_counts = np.empty(m)
+    points = np.empty((m, 2))
+    k = 0
+    for t in range(order.shape[0]):
+        r = order[t]
+        c = counts[r]
+        if c > 0.0:
+            out_keys[k] = ordered_keys[t]
+            out_counts[k] = c
+            points[k, 0] = sums[r, 0] / c
+            points[k, 1] = sums[r, 1] / c
+            k += 1
+    return out_keys, out_counts, points
+
+
 class CellLayer:
     """Cells of one layer: their keys, the number of returns in each, their coordinate sums.
 
@@ -233,12 +283,8 @@ class CellLayer:
         """Keys (m,), counts (m,) and mean points (m, 2) of the cells, in key order."""
         if self._sorted is None:
             order, keys = self._key_order()
-            counts = self._counts[order]
-            kept = counts > 0.0  # erased cells (:meth:`erase`) are left out
-            if not kept.all():
-                order, keys, counts = order[kept], keys[kept], counts[kept]
-            points = self._sums[order] / counts[:, None] if len(order) else np.zeros((0, 2))
-            view = (keys, counts, points)
+            # Erased cells (:meth:`erase`, no returns) are left out.
+            view = _gather_view(order, keys, self._counts, self._sums)
             for arr in view:
                 arr.setflags(write=False)  # shared by every reader until the next scan
             self._sorted = view
@@ -247,11 +293,9 @@ class CellLayer:
     def _key_order(self) -> tuple[np.ndarray, np.ndarray]:
         """The rows in key order (m,) and their keys (m,): the last order with the cells
         seen since merged into it."""
-        seen = len(self._order)
-        new = seen + np.argsort(self._keys[seen : self._n])
-        at = np.searchsorted(self._ordered_keys, self._keys[new])
-        self._order = np.insert(self._order, at, new)
-        self._ordered_keys = np.insert(self._ordered_keys, at, self._keys[new])
+        self._order, self._ordered_keys = _merge_order(
+            self._order, self._ordered_keys, self._keys, self._n
+        )
         return self._order, self._ordered_keys
 
     @property
