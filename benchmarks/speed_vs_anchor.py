@@ -202,7 +202,7 @@ def one_core_episodes(tree: Path, out: Path, episodes: int) -> tuple[float, list
     """Wall seconds per episode of ``evaluate.py --episodes episodes --workers 1`` on one
     core (both kinds), and its records."""
     argv = [sys.executable, "evaluate.py", "--episodes", str(episodes), "--workers", "1"]
-    _, wall = _run(tree, [*argv, "--json", str(out), "--force"], one_core=True)
+    _, wall = _run(tree, [*argv, "--json", str(out)], one_core=True)
     records = json.loads(out.read_text())["agents"]["expert"]["episodes"]
     return wall / len(records), records
 
@@ -270,10 +270,10 @@ def main(argv: list[str] | None = None) -> None:
             print(f"  per-ray reference caster: {ref:.0f} ms CPU a revolution ({ref / scan:.0f}x)")
             if args.one_core_episodes > 0:
                 per_episode, one_core = {}, {}
-                for _ in range(2):
+                for run in range(2):
                     for name, tree in trees.items():
                         got, recs = one_core_episodes(
-                            tree, Path(tmp) / f"{name}_one_core.json", args.one_core_episodes
+                            tree, Path(tmp) / f"{name}_one_core_{run}.json", args.one_core_episodes
                         )
                         per_episode[name] = min(got, per_episode.get(name, got))
                         one_core[name] = recs
