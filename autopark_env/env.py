@@ -242,8 +242,8 @@ class ParkingEnv(gym.Env):
     | kind | id's | 'parallel', 'perpendicular', 'random' (drawn per episode), 'tpcap' |
     | case_file | None | path of a TPCAP case CSV: required by kind 'tpcap' (a ``case_file`` alone means that kind), refused by the others; a missing or malformed file raises ``ValueError`` |
     | start | 'near' | 'near' or 'search' (not read by kind 'tpcap') |
-    | perception | 'ground_truth' | 'ground_truth' or 'lidar' (kind 'tpcap' too: its polygons as 1.5 m prisms) |
-    | goal_source | None | 'scene' (the true goal; privileged with LiDAR) or 'perception' (the goal of the detected slot; needs 'lidar'; not kind 'tpcap'); None: 'perception' with 'lidar' (but kind 'tpcap'), else 'scene' |
+    | perception | 'ground_truth' | 'ground_truth', 'lidar' (kind 'tpcap' too: its polygons as 1.5 m prisms) or 'scan' (the scans only, ``expose_scan`` not 'none': no pipeline, no rectangles) |
+    | goal_source | None | 'scene' (the true goal; privileged with LiDAR), 'perception' (the goal of the detected slot; needs 'lidar'; not kind 'tpcap') or 'none' (the placeholder throughout); None: 'perception' with 'lidar', 'none' with 'scan' (but kind 'tpcap': 'scene'), else 'scene' |
     | action_mode | 'acceleration' | 'acceleration' or 'pedals' |
     | vehicle | DEFAULT_CAR | dict of VehicleParams fields, or 'default' / 'tpcap' |
     | scene | SceneConfig() | dict of SceneConfig fields |
