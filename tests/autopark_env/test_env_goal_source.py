@@ -292,3 +292,17 @@ def test_sb3_check_env_passes_with_a_perceived_goal():
         warnings.simplefilter("always")
         sb3_check_env(env, warn=True)
     assert [str(w.message) for w in caught] == []
+
+
+def test_no_goal_source_gives_the_placeholder_from_reset_on():
+    env = gym.make(PERP, config={"goal_source": "none"})
+    obs, info = env.reset(seed=3)
+    assert "goal_detected" not in obs
+    for _ in range(5):
+        assert is_placeholder_goal(obs["desired_goal"])
+        assert info["slot_in_goal_frame"] is None
+        obs, reward, _, _, info = env.step(np.zeros(2, dtype=np.float32))
+        assert reward == env.unwrapped._reward.placeholder_reward
+    # The evaluation still scores against the true slot.
+    assert info["goal"] == env.unwrapped.scene.goal
+    env.close()
