@@ -414,20 +414,10 @@ FRAGMENT_WIDTH = 0.6
 """A fragment is thinner than this [m]: one ring across a roof or a bonnet."""
 
 
-def _is_fragment_of(thin: np.ndarray, other: np.ndarray) -> bool:
-    """Whether hull ``thin`` is a ring line lying across the object of hull ``other``.
-
-    Thin (its minimum-area width at most :data:`FRAGMENT_WIDTH`), and ``other`` covers at
-    least half of its length along its long side: the rings on one roof are parallel and
-    span the same width. A ring of the neighbouring car lies beside, not across.
-    """
-    return _covers(_fragment_frame(thin), other)
-
-
 def _fragment_frame(thin: np.ndarray) -> bool | tuple[float, float, float]:
-    """What :func:`_is_fragment_of` needs of ``thin``: True (fewer than 2 vertices: a
-    fragment of anything), False (not thin), or its long side's heading and extent
-    ``(theta, u0, u1)``."""
+    """What :func:`_covers` needs of hull ``thin``, computed once per hull: True (fewer than
+    2 vertices: a fragment of anything), False (not thin: its minimum-area width above
+    :data:`FRAGMENT_WIDTH`), or its long side's heading and extent ``(theta, u0, u1)``."""
     if thin.shape[0] < 2:
         return True
     theta = (
@@ -445,7 +435,10 @@ def _fragment_frame(thin: np.ndarray) -> bool | tuple[float, float, float]:
 
 
 def _covers(frame: bool | tuple[float, float, float], other: np.ndarray) -> bool:
-    """:func:`_is_fragment_of` from the thin hull's :func:`_fragment_frame`."""
+    """Whether the hull of ``frame`` (:func:`_fragment_frame`) is a ring line lying across
+    the object of hull ``other``: thin, and ``other`` covers at least half of its length
+    along its long side. The rings on one roof are parallel and span the same width; a ring
+    of the neighbouring car lies beside, not across."""
     if isinstance(frame, bool):
         return frame
     theta, u0, u1 = frame
@@ -508,7 +501,7 @@ def merge_fragments(
     ``clusters``: index arrays into ``xy``. Candidate pairs are those closer than
     ``merge_tolerance`` [m] (convex hull to convex hull), taken nearest first; a pair is
     joined when one of the two is a fragment lying across the other (see
-    :func:`_is_fragment_of`) and the minimum-area rectangle around both is at most
+    :func:`_covers`) and the minimum-area rectangle around both is at most
     ``max_length`` x ``max_width`` [m]. Returns the clusters (largest first) and the number
     of joins, and with ``return_hulls`` also the convex hull (H, 2) of each cluster.
     """
