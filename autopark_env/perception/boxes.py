@@ -30,6 +30,7 @@ __all__ = [
     "project_to_ground",
     "convex_hull",
     "min_area_rectangle",
+    "min_area_rectangles",
     "l_shape_rectangle",
     "l_shape_rectangles",
     "pack_clusters",
@@ -135,38 +136,62 @@ def hull_unsorted(xy):
     # polygon inside the hull; points strictly inside it cannot be hull vertices. It
     # drops most of a car's points (roof, bonnet) before the sort.
     m = xy.shape[0]
-    ext = np.empty(8, dtype=np.int64)
-    best = np.full(8, -np.inf)
+    if m == 0:
+        return np.empty((0, 2))
+    e0 = e1 = e2 = e3 = e4 = e5 = e6 = e7 = 0
+    b0 = b1 = b2 = b3 = b4 = b5 = b6 = b7 = -np.inf
     for i in range(m):
         x = xy[i, 0]
         y = xy[i, 1]
-        vals = (x, x + y, y, y - x, -x, -x - y, -y, x - y)
-        for k in range(8):
-            if vals[k] > best[k]:
-                best[k] = vals[k]
-                ext[k] = i
-    keep = np.ones(m, dtype=np.bool_)
-    for i in range(m):
-        inside = True
-        n_edges = 0
-        for k in range(8):
-            a = ext[k]
-            b = ext[(k + 1) % 8]
-            ax, ay = xy[a, 0], xy[a, 1]
-            ex, ey = xy[b, 0] - ax, xy[b, 1] - ay
-            if ex == 0.0 and ey == 0.0:
-                continue
-            n_edges += 1
-            if ex * (xy[i, 1] - ay) - ey * (xy[i, 0] - ax) <= 1e-12:
-                inside = False
-                break
-        keep[i] = not (inside and n_edges >= 3)
+        if x > b0:
+            b0, e0 = x, i
+        if x + y > b1:
+            b1, e1 = x + y, i
+        if y > b2:
+            b2, e2 = y, i
+        if y - x > b3:
+            b3, e3 = y - x, i
+        if -x > b4:
+            b4, e4 = -x, i
+        if -x - y > b5:
+            b5, e5 = -x - y, i
+        if -y > b6:
+            b6, e6 = -y, i
+        if x - y > b7:
+            b7, e7 = x - y, i
+    ext = (e0, e1, e2, e3, e4, e5, e6, e7)
+    # The polygon's edges (those of non-zero length), once per call.
+    ax = np.empty(8)
+    ay = np.empty(8)
+    ex = np.empty(8)
+    ey = np.empty(8)
+    n_edges = 0
+    for k in range(8):
+        a = ext[k]
+        b = ext[(k + 1) % 8]
+        dx = xy[b, 0] - xy[a, 0]
+        dy = xy[b, 1] - xy[a, 1]
+        if dx == 0.0 and dy == 0.0:
+            continue
+        ax[n_edges] = xy[a, 0]
+        ay[n_edges] = xy[a, 1]
+        ex[n_edges] = dx
+        ey[n_edges] = dy
+        n_edges += 1
     n = 0
     xs = np.empty(m)
     rows = np.empty(m, dtype=np.int64)
     for i in range(m):
-        if keep[i]:
-            xs[n] = xy[i, 0]
+        x = xy[i, 0]
+        y = xy[i, 1]
+        inside = n_edges >= 3
+        if inside:
+            for k in range(n_edges):
+                if ex[k] * (y - ay[k]) - ey[k] * (x - ax[k]) <= 1e-12:
+                    inside = False
+                    break
+        if not inside:
+            xs[n] = x
             rows[n] = i
             n += 1
     order = stable_argsort(xs[:n])
@@ -250,6 +275,59 @@ def min_area_rectangle(xy) -> np.ndarray:
     if hull.shape[0] == 1:
         return np.array([hull[0, 0], hull[0, 1], 0.0, 0.0, 0.0])
     return _box_at(hull, float(min_area_angle(hull)))
+
+
+def min_area_rectangles(xy, clusters: list[np.ndarray]) -> np.ndarray:
+    """:func:`min_area_rectangle` of every cluster at once: shape (k, 5).
+
+    ``xy`` (N, 2) [m] finite; ``clusters``: index arrays into it, none empty. One compiled
+    call does them all, with the single fit's arithmetic, bit for bit.
+    """
+    pts = np.ascontiguousarray(xy, dtype=np.float64)
+    out = np.zeros((len(clusters), 5))
+    if not clusters:
+        return out
+    members, bounds = pack_clusters(clusters)
+    if np.any(np.diff(bounds) == 0):
+        raise ValueError("min_area_rectangles: every cluster needs at least one point")
+    raw, single = _min_area_kernel(pts, members, bounds)
+    for i in range(len(clusters)):
+        out[i] = raw[i] if single[i] else _canonical(*raw[i])
+    return out
+
+
+@numba.njit(cache=True)
+def _min_area_kernel(xy, members, bounds):
+    """Per cluster: ``(cx, cy, heading, side along, side across)`` of its minimum-area box
+    (before :func:`_canonical`), or the point itself with ``single`` set."""
+    k = bounds.shape[0] - 1
+    out = np.zeros((k, 5))
+    single = np.zeros(k, dtype=np.bool_)
+    for ci in range(k):
+        b0 = bounds[ci]
+        n = bounds[ci + 1] - b0
+        sub = np.empty((n, 2))
+        for i in range(n):
+            sub[i, 0] = xy[members[b0 + i], 0]
+            sub[i, 1] = xy[members[b0 + i], 1]
+        hull = hull_unsorted(sub)
+        if hull.shape[0] == 1:
+            out[ci, 0] = hull[0, 0]
+            out[ci, 1] = hull[0, 1]
+            single[ci] = True
+            continue
+        theta = min_area_angle(hull)
+        c = math.cos(theta)
+        s = math.sin(theta)
+        u0, u1, v0, v1 = rotated_extents(hull, theta)
+        um = (u0 + u1) / 2
+        vm = (v0 + v1) / 2
+        out[ci, 0] = um * c - vm * s
+        out[ci, 1] = um * s + vm * c
+        out[ci, 2] = theta
+        out[ci, 3] = u1 - u0
+        out[ci, 4] = v1 - v0
+    return out, single
 
 
 @numba.njit(cache=True)

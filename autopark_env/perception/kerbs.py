@@ -16,7 +16,7 @@ import math
 import numba
 import numpy as np
 
-from autopark_env.perception.boxes import min_area_rectangle
+from autopark_env.perception.boxes import min_area_rectangles
 from autopark_env.perception.clustering import euclidean_clustering
 from autopark_env.perception.roi import band_mask
 
@@ -168,12 +168,8 @@ def kerb_pieces(
     if low.shape[0] < min_size:
         return empty
     res = euclidean_clustering(xy, tolerance, min_size, max(min_size, xy.shape[0]))
-    rects, members = [], []
-    for c in res.clusters:
-        rect = min_area_rectangle(xy[c])
-        if rect[3] >= min_length and rect[4] <= max_width:
-            rects.append(rect)
-            members.append(low[c])
-    if not rects:
+    boxes = min_area_rectangles(xy, res.clusters)
+    keep = [i for i, rect in enumerate(boxes) if rect[3] >= min_length and rect[4] <= max_width]
+    if not keep:
         return empty
-    return np.array(rects), members
+    return boxes[keep], [low[res.clusters[i]] for i in keep]

@@ -323,7 +323,7 @@ def perceive(
     heading; None: this scan's kerb's. It only ever changes the answer for a row that reads
     angled against it (:func:`~autopark_env.perception.slots.row_posture`).
     """
-    config = config or PerceptionConfig()
+    config = config or _default_config()
     if not isinstance(config, PerceptionConfig):
         raise ValueError(f"config must be a PerceptionConfig, got {type(config).__name__}")
     pose = np.asarray(sensor_pose, dtype=float)
@@ -408,6 +408,13 @@ def perceive(
         _pose=(sx, sy, sz, syaw),
         kerb_direction=seen,
     )
+
+
+@functools.cache
+def _default_config() -> PerceptionConfig:
+    """The default settings, built (and validated) once: a call without a config would
+    otherwise spend a fifth of a millisecond on the checks."""
+    return PerceptionConfig()
 
 
 def _row_direction(seen: float | None, known: float | None, heading: float) -> float | None:

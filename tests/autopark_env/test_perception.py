@@ -205,6 +205,30 @@ def test_min_area_rectangle_is_exact_on_a_full_outline():
         min_area_rectangle(np.full((3, 2), np.nan))
 
 
+def test_min_area_rectangles_fits_every_cluster_as_the_single_fit_does():
+    from autopark_env.perception.boxes import min_area_rectangles
+
+    rng = np.random.default_rng(3)
+    xy = rng.normal(0.0, 1.0, (400, 2)) * [3.0, 0.4]
+    xy[7] = xy[8]  # a duplicate point
+    clusters = [
+        np.arange(0, 120),
+        np.arange(120, 121),  # one point: a degenerate rectangle
+        np.array([7, 8]),  # two equal points
+        np.arange(121, 123),  # two points: zero width
+        rng.permutation(np.arange(123, 400)),
+    ]
+    batch = min_area_rectangles(xy, clusters)
+    assert batch.shape == (5, 5)
+    for row, c in zip(batch, clusters, strict=True):
+        assert np.array_equal(row, min_area_rectangle(xy[c]))  # bit for bit
+    assert batch[1, 2:].tolist() == [0.0, 0.0, 0.0]
+    assert batch[3, 4] == pytest.approx(0.0, abs=1e-12) and batch[3, 3] > 0.0
+    assert min_area_rectangles(xy, []).shape == (0, 5)
+    with pytest.raises(ValueError, match="at least one point"):
+        min_area_rectangles(xy, [np.arange(3), np.zeros(0, dtype=np.int64)])
+
+
 # --- slots -----------------------------------------------------------------------------------
 
 
