@@ -414,47 +414,49 @@ FRAGMENT_WIDTH = 0.6
 """A fragment is thinner than this [m]: one ring across a roof or a bonnet."""
 
 
-def _fragment_frame(thin: np.ndarray) -> bool | tuple[float, float, float]:
-    """What :func:`_covers` needs of hull ``thin``, computed once per hull: True (fewer than
-    2 vertices: a fragment of anything), False (not thin: its minimum-area width above
-    :data:`FRAGMENT_WIDTH`), or its long side's heading and extent ``(theta, u0, u1)``."""
+@numba.njit(cache=True)
+def _fragment_frame(thin):
+    """What :func:`_covers` needs of hull ``thin``, computed once per hull, as ``(kind,
+    theta, u0, u1)``: kind 1 (fewer than 2 vertices: a fragment of anything), 0 (not thin:
+    its minimum-area width above :data:`FRAGMENT_WIDTH`), or 2 with its long side's heading
+    and extent."""
     if thin.shape[0] < 2:
-        return True
-    theta = (
-        min_area_angle(thin)
-        if thin.shape[0] > 2
-        else math.atan2(thin[1, 1] - thin[0, 1], thin[1, 0] - thin[0, 0])
-    )
+        return 1, 0.0, 0.0, 0.0
+    if thin.shape[0] > 2:
+        theta = min_area_angle(thin)
+    else:
+        theta = math.atan2(thin[1, 1] - thin[0, 1], thin[1, 0] - thin[0, 0])
     u0, u1, v0, v1 = rotated_extents(thin, theta)
     if u1 - u0 < v1 - v0:
         theta += math.pi / 2
         u0, u1, v0, v1 = rotated_extents(thin, theta)
     if v1 - v0 > FRAGMENT_WIDTH:
-        return False
-    return theta, u0, u1
+        return 0, 0.0, 0.0, 0.0
+    return 2, theta, u0, u1
 
 
-def _covers(frame: bool | tuple[float, float, float], other: np.ndarray) -> bool:
-    """Whether the hull of ``frame`` (:func:`_fragment_frame`) is a ring line lying across
-    the object of hull ``other``: thin, and ``other`` covers at least half of its length
-    along its long side. The rings on one roof are parallel and span the same width; a ring
-    of the neighbouring car lies beside, not across."""
-    if isinstance(frame, bool):
-        return frame
-    theta, u0, u1 = frame
+@numba.njit(cache=True)
+def _covers(frames, i, other):
+    """Whether hull ``i`` (its row of ``frames``, :func:`_fragment_frame`) is a ring line
+    lying across the object of hull ``other``: thin, and ``other`` covers at least half of
+    its length along its long side. The rings on one roof are parallel and span the same
+    width; a ring of the neighbouring car lies beside, not across."""
+    kind = frames[i, 0]
+    if kind != 2.0:
+        return kind == 1.0
+    theta, u0, u1 = frames[i, 1], frames[i, 2], frames[i, 3]
     o0, o1, _, _ = rotated_extents(other, theta)
     return min(u1, o1) - max(u0, o0) >= 0.5 * (u1 - u0)
 
 
 def _hulls(pts: np.ndarray, clusters: list[np.ndarray]):
-    """The convex hull of each cluster and the corners ``lo``, ``hi`` (k, 2) of its box."""
-    k = len(clusters)
-    if k == 0:
-        return [], np.zeros((0, 2)), np.zeros((0, 2))
+    """The convex hulls of the clusters packed as ``vertices`` (H, 2) with ``bounds``
+    (cluster ``i``'s hull is ``vertices[bounds[i]:bounds[i + 1]]``), and the corners
+    ``lo``, ``hi`` (k, 2) of each hull's box."""
+    if not clusters:
+        return np.zeros((0, 2)), np.zeros(1, dtype=np.int64), np.zeros((0, 2)), np.zeros((0, 2))
     members, bounds = pack_clusters(clusters)
-    vertices, hull_bounds, lo, hi = _hulls_kernel(pts, members, bounds)
-    hulls = [vertices[hull_bounds[i] : hull_bounds[i + 1]] for i in range(k)]
-    return hulls, lo, hi
+    return _hulls_kernel(pts, members, bounds)
 
 
 @numba.njit(cache=True)
@@ -488,6 +490,81 @@ def _hulls_kernel(pts, members, bounds):
     return vertices, hull_bounds, lo, hi
 
 
+@numba.njit(cache=True)
+def _merge_kernel(vertices, hull_bounds, lo, hi, merge_tolerance, max_length, max_width):
+    """The joining of :func:`merge_fragments` on packed hulls: the root of every cluster
+    (a joined group is named by its lowest cluster), the number of joins, and each root's
+    group hull, packed as the input."""
+    k = lo.shape[0]
+    hulls = []
+    for i in range(k):
+        hulls.append(vertices[hull_bounds[i] : hull_bounds[i + 1]].copy())
+    # Candidate pairs, in the order a < b: boxes first (most pairs are far apart), then
+    # hull to hull.
+    pair_a = []
+    pair_b = []
+    pair_d = []
+    for a in range(k):
+        for b in range(a + 1, k):
+            gx = max(max(lo[b, 0] - hi[a, 0], lo[a, 0] - hi[b, 0]), 0.0)
+            gy = max(max(lo[b, 1] - hi[a, 1], lo[a, 1] - hi[b, 1]), 0.0)
+            if math.hypot(gx, gy) > merge_tolerance:
+                continue
+            d = _polygon_distance(hulls[a], hulls[b])
+            if d <= merge_tolerance:
+                pair_a.append(a)
+                pair_b.append(b)
+                pair_d.append(d)
+    n_pairs = len(pair_d)
+    dist = np.empty(n_pairs)
+    for j in range(n_pairs):
+        dist[j] = pair_d[j]
+    order = stable_argsort(dist)  # nearest first; ties keep the (a, b) order
+    parent = np.arange(k)
+    frames = np.empty((k, 4))
+    framed = np.zeros(k, dtype=np.bool_)  # each original hull's frame, once
+    joins = 0
+    for j in range(n_pairs):
+        a = pair_a[order[j]]
+        b = pair_b[order[j]]
+        ra = _find(parent, a)
+        rb = _find(parent, b)
+        if ra == rb:
+            continue
+        for i in (a, b):
+            if not framed[i]:
+                own = vertices[hull_bounds[i] : hull_bounds[i + 1]]
+                frames[i, 0], frames[i, 1], frames[i, 2], frames[i, 3] = _fragment_frame(own)
+                framed[i] = True
+        # The thin one is an original cluster (a ring), lying across the other's group.
+        if not (_covers(frames, a, hulls[rb]) or _covers(frames, b, hulls[ra])):
+            continue
+        both = np.concatenate((hulls[ra], hulls[rb]))
+        hull = hull_unsorted(both)
+        u0, u1, v0, v1 = rotated_extents(hull, min_area_angle(hull))
+        length = max(u1 - u0, v1 - v0)
+        width = min(u1 - u0, v1 - v0)
+        if length <= max_length and width <= max_width:
+            keep = min(ra, rb)
+            parent[max(ra, rb)] = keep
+            hulls[keep] = hull
+            joins += 1
+    roots = np.empty(k, dtype=np.int64)
+    out_bounds = np.zeros(k + 1, dtype=np.int64)
+    for i in range(k):
+        roots[i] = _find(parent, i)
+        size = hulls[i].shape[0] if roots[i] == i else 0
+        out_bounds[i + 1] = out_bounds[i] + size
+    out = np.empty((out_bounds[k], 2))
+    for i in range(k):
+        if roots[i] == i:
+            h = hulls[i]
+            for r in range(h.shape[0]):
+                out[out_bounds[i] + r, 0] = h[r, 0]
+                out[out_bounds[i] + r, 1] = h[r, 1]
+    return roots, joins, out, out_bounds
+
+
 def merge_fragments(
     xy,
     clusters: list[np.ndarray],
@@ -514,59 +591,24 @@ def merge_fragments(
             raise ValueError(f"merge_fragments {where} must be a finite number >= 0, got {value!r}")
     pts = np.ascontiguousarray(xy, dtype=np.float64)
     k = len(clusters)
-    hulls, lo, hi = _hulls(pts, clusters)
+    vertices, bounds, lo, hi = _hulls(pts, clusters)
     if k < 2 or merge_tolerance == 0:
+        hulls = [vertices[bounds[i] : bounds[i + 1]] for i in range(k)]
         return (list(clusters), 0, hulls) if return_hulls else (list(clusters), 0)
-    # Bounding boxes first: most pairs are far apart.
-    gap = np.maximum(
-        np.maximum(lo[None, :, :] - hi[:, None, :], lo[:, None, :] - hi[None, :, :]), 0.0
+    roots, joins, group_vertices, group_bounds = _merge_kernel(
+        vertices, bounds, lo, hi, float(merge_tolerance), float(max_length), float(max_width)
     )
-    near = np.hypot(gap[..., 0], gap[..., 1]) <= merge_tolerance
-    pairs = []
-    for a, b in zip(*np.nonzero(np.triu(near, 1)), strict=True):
-        d = _polygon_distance(hulls[a], hulls[b])
-        if d <= merge_tolerance:
-            pairs.append((d, int(a), int(b)))
-    pairs.sort()
-    parent = list(range(k))
-
-    def find(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    group_hull = dict(enumerate(hulls))
-    frames: dict[int, bool | tuple[float, float, float]] = {}  # each original hull's, once
-
-    def frame(i):
-        if i not in frames:
-            frames[i] = _fragment_frame(hulls[i])
-        return frames[i]
-
-    joins = 0
-    for _, a, b in pairs:
-        ra, rb = find(a), find(b)
-        if ra == rb:
-            continue
-        # The thin one is an original cluster (a ring), lying across the other's group.
-        if not (_covers(frame(a), group_hull[rb]) or _covers(frame(b), group_hull[ra])):
-            continue
-        hull = hull_unsorted(np.vstack((group_hull[ra], group_hull[rb])))
-        u0, u1, v0, v1 = rotated_extents(hull, min_area_angle(hull))
-        length, width = max(u1 - u0, v1 - v0), min(u1 - u0, v1 - v0)
-        if length <= max_length and width <= max_width:
-            keep, drop = min(ra, rb), max(ra, rb)
-            parent[drop] = keep
-            group_hull[keep] = hull
-            joins += 1
     if joins == 0:
+        hulls = [vertices[bounds[i] : bounds[i + 1]] for i in range(k)]
         return (list(clusters), 0, hulls) if return_hulls else (list(clusters), 0)
     groups: dict[int, list[np.ndarray]] = {}
     for i, c in enumerate(clusters):
-        groups.setdefault(find(i), []).append(c)
+        groups.setdefault(int(roots[i]), []).append(c)
     merged = [
-        (np.sort(np.concatenate(g)) if len(g) > 1 else g[0], group_hull[root])
+        (
+            np.sort(np.concatenate(g)) if len(g) > 1 else g[0],
+            group_vertices[group_bounds[root] : group_bounds[root + 1]],
+        )
         for root, g in groups.items()
     ]
     merged.sort(key=lambda item: (-item[0].shape[0], int(item[0][0])))
