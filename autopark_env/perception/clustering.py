@@ -491,35 +491,51 @@ def _hulls_kernel(pts, members, bounds):
 
 
 @numba.njit(cache=True)
+def _frame_once(frames, framed, vertices, hull_bounds, i):
+    """Row ``i`` of ``frames``: :func:`_fragment_frame` of original hull ``i``, once."""
+    if not framed[i]:
+        kind, theta, u0, u1 = _fragment_frame(vertices[hull_bounds[i] : hull_bounds[i + 1]])
+        frames[i, 0] = kind
+        frames[i, 1] = theta
+        frames[i, 2] = u0
+        frames[i, 3] = u1
+        framed[i] = True
+
+
+@numba.njit(cache=True)
 def _merge_kernel(vertices, hull_bounds, lo, hi, merge_tolerance, max_length, max_width):
     """The joining of :func:`merge_fragments` on packed hulls: the root of every cluster
     (a joined group is named by its lowest cluster), the number of joins, and each root's
-    group hull, packed as the input."""
+    group hull, packed as the input. (Arrays only, no lists of arrays: numba compiles
+    those slowly, and a fresh checkout pays for it.)"""
     k = lo.shape[0]
-    hulls = []
-    for i in range(k):
-        hulls.append(vertices[hull_bounds[i] : hull_bounds[i + 1]].copy())
     # Candidate pairs, in the order a < b: boxes first (most pairs are far apart), then
     # hull to hull.
-    pair_a = []
-    pair_b = []
-    pair_d = []
+    pair_a = np.empty(k * k, dtype=np.int64)
+    pair_b = np.empty(k * k, dtype=np.int64)
+    dist = np.empty(k * k)
+    n_pairs = 0
     for a in range(k):
         for b in range(a + 1, k):
             gx = max(max(lo[b, 0] - hi[a, 0], lo[a, 0] - hi[b, 0]), 0.0)
             gy = max(max(lo[b, 1] - hi[a, 1], lo[a, 1] - hi[b, 1]), 0.0)
             if math.hypot(gx, gy) > merge_tolerance:
                 continue
-            d = _polygon_distance(hulls[a], hulls[b])
+            d = _polygon_distance(
+                vertices[hull_bounds[a] : hull_bounds[a + 1]],
+                vertices[hull_bounds[b] : hull_bounds[b + 1]],
+            )
             if d <= merge_tolerance:
-                pair_a.append(a)
-                pair_b.append(b)
-                pair_d.append(d)
-    n_pairs = len(pair_d)
-    dist = np.empty(n_pairs)
-    for j in range(n_pairs):
-        dist[j] = pair_d[j]
-    order = stable_argsort(dist)  # nearest first; ties keep the (a, b) order
+                pair_a[n_pairs] = a
+                pair_b[n_pairs] = b
+                dist[n_pairs] = d
+                n_pairs += 1
+    order = stable_argsort(dist[:n_pairs])  # nearest first; ties keep the (a, b) order
+    # Each group's hull: rows start[i]:end[i] of ``store``, which grows as joins add hulls.
+    store = vertices.copy()
+    used = store.shape[0]
+    start = hull_bounds[:-1].copy()
+    end = hull_bounds[1:].copy()
     parent = np.arange(k)
     frames = np.empty((k, 4))
     framed = np.zeros(k, dtype=np.bool_)  # each original hull's frame, once
@@ -531,15 +547,23 @@ def _merge_kernel(vertices, hull_bounds, lo, hi, merge_tolerance, max_length, ma
         rb = _find(parent, b)
         if ra == rb:
             continue
-        for i in (a, b):
-            if not framed[i]:
-                own = vertices[hull_bounds[i] : hull_bounds[i + 1]]
-                frames[i, 0], frames[i, 1], frames[i, 2], frames[i, 3] = _fragment_frame(own)
-                framed[i] = True
+        _frame_once(frames, framed, vertices, hull_bounds, a)
+        _frame_once(frames, framed, vertices, hull_bounds, b)
         # The thin one is an original cluster (a ring), lying across the other's group.
-        if not (_covers(frames, a, hulls[rb]) or _covers(frames, b, hulls[ra])):
+        if not (
+            _covers(frames, a, store[start[rb] : end[rb]])
+            or _covers(frames, b, store[start[ra] : end[ra]])
+        ):
             continue
-        both = np.concatenate((hulls[ra], hulls[rb]))
+        na = end[ra] - start[ra]
+        nb = end[rb] - start[rb]
+        both = np.empty((na + nb, 2))
+        for r in range(na):
+            both[r, 0] = store[start[ra] + r, 0]
+            both[r, 1] = store[start[ra] + r, 1]
+        for r in range(nb):
+            both[na + r, 0] = store[start[rb] + r, 0]
+            both[na + r, 1] = store[start[rb] + r, 1]
         hull = hull_unsorted(both)
         u0, u1, v0, v1 = rotated_extents(hull, min_area_angle(hull))
         length = max(u1 - u0, v1 - v0)
@@ -547,21 +571,32 @@ def _merge_kernel(vertices, hull_bounds, lo, hi, merge_tolerance, max_length, ma
         if length <= max_length and width <= max_width:
             keep = min(ra, rb)
             parent[max(ra, rb)] = keep
-            hulls[keep] = hull
+            h = hull.shape[0]
+            if used + h > store.shape[0]:
+                grown = np.empty((2 * (used + h), 2))
+                for r in range(used):
+                    grown[r, 0] = store[r, 0]
+                    grown[r, 1] = store[r, 1]
+                store = grown
+            for r in range(h):
+                store[used + r, 0] = hull[r, 0]
+                store[used + r, 1] = hull[r, 1]
+            start[keep] = used
+            end[keep] = used + h
+            used += h
             joins += 1
     roots = np.empty(k, dtype=np.int64)
     out_bounds = np.zeros(k + 1, dtype=np.int64)
     for i in range(k):
         roots[i] = _find(parent, i)
-        size = hulls[i].shape[0] if roots[i] == i else 0
+        size = end[i] - start[i] if roots[i] == i else 0
         out_bounds[i + 1] = out_bounds[i] + size
     out = np.empty((out_bounds[k], 2))
     for i in range(k):
         if roots[i] == i:
-            h = hulls[i]
-            for r in range(h.shape[0]):
-                out[out_bounds[i] + r, 0] = h[r, 0]
-                out[out_bounds[i] + r, 1] = h[r, 1]
+            for r in range(end[i] - start[i]):
+                out[out_bounds[i] + r, 0] = store[start[i] + r, 0]
+                out[out_bounds[i] + r, 1] = store[start[i] + r, 1]
     return roots, joins, out, out_bounds
 
 

@@ -158,6 +158,11 @@ def test_merge_fragments_joins_ring_lines_of_one_car_never_two_cars():
     )
     assert joins == 4 and [len(c) for c in merged] == [280, 280]
     assert all(np.ptp(xy[c, 0]) < 1.7 for c in merged)  # each car on its own
+    # The hull returned for each joined group is its points' hull.
+    again, _, hulls = merge_fragments(xy, clusters, return_hulls=True)
+    assert [c.tolist() for c in again] == [c.tolist() for c in merged]
+    for c, hull in zip(again, hulls, strict=True):
+        assert np.array_equal(hull, convex_hull(xy[c]))
     unmerged, joins = merge_fragments(xy, clusters, merge_tolerance=0.5)
     assert joins == 0 and len(unmerged) == 6
 
