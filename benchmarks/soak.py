@@ -8,7 +8,8 @@ up: speed and acceleration ratios of 100, position scales of a millimetre, aisle
 
 * ``--episodes`` ground-truth episodes driven by random actions, held for a random
   number of steps so the car reaches its speed limits (at most ``--max-steps``);
-* ``--lidar-episodes`` episodes with LiDAR perception and a random LiDAR, the same way;
+* ``--lidar-episodes`` episodes with LiDAR perception and a random LiDAR, the same way (a
+  quarter of them with ``perception="scan"``: the classified returns only, no pipeline);
 * ``--expert-episodes`` episodes of the expert (``make_agent("expert")``, driven by
   :func:`agents.evaluation.episode.rollout`, at most ``--expert-max-steps``).
 
@@ -220,7 +221,12 @@ def random_config(rng: np.random.Generator, perception: str = "ground_truth") ->
     }
     if perception == "lidar":
         config["lidar"] = random_lidar(rng) if rng.uniform() < 0.7 else {}
-        config["expose_scan"] = str(rng.choice(["none", "info", "observation"]))
+        # A quarter of the LiDAR episodes classify the returns only (no pipeline, no goal).
+        if rng.uniform() < 0.25:
+            config["perception"] = "scan"
+            config["expose_scan"] = str(rng.choice(["info", "observation"]))
+        else:
+            config["expose_scan"] = str(rng.choice(["none", "info", "observation"]))
         config["lidar_rate_hz"] = policy * _uniform(rng, 0.01, 1.0)
     else:
         config["lidar_rate_hz"] = _log_uniform(rng, 0.01, 100.0)

@@ -26,7 +26,7 @@ from numba import njit
 
 from autopark_env.vehicle_params import VehicleParams
 
-__all__ = ["CollisionChecker"]
+__all__ = ["CollisionChecker", "pose_on_arc"]
 
 _EPS = 1e-9
 """Safety inflation [m]: round-off may call a pose that just touches 'collides', never 'free'."""
@@ -179,7 +179,7 @@ def _first_collisions(poses, front, rear, hw, verts, starts, bboxes, bounds, use
 
 
 @njit(cache=True)
-def _pose_on_arc(x, y, yaw, kappa, d):
+def pose_on_arc(x, y, yaw, kappa, d):
     """Pose after signed arc length ``d`` [m] at curvature ``kappa`` [1/m] from (x, y, yaw)."""
     if abs(kappa) < 1e-12:
         return x + d * np.cos(yaw), y + d * np.sin(yaw), yaw
@@ -203,7 +203,7 @@ def _arcs_free_length(
     for k in range(kappas.shape[0]):
         out[k] = length
         for j in range(1, n + 1):
-            px, py, pyaw = _pose_on_arc(x, y, yaw, kappas[k], gears[k] * j * step)
+            px, py, pyaw = pose_on_arc(x, y, yaw, kappas[k], gears[k] * j * step)
             checks += 1
             if _pose_collides(
                 px, py, pyaw, front, rear, hw, verts, starts, bboxes, bounds, use_bounds
@@ -212,7 +212,7 @@ def _arcs_free_length(
                 hi = j * step
                 while hi - lo > tol:
                     mid = 0.5 * (lo + hi)
-                    px, py, pyaw = _pose_on_arc(x, y, yaw, kappas[k], gears[k] * mid)
+                    px, py, pyaw = pose_on_arc(x, y, yaw, kappas[k], gears[k] * mid)
                     checks += 1
                     if _pose_collides(
                         px, py, pyaw, front, rear, hw, verts, starts, bboxes, bounds, use_bounds
@@ -239,13 +239,13 @@ def _segments_first_collision(
             continue
         n = max(1, int(np.ceil(abs(d) / ds - 1e-9)))
         for j in range(1, n + 1):
-            px, py, pyaw = _pose_on_arc(x, y, yaw, kappas[i], d * j / n)
+            px, py, pyaw = pose_on_arc(x, y, yaw, kappas[i], d * j / n)
             checks += 1
             if _pose_collides(
                 px, py, pyaw, front, rear, hw, verts, starts, bboxes, bounds, use_bounds
             ):
                 return travelled + abs(d) * j / n, checks
-        x, y, yaw = _pose_on_arc(x, y, yaw, kappas[i], d)
+        x, y, yaw = pose_on_arc(x, y, yaw, kappas[i], d)
         travelled += abs(d)
     return -1.0, checks
 

@@ -52,7 +52,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from autopark_env.geometry import wrap_angle
-from planners.collision import CollisionChecker, _pose_on_arc
+from planners.collision import CollisionChecker, pose_on_arc
 from planners.hybrid_astar import HybridAStar
 from planners.problem import Plan, PlanningProblem
 
@@ -66,7 +66,7 @@ def _arc_poses(pose, kappa: float, d: float, step: float) -> np.ndarray:
     """Poses (n, 3) along the arc from ``pose`` (included) over signed length ``d``."""
     n = max(1, math.ceil(abs(d) / step - 1e-9))
     x, y, yaw = (float(v) for v in pose)
-    return np.array([_pose_on_arc(x, y, yaw, kappa, d * i / n) for i in range(n + 1)])
+    return np.array([pose_on_arc(x, y, yaw, kappa, d * i / n) for i in range(n + 1)])
 
 
 @dataclass(frozen=True)
@@ -243,7 +243,7 @@ class ShufflePlanner:
                         d = f - self.stop_slack
                         if d < 0.01:
                             continue
-                    q = _pose_on_arc(*pose, float(k), g * d)
+                    q = pose_on_arc(*pose, float(k), g * d)
                     tie += 1
                     ns = shifts + (1 if gear not in (0, g) else 0)
                     heapq.heappush(heap, (ns, length + d, tie, q, g, float(k), d, me))
