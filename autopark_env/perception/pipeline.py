@@ -413,7 +413,7 @@ def perceive(
 @functools.cache
 def _default_config() -> PerceptionConfig:
     """The default settings, built (and validated) once: a call without a config would
-    otherwise spend a fifth of a millisecond on the checks."""
+    otherwise spend about 0.08 ms on the checks."""
     return PerceptionConfig()
 
 
