@@ -805,7 +805,8 @@ class ParkingEnv(gym.Env):
                 ground_margin=config.ground_margin,
                 marking_intensity=config.marking_intensity,
             )
-        self._points = with_classes(points, classes)
+        # Only the exposed scan (info or observation) reads the points with their classes.
+        self._points = with_classes(points, classes) if self.config.expose_scan != "none" else None
         period = self._scan_period
         self._next_scan += period
         if self._next_scan <= self.time + 1e-9:
