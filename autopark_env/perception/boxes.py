@@ -34,6 +34,7 @@ __all__ = [
     "l_shape_rectangle",
     "l_shape_rectangles",
     "pack_clusters",
+    "packed_cluster",
     "fit_rectangle",
 ]
 
@@ -304,29 +305,13 @@ def _min_area_kernel(xy, members, bounds):
     out = np.zeros((k, 5))
     single = np.zeros(k, dtype=np.bool_)
     for ci in range(k):
-        b0 = bounds[ci]
-        n = bounds[ci + 1] - b0
-        sub = np.empty((n, 2))
-        for i in range(n):
-            sub[i, 0] = xy[members[b0 + i], 0]
-            sub[i, 1] = xy[members[b0 + i], 1]
-        hull = hull_unsorted(sub)
+        hull = hull_unsorted(packed_cluster(xy, members, bounds, ci))
         if hull.shape[0] == 1:
             out[ci, 0] = hull[0, 0]
             out[ci, 1] = hull[0, 1]
             single[ci] = True
             continue
-        theta = min_area_angle(hull)
-        c = math.cos(theta)
-        s = math.sin(theta)
-        u0, u1, v0, v1 = rotated_extents(hull, theta)
-        um = (u0 + u1) / 2
-        vm = (v0 + v1) / 2
-        out[ci, 0] = um * c - vm * s
-        out[ci, 1] = um * s + vm * c
-        out[ci, 2] = theta
-        out[ci, 3] = u1 - u0
-        out[ci, 4] = v1 - v0
+        _put_box(out, ci, hull, min_area_angle(hull))
     return out, single
 
 
@@ -413,6 +398,34 @@ def pack_clusters(clusters: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return members, bounds
 
 
+@numba.njit(cache=True)
+def packed_cluster(xy, members, bounds, i):
+    """The points (n, 2) of cluster ``i`` of a :func:`pack_clusters` packing, as a new array."""
+    b0 = bounds[i]
+    n = bounds[i + 1] - b0
+    pts = np.empty((n, 2))
+    for k in range(n):
+        pts[k, 0] = xy[members[b0 + k], 0]
+        pts[k, 1] = xy[members[b0 + k], 1]
+    return pts
+
+
+@numba.njit(cache=True)
+def _put_box(out, i, xy, theta):
+    """Row ``i`` of ``out``: the box of ``xy`` with sides along ``theta``, as ``(cx, cy,
+    theta, side along, side across)`` (before :func:`_canonical`)."""
+    c = math.cos(theta)
+    s = math.sin(theta)
+    u0, u1, v0, v1 = rotated_extents(xy, theta)
+    um = (u0 + u1) / 2
+    vm = (v0 + v1) / 2
+    out[i, 0] = um * c - vm * s
+    out[i, 1] = um * s + vm * c
+    out[i, 2] = theta
+    out[i, 3] = u1 - u0
+    out[i, 4] = v1 - v0
+
+
 def l_shape_rectangles(
     xy,
     clusters: list[np.ndarray],
@@ -460,14 +473,10 @@ def _l_shape_kernel(xy, members, bounds, thetas, fine, d0, max_points):
     k = bounds.shape[0] - 1
     out = np.zeros((k, 5))
     for ci in range(k):
-        b0 = bounds[ci]
-        n = bounds[ci + 1] - b0
+        n = bounds[ci + 1] - bounds[ci]
         if n < 3:
             continue
-        pts = np.empty((n, 2))
-        for i in range(n):
-            pts[i, 0] = xy[members[b0 + i], 0]
-            pts[i, 1] = xy[members[b0 + i], 1]
+        pts = packed_cluster(xy, members, bounds, ci)
         m = min(n, max_points)
         sample = np.empty((m, 2))
         if n > max_points:
@@ -500,16 +509,7 @@ def _l_shape_kernel(xy, members, bounds, thetas, fine, d0, max_points):
             cand = best + fine
             scores = _closeness_scores(sample, cand, d0)
             best = cand[np.argmax(scores)]
-        c = math.cos(best)
-        s = math.sin(best)
-        u0, u1, v0, v1 = rotated_extents(pts, best)
-        um = (u0 + u1) / 2
-        vm = (v0 + v1) / 2
-        out[ci, 0] = um * c - vm * s
-        out[ci, 1] = um * s + vm * c
-        out[ci, 2] = best
-        out[ci, 3] = u1 - u0
-        out[ci, 4] = v1 - v0
+        _put_box(out, ci, pts, best)
     return out
 
 

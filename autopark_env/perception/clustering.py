@@ -35,6 +35,7 @@ from autopark_env.perception.boxes import (
     hull_unsorted,
     min_area_angle,
     pack_clusters,
+    packed_cluster,
     rotated_extents,
 )
 from autopark_env.sorting import stable_argsort
@@ -467,13 +468,7 @@ def _hulls_kernel(pts, members, bounds):
     lo = np.empty((k, 2))
     hi = np.empty((k, 2))
     for ci in range(k):
-        b0 = bounds[ci]
-        n = bounds[ci + 1] - b0
-        sub = np.empty((n, 2))
-        for i in range(n):
-            sub[i, 0] = pts[members[b0 + i], 0]
-            sub[i, 1] = pts[members[b0 + i], 1]
-        hull = hull_unsorted(sub)
+        hull = hull_unsorted(packed_cluster(pts, members, bounds, ci))
         h0 = hull_bounds[ci]
         lo[ci, 0] = np.inf
         lo[ci, 1] = np.inf
