@@ -486,6 +486,14 @@ def _hulls_kernel(pts, members, bounds):
 
 
 @numba.njit(cache=True)
+def _boxes_near(lo, hi, a, b, tolerance):
+    """Whether the boxes ``lo``, ``hi`` of hulls ``a`` and ``b`` are within ``tolerance``."""
+    gx = max(max(lo[b, 0] - hi[a, 0], lo[a, 0] - hi[b, 0]), 0.0)
+    gy = max(max(lo[b, 1] - hi[a, 1], lo[a, 1] - hi[b, 1]), 0.0)
+    return math.hypot(gx, gy) <= tolerance
+
+
+@numba.njit(cache=True)
 def _frame_once(frames, framed, vertices, hull_bounds, i):
     """Row ``i`` of ``frames``: :func:`_fragment_frame` of original hull ``i``, once."""
     if not framed[i]:
@@ -505,16 +513,18 @@ def _merge_kernel(vertices, hull_bounds, lo, hi, merge_tolerance, max_length, ma
     those slowly, and a fresh checkout pays for it.)"""
     k = lo.shape[0]
     # Candidate pairs, in the order a < b: boxes first (most pairs are far apart), then
-    # hull to hull.
-    pair_a = np.empty(k * k, dtype=np.int64)
-    pair_b = np.empty(k * k, dtype=np.int64)
-    dist = np.empty(k * k)
+    # hull to hull. The boxes are tested twice, to count before allocating.
+    n_near = 0
+    for a in range(k):
+        for b in range(a + 1, k):
+            n_near += _boxes_near(lo, hi, a, b, merge_tolerance)
+    pair_a = np.empty(n_near, dtype=np.int64)
+    pair_b = np.empty(n_near, dtype=np.int64)
+    dist = np.empty(n_near)
     n_pairs = 0
     for a in range(k):
         for b in range(a + 1, k):
-            gx = max(max(lo[b, 0] - hi[a, 0], lo[a, 0] - hi[b, 0]), 0.0)
-            gy = max(max(lo[b, 1] - hi[a, 1], lo[a, 1] - hi[b, 1]), 0.0)
-            if math.hypot(gx, gy) > merge_tolerance:
+            if not _boxes_near(lo, hi, a, b, merge_tolerance):
                 continue
             d = _polygon_distance(
                 vertices[hull_bounds[a] : hull_bounds[a + 1]],
