@@ -90,14 +90,6 @@ def rotated_extents(xy, theta):
     return u0, u1, v0, v1
 
 
-def _box_at(xy: np.ndarray, theta: float) -> np.ndarray:
-    """Bounding rectangle of ``xy`` with sides along ``theta`` and ``theta + 90 deg``."""
-    c, s = math.cos(theta), math.sin(theta)
-    u0, u1, v0, v1 = rotated_extents(xy, theta)
-    um, vm = (u0 + u1) / 2, (v0 + v1) / 2
-    return _canonical(um * c - vm * s, um * s + vm * c, theta, u1 - u0, v1 - v0)
-
-
 @numba.njit(cache=True)
 def _monotone_chain(pts):
     """Hull of points sorted by (x, y) without duplicates; counter-clockwise, (H, 2)."""
@@ -272,10 +264,8 @@ def min_area_rectangle(xy) -> np.ndarray:
     Returns ``(cx, cy, yaw, length, width)``. One or two distinct points give a degenerate
     rectangle (zero width, or zero size).
     """
-    hull = convex_hull(xy)
-    if hull.shape[0] == 1:
-        return np.array([hull[0, 0], hull[0, 1], 0.0, 0.0, 0.0])
-    return _box_at(hull, float(min_area_angle(hull)))
+    pts = _check_xy(xy, "min_area_rectangle")
+    return min_area_rectangles(pts, [np.arange(pts.shape[0])])[0]
 
 
 def min_area_rectangles(xy, clusters: list[np.ndarray]) -> np.ndarray:

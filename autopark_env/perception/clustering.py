@@ -632,12 +632,11 @@ def merge_fragments(
     pts = np.ascontiguousarray(xy, dtype=np.float64)
     k = len(clusters)
     vertices, bounds, lo, hi = _hulls(pts, clusters)
-    if k < 2 or merge_tolerance == 0:
-        hulls = [vertices[bounds[i] : bounds[i + 1]] for i in range(k)]
-        return (list(clusters), 0, hulls) if return_hulls else (list(clusters), 0)
-    roots, joins, group_vertices, group_bounds = _merge_kernel(
-        vertices, bounds, lo, hi, float(merge_tolerance), float(max_length), float(max_width)
-    )
+    joins = 0
+    if k >= 2 and merge_tolerance > 0:
+        roots, joins, group_vertices, group_bounds = _merge_kernel(
+            vertices, bounds, lo, hi, float(merge_tolerance), float(max_length), float(max_width)
+        )
     if joins == 0:
         hulls = [vertices[bounds[i] : bounds[i + 1]] for i in range(k)]
         return (list(clusters), 0, hulls) if return_hulls else (list(clusters), 0)
