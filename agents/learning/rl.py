@@ -12,6 +12,7 @@ to SB3 ``Monitor`` files; :func:`plot_training_curve` draws them with the evalua
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import time
@@ -404,9 +405,16 @@ def read_monitor(run_dir: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np
 
 
 def plot_training_curve(run_dir: str | os.PathLike, out_png: str | os.PathLike) -> Path:
-    """Episode return and success of training (rolling means) and the periodic evaluation."""
+    """Episode return and success of training (rolling means) and the periodic evaluation,
+    against the environment steps of the run's monitor.
+
+    A ``sac-her-demo`` run's monitor counts its prefill episodes (``prefill.json``) before
+    ``learn``, whose step counter (the periodic evaluation's ``timesteps``) starts at 0 after
+    them: the evaluations are drawn ``prefill.json``'s steps later, on the monitor's axis."""
     run_dir = Path(run_dir)
     steps, returns, successes = read_monitor(run_dir)
+    prefill = run_dir / "prefill.json"
+    offset = float(json.loads(prefill.read_text())["steps"]) if prefill.exists() else 0.0
     window = max(1, min(50, len(returns) // 5))
     kernel = np.ones(window) / window
     label = f"training (mean of {window})"
@@ -420,7 +428,7 @@ def plot_training_curve(run_dir: str | os.PathLike, out_png: str | os.PathLike) 
             success_lines.append(
                 Line(
                     "periodic evaluation",
-                    [float(r["timesteps"]) for r in rows],
+                    [float(r["timesteps"]) + offset for r in rows],
                     [float(r["success_rate"]) for r in rows],
                     "o-",
                 )

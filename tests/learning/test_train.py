@@ -305,3 +305,39 @@ def test_sweep_without_ray_is_a_clear_usage_error(monkeypatch, capsys):
         train.parse_args(["--sweep", "--sweep-seeds", "0", "1"])
     assert exit_info.value.code == 2
     assert 'pip install -e ".[ray]"' in capsys.readouterr().err
+
+
+def _write_run_files(run: Path, lengths: list[int], eval_steps: list[int]) -> None:
+    (run / "monitor").mkdir(parents=True)
+    rows = "".join(f"-1.0,{n},{k + 1.0},False\n" for k, n in enumerate(lengths))
+    (run / "monitor" / "0.monitor.csv").write_text('#{"t_start": 0}\nr,l,t,is_success\n' + rows)
+    lines = "".join(f"{s},1.0,0.5,0.1,0.2\n" for s in eval_steps)
+    (run / "eval_curve.csv").write_text(
+        "timesteps,wall_time_s,success_rate,collision_rate,median_final_position_error_m\n"
+        + lines
+    )
+
+
+def test_training_curve_draws_a_demo_runs_evaluations_after_its_prefill(tmp_path, monkeypatch):
+    """``learn``'s step counter starts after the prefill episodes that the monitor counts, so
+    the periodic evaluations sit ``prefill.json``'s steps later on the monitor's axis."""
+    import agents.learning.rl as rl
+
+    drawn = {}
+
+    def capture(panels, out_png, title=""):
+        drawn[title] = panels
+        return Path(out_png)
+
+    monkeypatch.setattr(rl, "plot_curves", capture)
+    for name, prefill in (("plain", None), ("demo", 700)):
+        run = tmp_path / name
+        _write_run_files(run, [100] * 20, [500, 1000])
+        if prefill is not None:
+            (run / "prefill.json").write_text(json.dumps({"episodes": 7, "steps": prefill}))
+        rl.plot_training_curve(run, run / "curve.png")
+    for name, offset in (("plain", 0.0), ("demo", 700.0)):
+        evaluation = drawn[name][1].lines[-1]
+        assert evaluation.label == "periodic evaluation"
+        assert list(evaluation.x) == [500.0 + offset, 1000.0 + offset]
+        assert drawn[name][0].lines[0].x[-1] == 2000  # the monitor's own axis, unshifted
