@@ -313,8 +313,7 @@ def _write_run_files(run: Path, lengths: list[int], eval_steps: list[int]) -> No
     (run / "monitor" / "0.monitor.csv").write_text('#{"t_start": 0}\nr,l,t,is_success\n' + rows)
     lines = "".join(f"{s},1.0,0.5,0.1,0.2\n" for s in eval_steps)
     (run / "eval_curve.csv").write_text(
-        "timesteps,wall_time_s,success_rate,collision_rate,median_final_position_error_m\n"
-        + lines
+        "timesteps,wall_time_s,success_rate,collision_rate,median_final_position_error_m\n" + lines
     )
 
 
